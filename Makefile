@@ -1,0 +1,32 @@
+# busuq: two commands do all the set-up on a fresh machine.
+#   make demo   - create .venv (first use), run the main study, write figures to out/
+#   make test   - create .venv (first use), run the test suite
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.busuq-installed
+
+.PHONY: demo test lint bench clean-venv
+
+$(STAMP): pyproject.toml constraints.txt envs/_airspring.c
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip setuptools wheel
+	$(PY) -m pip install -q -c constraints.txt -r requirements-dev.txt
+	$(PY) -m pip install -q -c constraints.txt --no-build-isolation --no-deps -e .
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/busuq simulate --mass-kg 15742 --road sine --amplitude-m 0.05 --frequency-hz 1 \
+		--duration-s 5 --rear-delay --speed-mps 16.67 --out out/demo/run.csv --plot out/demo/run.png
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+
+bench: $(STAMP)
+	$(PY) benchmarks/bench_model.py
+
+clean-venv:
+	rm -rf $(VENV)

@@ -1,0 +1,5 @@
+import sys
+
+from busuq.cli import main
+
+sys.exit(main())

@@ -1,0 +1,5 @@
+"""Sub-commands of the ``busuq`` command line, one module each.
+
+Each module defines ``register(subparsers)`` which adds its parser and sets
+``func=run`` where ``run(args) -> int`` returns the exit code.
+"""
