@@ -1,0 +1,713 @@
+"""One-dimensional input distributions in physical units.
+
+Every distribution exposes the same vectorised interface (:class:`Distribution`): ``pdf``,
+``logpdf``, ``cdf``, ``ppf`` (any array shape), the moments ``mean``/``std``/``skewness``, the
+``support`` and ``sample(n, rng)``, and serialises to the ``busuq.distribution`` JSON object
+with ``to_dict`` (see :mod:`busuq.uq.io`).
+
+Example:
+    >>> import numpy as np
+    >>> from busuq.uq import Normal, SkewNormal, Truncated
+    >>> d = Normal(15100.0, 1510.0)
+    >>> round(float(d.cdf(15100.0)), 3)
+    0.5
+    >>> s = SkewNormal.from_moments(15742.0, 1773.0, -0.3667)
+    >>> round(s.mean()), round(s.std()), round(s.skewness(), 4)
+    (15742, 1773, -0.3667)
+    >>> t = Truncated(Normal(0.0, 1.0), 0.0, np.inf)
+    >>> round(t.mean(), 6)  # sqrt(2/pi)
+    0.797885
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from scipy import integrate, special, stats
+
+__all__ = [
+    "Distribution",
+    "Normal",
+    "SkewNormal",
+    "Truncated",
+    "KDE",
+    "Histogram",
+    "Empirical",
+    "FromScipy",
+    "as_rng",
+    "check_density_values",
+]
+
+_SQRT2 = math.sqrt(2.0)
+_SQRT2PI = math.sqrt(2.0 * math.pi)
+
+
+def as_rng(rng: np.random.Generator | int | np.random.SeedSequence | None) -> np.random.Generator:
+    """Return a ``numpy.random.Generator`` from a Generator, a seed or ``None``.
+
+    A Generator is returned as is (it is *not* copied), so successive calls advance it.
+    """
+    if isinstance(rng, np.random.Generator):
+        return rng
+    if rng is None or isinstance(rng, (int, np.integer, np.random.SeedSequence)):
+        return np.random.default_rng(rng)
+    raise ValueError(
+        f"rng={rng!r} is not a numpy Generator, an integer seed or None"
+    )
+
+
+def _finite(name: str, value: Any, unit: str = "") -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}={value!r} is not a number") from None
+    if not math.isfinite(v):
+        raise ValueError(f"{name}={v} {unit} is not finite; allowed range (-inf, inf) {unit}")
+    return v
+
+
+def _positive(name: str, value: Any, unit: str = "") -> float:
+    v = _finite(name, value, unit)
+    if v <= 0.0:
+        raise ValueError(f"{name}={v} {unit} is outside the allowed range (0, inf) {unit}")
+    return v
+
+
+def _samples_1d(samples: Any, name: str = "samples", min_n: int = 2) -> np.ndarray:
+    x = np.asarray(samples, dtype=float)
+    if x.ndim != 1:
+        x = x.ravel()
+    if x.size < min_n:
+        raise ValueError(f"{name} has {x.size} values; at least {min_n} are needed")
+    if not np.all(np.isfinite(x)):
+        bad = x[~np.isfinite(x)][0]
+        raise ValueError(f"{name} contains a non-finite value ({bad}); all must be finite")
+    return x
+
+
+def check_density_values(values: np.ndarray, where: str = "density") -> None:
+    """Raise ``ValueError`` if density values are negative, not finite, or all zero.
+
+    Args:
+        values: density values on a grid covering the support, any shape.
+        where: a label used in the error message.
+    """
+    v = np.asarray(values, dtype=float)
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"{where} is not finite at {int(np.sum(~np.isfinite(v)))} grid points")
+    if np.any(v < 0.0):
+        raise ValueError(f"{where} is negative (min {float(v.min()):.6g}); a density must be >= 0")
+    if not np.any(v > 0.0):
+        raise ValueError(f"{where} has zero mass on its support (it is 0 at every grid point)")
+
+
+class Distribution:
+    """Base class of the 1-D distributions (physical units, e.g. kg).
+
+    Subclasses implement ``_pdf``, ``_cdf``, ``_ppf`` and ``_moments`` and may override the
+    rest. Public methods accept scalars or arrays of any shape and return float arrays of the
+    same shape (0-d arrays for scalars).
+
+    Attributes:
+        name: optional label (``"real"``, ``"ass1"``...).
+        unit: unit of the variable, e.g. ``"kg"``.
+        provenance: free text: where the numbers come from.
+    """
+
+    kind: str = "base"
+    #: number of fitted parameters (for AIC/BIC).
+    n_params: int = 0
+
+    def __init__(self, *, name: str | None = None, unit: str = "kg", provenance: str = ""):
+        self.name = name
+        self.unit = unit
+        self.provenance = provenance
+
+    # -- interface -------------------------------------------------------------------------
+    def pdf(self, x: Any) -> np.ndarray:
+        """Probability density at ``x`` (per unit), same shape as ``x``."""
+        return self._pdf(np.asarray(x, dtype=float))
+
+    def logpdf(self, x: Any) -> np.ndarray:
+        """Log density at ``x``; ``-inf`` outside the support."""
+        with np.errstate(divide="ignore"):
+            return np.log(self.pdf(x))
+
+    def cdf(self, x: Any) -> np.ndarray:
+        """Cumulative distribution function at ``x``."""
+        return self._cdf(np.asarray(x, dtype=float))
+
+    def ppf(self, u: Any) -> np.ndarray:
+        """Quantile function (inverse CDF) at probabilities ``u`` in [0, 1]."""
+        u = np.asarray(u, dtype=float)
+        if np.any((u < 0.0) | (u > 1.0)) or np.any(np.isnan(u)):
+            raise ValueError("ppf: probabilities u must lie in [0, 1]")
+        return self._ppf(u)
+
+    def mean(self) -> float:
+        """Mean in ``unit``."""
+        return self._moments()[0]
+
+    def std(self) -> float:
+        """Standard deviation in ``unit``."""
+        return self._moments()[1]
+
+    def var(self) -> float:
+        """Variance in ``unit``**2."""
+        return self._moments()[1] ** 2
+
+    def skewness(self) -> float:
+        """Third standardised moment (dimensionless)."""
+        return self._moments()[2]
+
+    @property
+    def support(self) -> tuple[float, float]:
+        """``(lo, hi)`` of the support, possibly infinite."""
+        return (-math.inf, math.inf)
+
+    def sample(self, n: int, rng: np.random.Generator | int | None = None) -> np.ndarray:
+        """Draw ``n`` samples, shape ``(n,)``, by inverse-CDF on ``rng.random(n)``."""
+        n = _count(n)
+        return self._ppf(as_rng(rng).random(n))
+
+    def from_normal_germ(self, xi: Any) -> np.ndarray:
+        """Map standard-normal values ``xi`` to this distribution: ``ppf(Phi(xi))``."""
+        xi = np.asarray(xi, dtype=float)
+        u = special.ndtr(xi)
+        return self._ppf(np.clip(u, 0.0, 1.0))
+
+    def to_normal_germ(self, x: Any) -> np.ndarray:
+        """Inverse of :meth:`from_normal_germ`: ``Phi^-1(cdf(x))``."""
+        return special.ndtri(np.clip(self.cdf(x), 1e-300, 1.0 - 1e-16))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``busuq.distribution`` JSON object (version 1) of this distribution."""
+        lo, hi = self.support
+        d: dict[str, Any] = {
+            "format": "busuq.distribution",
+            "version": 1,
+            "name": self.name,
+            "kind": self.kind,
+            "unit": self.unit,
+            "params": self._params(),
+        }
+        samples = self._samples_for_json()
+        if samples is not None:
+            d["samples"] = [float(v) for v in samples]
+        d["support"] = (
+            None
+            if (math.isinf(lo) and math.isinf(hi))
+            else [None if math.isinf(lo) else lo, None if math.isinf(hi) else hi]
+        )
+        m, s, g = self._moments()
+        d["summary"] = {"mean": m, "std": s, "skewness": g}
+        d["provenance"] = self.provenance
+        return d
+
+    def __repr__(self) -> str:
+        p = ", ".join(f"{k}={v!r}" for k, v in self._params().items() if k != "base")
+        return f"{type(self).__name__}({p}, name={self.name!r}, unit={self.unit!r})"
+
+    # -- to implement ----------------------------------------------------------------------
+    def _pdf(self, x: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def _cdf(self, x: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def _ppf(self, u: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def _moments(self) -> tuple[float, float, float]:
+        raise NotImplementedError
+
+    def _params(self) -> dict[str, Any]:
+        return {}
+
+    def _samples_for_json(self) -> np.ndarray | None:
+        return None
+
+
+def _count(n: Any) -> int:
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+        raise ValueError(f"n={n!r} samples is not a non-negative integer")
+    return int(n)
+
+
+class Normal(Distribution):
+    """Normal distribution N(mean, std**2).
+
+    Args:
+        mean: mean in ``unit``.
+        std: standard deviation in ``unit`` (> 0).
+    """
+
+    kind = "normal"
+    n_params = 2
+
+    def __init__(self, mean: float, std: float, **meta: Any):
+        super().__init__(**meta)
+        self.mu = _finite("mean", mean, self.unit)
+        self.sigma = _positive("std", std, self.unit)
+
+    def _pdf(self, x):
+        z = (x - self.mu) / self.sigma
+        return np.exp(-0.5 * z * z) / (_SQRT2PI * self.sigma)
+
+    def logpdf(self, x):
+        z = (np.asarray(x, dtype=float) - self.mu) / self.sigma
+        return -0.5 * z * z - math.log(_SQRT2PI * self.sigma)
+
+    def _cdf(self, x):
+        return special.ndtr((x - self.mu) / self.sigma)
+
+    def _ppf(self, u):
+        return self.mu + self.sigma * special.ndtri(u)
+
+    def _moments(self):
+        return (self.mu, self.sigma, 0.0)
+
+    def from_normal_germ(self, xi):
+        return self.mu + self.sigma * np.asarray(xi, dtype=float)
+
+    def to_normal_germ(self, x):
+        return (np.asarray(x, dtype=float) - self.mu) / self.sigma
+
+    def sample(self, n, rng=None):
+        return self.mu + self.sigma * as_rng(rng).standard_normal(_count(n))
+
+    def _params(self):
+        return {"mean": self.mu, "std": self.sigma}
+
+
+class SkewNormal(Distribution):
+    """Skew-normal distribution (Azzalini), scipy's ``skewnorm(a=shape, loc, scale)``.
+
+    pdf(x) = 2/scale * phi(z) * Phi(shape * z), z = (x - loc) / scale.
+
+    Args:
+        loc: location xi in ``unit``.
+        scale: scale omega in ``unit`` (> 0).
+        shape: shape alpha (dimensionless); negative = left-skewed.
+    """
+
+    kind = "skewnorm"
+    n_params = 3
+
+    def __init__(self, loc: float, scale: float, shape: float, **meta: Any):
+        super().__init__(**meta)
+        self.loc = _finite("loc", loc, self.unit)
+        self.scale = _positive("scale", scale, self.unit)
+        self.shape = _finite("shape", shape)
+        self._frozen = stats.skewnorm(self.shape, loc=self.loc, scale=self.scale)
+
+    @classmethod
+    def from_moments(cls, mean: float, std: float, skewness: float, **meta: Any) -> SkewNormal:
+        """Method-of-moments skew normal with the given mean, std and skewness.
+
+        delta = sign(g) sqrt(pi/2 |g|^(2/3) / (|g|^(2/3) + ((4 - pi)/2)^(2/3))),
+        shape = delta / sqrt(1 - delta^2), scale = std / sqrt(1 - 2 delta^2/pi),
+        loc = mean - scale delta sqrt(2/pi).
+
+        Raises:
+            ValueError: if |skewness| >= 0.99527 (the skew normal's limit).
+        """
+        mean = _finite("mean", mean, meta.get("unit", ""))
+        std = _positive("std", std, meta.get("unit", ""))
+        g = _finite("skewness", skewness)
+        gmax = math.sqrt(2.0) * (4.0 - math.pi) / (math.pi - 2.0) ** 1.5
+        if abs(g) >= gmax:
+            raise ValueError(
+                f"skewness={g} is outside the skew normal's allowed range "
+                f"(-{gmax:.5f}, {gmax:.5f})"
+            )
+        a = abs(g) ** (2.0 / 3.0)
+        delta = math.copysign(
+            math.sqrt(math.pi / 2.0 * a / (a + ((4.0 - math.pi) / 2.0) ** (2.0 / 3.0))), g
+        )
+        shape = delta / math.sqrt(1.0 - delta * delta)
+        scale = std / math.sqrt(1.0 - 2.0 * delta * delta / math.pi)
+        loc = mean - scale * delta * math.sqrt(2.0 / math.pi)
+        return cls(loc, scale, shape, **meta)
+
+    def _pdf(self, x):
+        return self._frozen.pdf(x)
+
+    def logpdf(self, x):
+        return self._frozen.logpdf(np.asarray(x, dtype=float))
+
+    def _cdf(self, x):
+        return self._frozen.cdf(x)
+
+    def _ppf(self, u):
+        return self._frozen.ppf(u)
+
+    def _moments(self):
+        delta = self.shape / math.sqrt(1.0 + self.shape**2)
+        b = delta * math.sqrt(2.0 / math.pi)
+        mean = self.loc + self.scale * b
+        std = self.scale * math.sqrt(1.0 - b * b)
+        skew = (4.0 - math.pi) / 2.0 * b**3 / (1.0 - b * b) ** 1.5
+        return (mean, std, skew)
+
+    def _params(self):
+        return {"loc": self.loc, "scale": self.scale, "shape": self.shape}
+
+
+def _integrated_moments(
+    pdf: Callable[[np.ndarray], np.ndarray], lo: float, hi: float, mass: float
+) -> tuple[float, float, float]:
+    """Mean, std, skewness of a density on [lo, hi] (possibly infinite) by quadrature."""
+
+    def q(f):
+        return integrate.quad(lambda t: float(f(t)), lo, hi, limit=200, epsabs=0.0,
+                              epsrel=1e-11)[0]
+
+    m = q(lambda t: t * pdf(np.asarray(t))) / mass
+    v = q(lambda t: (t - m) ** 2 * pdf(np.asarray(t))) / mass
+    m3 = q(lambda t: (t - m) ** 3 * pdf(np.asarray(t))) / mass
+    s = math.sqrt(max(v, 0.0))
+    return (m, s, m3 / s**3 if s > 0 else 0.0)
+
+
+class Truncated(Distribution):
+    """A distribution restricted to [lower, upper] and renormalised.
+
+    pdf(x) = base.pdf(x) / (F(upper) - F(lower)) on [lower, upper], 0 elsewhere.
+
+    Args:
+        base: the distribution to truncate.
+        lower: lower bound in ``unit`` (may be ``-inf``).
+        upper: upper bound in ``unit`` (may be ``inf``), > lower.
+
+    Raises:
+        ValueError: if the bounds are not ordered or the base has zero mass between them.
+    """
+
+    kind = "truncated"
+
+    def __init__(self, base: Distribution, lower: float, upper: float, **meta: Any):
+        meta.setdefault("unit", base.unit)
+        super().__init__(**meta)
+        if not isinstance(base, Distribution):
+            raise ValueError(f"base={base!r} is not a busuq.uq Distribution")
+        lower, upper = float(lower), float(upper)
+        if math.isnan(lower) or math.isnan(upper) or not lower < upper:
+            raise ValueError(
+                f"lower={lower} {self.unit}, upper={upper} {self.unit}: need lower < upper"
+            )
+        self.base = base
+        self.lower, self.upper = lower, upper
+        self._flo = float(base.cdf(lower))
+        self._fhi = float(base.cdf(upper))
+        self.mass = self._fhi - self._flo
+        if not self.mass > 0.0:
+            raise ValueError(
+                f"Truncated: base {type(base).__name__} has zero mass on "
+                f"[{lower}, {upper}] {self.unit}"
+            )
+        self.n_params = base.n_params
+        self._mom: tuple[float, float, float] | None = None
+
+    @property
+    def support(self):
+        blo, bhi = self.base.support
+        return (max(self.lower, blo), min(self.upper, bhi))
+
+    def _pdf(self, x):
+        inside = (x >= self.lower) & (x <= self.upper)
+        return np.where(inside, self.base.pdf(x), 0.0) / self.mass
+
+    def _cdf(self, x):
+        return np.clip((self.base.cdf(np.clip(x, self.lower, self.upper)) - self._flo)
+                       / self.mass, 0.0, 1.0)
+
+    def _ppf(self, u):
+        return np.clip(self.base.ppf(np.clip(self._flo + u * self.mass, 0.0, 1.0)),
+                       self.lower, self.upper)
+
+    def _moments(self):
+        if self._mom is None:
+            if isinstance(self.base, Normal):
+                a = (self.lower - self.base.mu) / self.base.sigma
+                b = (self.upper - self.base.mu) / self.base.sigma
+                m, v, s = stats.truncnorm.stats(a, b, moments="mvs")
+                self._mom = (self.base.mu + self.base.sigma * float(m),
+                             self.base.sigma * math.sqrt(float(v)), float(s))
+            else:
+                lo, hi = self.support
+                self._mom = _integrated_moments(self.base.pdf, lo, hi, self.mass)
+        return self._mom
+
+    def _params(self):
+        return {
+            "base": self.base.to_dict(),
+            "lower": None if math.isinf(self.lower) else self.lower,
+            "upper": None if math.isinf(self.upper) else self.upper,
+        }
+
+
+_BW_RULES = ("scott", "silverman")
+
+
+class KDE(Distribution):
+    """Gaussian kernel density estimate of 1-D samples.
+
+    pdf(x) = 1/n sum_i phi((x - x_i)/h) / h. The moments are exact for this mixture:
+    mean = mean(x_i), var = var0(x_i) + h^2, third central moment = that of the samples.
+
+    Args:
+        samples: data, shape ``(n,)``, n >= 2, in ``unit``.
+        bandwidth: ``"scott"`` (h = 1.06 s n^-1/5, s = sample std with ddof=1, as
+            ``scipy.stats.gaussian_kde``), ``"silverman"`` (h = s (3n/4)^-1/5), or a float:
+            the kernel standard deviation h in ``unit`` (> 0).
+    """
+
+    kind = "kde"
+
+    def __init__(self, samples: Any, bandwidth: str | float = "scott", **meta: Any):
+        super().__init__(**meta)
+        x = _samples_1d(samples)
+        self.samples = np.sort(x)
+        n = x.size
+        s = float(np.std(x, ddof=1))
+        if isinstance(bandwidth, str):
+            if bandwidth not in _BW_RULES:
+                raise ValueError(f"bandwidth={bandwidth!r} is not one of {_BW_RULES} or a float")
+            if s == 0.0:
+                raise ValueError("KDE: samples have zero spread; give bandwidth as a float")
+            factor = n ** (-0.2) if bandwidth == "scott" else (0.75 * n) ** (-0.2)
+            self.bandwidth = s * factor
+            self.bandwidth_rule = bandwidth
+        else:
+            self.bandwidth = _positive("bandwidth", bandwidth, self.unit)
+            self.bandwidth_rule = "fixed"
+        self.n_params = 1
+
+    def _pdf(self, x):
+        h = self.bandwidth
+        flat = x.reshape(-1)
+        out = np.empty(flat.shape)
+        step = max(1, 2_000_000 // self.samples.size)
+        for i in range(0, flat.size, step):
+            z = (flat[i:i + step, None] - self.samples[None, :]) / h
+            out[i:i + step] = np.exp(-0.5 * z * z).sum(axis=1) / (self.samples.size * h * _SQRT2PI)
+        return out.reshape(x.shape)
+
+    def _cdf(self, x):
+        h = self.bandwidth
+        flat = x.reshape(-1)
+        out = np.empty(flat.shape)
+        step = max(1, 2_000_000 // self.samples.size)
+        for i in range(0, flat.size, step):
+            out[i:i + step] = special.ndtr(
+                (flat[i:i + step, None] - self.samples[None, :]) / h).mean(axis=1)
+        return out.reshape(x.shape)
+
+    def _ppf(self, u):
+        # Vectorised bisection on a bracket that contains all the mass to double precision.
+        h = self.bandwidth
+        flat = u.reshape(-1)
+        lo = np.full(flat.shape, self.samples[0] - 40.0 * h)
+        hi = np.full(flat.shape, self.samples[-1] + 40.0 * h)
+        for _ in range(200):
+            mid = 0.5 * (lo + hi)
+            below = self._cdf(mid) < flat
+            lo = np.where(below, mid, lo)
+            hi = np.where(below, hi, mid)
+            if np.all(hi - lo <= 1e-12 * np.maximum(1.0, np.abs(hi))):
+                break
+        out = 0.5 * (lo + hi)
+        out = np.where(flat <= 0.0, -np.inf, np.where(flat >= 1.0, np.inf, out))
+        return out.reshape(u.shape)
+
+    def sample(self, n, rng=None):
+        """Draw ``n`` samples exactly: a random data point plus kernel noise."""
+        g = as_rng(rng)
+        n = _count(n)
+        idx = g.integers(0, self.samples.size, size=n)
+        return self.samples[idx] + self.bandwidth * g.standard_normal(n)
+
+    def _moments(self):
+        x = self.samples
+        m = float(x.mean())
+        v0 = float(np.mean((x - m) ** 2))
+        m3 = float(np.mean((x - m) ** 3))
+        v = v0 + self.bandwidth**2
+        return (m, math.sqrt(v), m3 / v**1.5)
+
+    def _params(self):
+        return {"bandwidth": self.bandwidth, "bandwidth_rule": self.bandwidth_rule}
+
+    def _samples_for_json(self):
+        return self.samples
+
+
+class Histogram(Distribution):
+    """Piecewise-constant density from bin edges and counts.
+
+    pdf(x) = counts[i] / (sum(counts) * (edges[i+1] - edges[i])) on bin i; the CDF is
+    piecewise linear and the moments are exact for this density.
+
+    Args:
+        edges: bin edges in ``unit``, strictly increasing, shape ``(k + 1,)``.
+        counts: non-negative, finite weights per bin, shape ``(k,)``, not all zero.
+    """
+
+    kind = "histogram"
+
+    def __init__(self, edges: Any, counts: Any, **meta: Any):
+        super().__init__(**meta)
+        e = np.asarray(edges, dtype=float).ravel()
+        c = np.asarray(counts, dtype=float).ravel()
+        if e.size < 2 or c.size != e.size - 1:
+            raise ValueError(
+                f"Histogram: edges has {e.size} values and counts {c.size}; "
+                "need len(edges) == len(counts) + 1 >= 2"
+            )
+        if not np.all(np.isfinite(e)) or np.any(np.diff(e) <= 0):
+            raise ValueError("Histogram: edges must be finite and strictly increasing")
+        check_density_values(c, "Histogram counts")
+        self.edges, self.counts = e, c
+        self.widths = np.diff(e)
+        self.probs = c / c.sum()
+        self.heights = self.probs / self.widths
+        self._cum = np.concatenate([[0.0], np.cumsum(self.probs)])
+        self._cum[-1] = 1.0
+        self.n_params = c.size - 1
+
+    @property
+    def support(self):
+        return (float(self.edges[0]), float(self.edges[-1]))
+
+    def _bin(self, x):
+        return np.clip(np.searchsorted(self.edges, x, side="right") - 1, 0, self.counts.size - 1)
+
+    def _pdf(self, x):
+        inside = (x >= self.edges[0]) & (x <= self.edges[-1])
+        return np.where(inside, self.heights[self._bin(x)], 0.0)
+
+    def _cdf(self, x):
+        i = self._bin(x)
+        c = self._cum[i] + self.heights[i] * (np.clip(x, self.edges[0], self.edges[-1])
+                                              - self.edges[i])
+        return np.clip(c, 0.0, 1.0)
+
+    def _ppf(self, u):
+        i = np.clip(np.searchsorted(self._cum, u, side="right") - 1, 0, self.counts.size - 1)
+        # skip empty bins: searchsorted(side=right) already lands on the last bin with cum <= u
+        h = self.heights[i]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x = self.edges[i] + np.where(h > 0, (u - self._cum[i]) / h, 0.0)
+        return np.clip(x, self.edges[0], self.edges[-1])
+
+    def _moments(self):
+        a, b, p = self.edges[:-1], self.edges[1:], self.probs
+        m1 = float(np.sum(p * (a + b) / 2.0))
+        # central moments about m1 of the uniform pieces
+        a0, b0 = a - m1, b - m1
+        m2 = float(np.sum(p * (a0**2 + a0 * b0 + b0**2) / 3.0))
+        m3 = float(np.sum(p * (a0**3 + a0**2 * b0 + a0 * b0**2 + b0**3) / 4.0))
+        s = math.sqrt(m2)
+        return (m1, s, m3 / s**3)
+
+    def _params(self):
+        return {"edges": [float(v) for v in self.edges], "counts": [float(v) for v in self.counts]}
+
+
+class Empirical(Distribution):
+    """The empirical (discrete) distribution of samples: bootstrap resampling.
+
+    cdf is the empirical step CDF, ppf its left-continuous inverse, moments are the sample's
+    (ddof = 0). A discrete distribution has no density: ``pdf``/``logpdf`` raise
+    ``ValueError`` (use :class:`KDE` or :class:`Histogram` for a density).
+
+    Args:
+        samples: data, shape ``(n,)``, n >= 1, in ``unit``.
+    """
+
+    kind = "empirical"
+
+    def __init__(self, samples: Any, **meta: Any):
+        super().__init__(**meta)
+        self.samples = np.sort(_samples_1d(samples, min_n=1))
+
+    @property
+    def support(self):
+        return (float(self.samples[0]), float(self.samples[-1]))
+
+    def _pdf(self, x):
+        raise ValueError(
+            "Empirical is a discrete distribution and has no density; "
+            "use KDE(samples) or Histogram for a pdf"
+        )
+
+    def _cdf(self, x):
+        return np.searchsorted(self.samples, x, side="right") / self.samples.size
+
+    def _ppf(self, u):
+        n = self.samples.size
+        i = np.clip(np.ceil(u * n).astype(int) - 1, 0, n - 1)
+        return self.samples[i]
+
+    def sample(self, n, rng=None):
+        """Resample ``n`` values with replacement."""
+        return self.samples[as_rng(rng).integers(0, self.samples.size, size=_count(n))]
+
+    def _moments(self):
+        x = self.samples
+        m = float(x.mean())
+        s = float(x.std())
+        return (m, s, float(np.mean((x - m) ** 3)) / s**3 if s > 0 else 0.0)
+
+    def _samples_for_json(self):
+        return self.samples
+
+
+class FromScipy(Distribution):
+    """Wrap any continuous frozen ``scipy.stats`` distribution, e.g. ``stats.gamma(2.0)``.
+
+    Serialised as ``{"name": <scipy name>, "args": [...], "kwds": {...}}``.
+    """
+
+    kind = "scipy"
+
+    def __init__(self, frozen: Any, **meta: Any):
+        super().__init__(**meta)
+        if not hasattr(frozen, "dist") or not hasattr(frozen, "ppf"):
+            raise ValueError(f"frozen={frozen!r} is not a frozen scipy.stats distribution")
+        if not hasattr(frozen.dist, "_pdf") and not hasattr(frozen, "pdf"):
+            raise ValueError("FromScipy needs a continuous scipy distribution")
+        self.frozen = frozen
+        self.n_params = len(frozen.args) + len(frozen.kwds)
+
+    @property
+    def support(self):
+        lo, hi = self.frozen.support()
+        return (float(lo), float(hi))
+
+    def _pdf(self, x):
+        return self.frozen.pdf(x)
+
+    def logpdf(self, x):
+        return self.frozen.logpdf(np.asarray(x, dtype=float))
+
+    def _cdf(self, x):
+        return self.frozen.cdf(x)
+
+    def _ppf(self, u):
+        return self.frozen.ppf(u)
+
+    def _moments(self):
+        m, v, s = self.frozen.stats(moments="mvs")
+        return (float(m), math.sqrt(float(v)), float(s))
+
+    def _params(self):
+        return {
+            "name": self.frozen.dist.name,
+            "args": [float(a) for a in self.frozen.args],
+            "kwds": {k: float(v) for k, v in self.frozen.kwds.items()},
+        }
