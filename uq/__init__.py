@@ -2,6 +2,7 @@
 
 - :mod:`~busuq.uq.distributions`: 1-D input distributions in physical units.
 - :mod:`~busuq.uq.io`: the ``busuq.distribution`` JSON format, named built-ins, fitting.
+- :mod:`~busuq.uq.sampling`: rejection sampling, inverse-CDF and QMC (Sobol, Halton) points.
 """
 
 from __future__ import annotations
@@ -12,9 +13,11 @@ from busuq.uq.distributions import (
     Empirical,
     FromScipy,
     Histogram,
+    Joint,
     Normal,
     SkewNormal,
     Truncated,
+    as_joint,
     as_rng,
     check_density_values,
 )
@@ -27,23 +30,39 @@ from busuq.uq.io import (
     save_distribution,
     write_json_atomic,
 )
+from busuq.uq.sampling import (
+    SAMPLING_METHODS,
+    RejectionResult,
+    inverse_cdf_sample,
+    rejection_sample,
+    sample_inputs,
+    uniform_points,
+)
 
 __all__ = [
     "BUILTIN_NAMES",
-    "KDE",
     "Distribution",
     "Empirical",
     "FromScipy",
     "Histogram",
+    "Joint",
+    "KDE",
     "Normal",
+    "RejectionResult",
+    "SAMPLING_METHODS",
     "SkewNormal",
     "Truncated",
+    "as_joint",
     "as_rng",
     "check_density_values",
     "fit_distribution",
     "from_dict",
     "goodness_of_fit",
+    "inverse_cdf_sample",
     "load_distribution",
+    "rejection_sample",
+    "sample_inputs",
     "save_distribution",
+    "uniform_points",
     "write_json_atomic",
 ]

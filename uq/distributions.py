@@ -37,6 +37,8 @@ __all__ = [
     "Histogram",
     "Empirical",
     "FromScipy",
+    "Joint",
+    "as_joint",
     "as_rng",
     "check_density_values",
 ]
@@ -711,3 +713,90 @@ class FromScipy(Distribution):
             "args": [float(a) for a in self.frozen.args],
             "kwds": {k: float(v) for k, v in self.frozen.kwds.items()},
         }
+
+
+class Joint:
+    """Independent joint distribution of several 1-D distributions (the inputs of a model).
+
+    Arrays of joint values have shape ``(n, d)`` (one row per sample). Sampling maps
+    uniforms with each marginal's inverse CDF, so Monte Carlo and QMC share one code path and
+    a sample does not depend on how the ``n`` rows are later chunked.
+
+    Args:
+        marginals: the d distributions, in column order.
+        names: optional column names (default: each marginal's ``name`` or ``"x{j}"``).
+
+    Example:
+        >>> j = Joint([Normal(0.0, 1.0), Normal(10.0, 2.0)])
+        >>> j.ppf([[0.5, 0.5]]).tolist()
+        [[0.0, 10.0]]
+    """
+
+    def __init__(self, marginals: Any, names: list[str] | None = None):
+        if isinstance(marginals, Distribution):
+            marginals = [marginals]
+        marginals = list(marginals)
+        if not marginals or not all(isinstance(m, Distribution) for m in marginals):
+            raise ValueError("Joint needs a non-empty list of busuq.uq Distribution objects")
+        self.marginals: list[Distribution] = marginals
+        if names is None:
+            names = [m.name or f"x{j}" for j, m in enumerate(marginals)]
+        if len(names) != len(marginals):
+            raise ValueError(f"names has {len(names)} entries for {len(marginals)} marginals")
+        self.names = list(names)
+
+    @property
+    def dim(self) -> int:
+        """Number of inputs d."""
+        return len(self.marginals)
+
+    def _cols(self, a: Any, what: str) -> np.ndarray:
+        a = np.asarray(a, dtype=float)
+        if a.ndim == 1 and self.dim == 1:
+            a = a[:, None]
+        if a.ndim != 2 or a.shape[1] != self.dim:
+            raise ValueError(f"{what} has shape {a.shape}; expected (n, {self.dim})")
+        return a
+
+    def ppf(self, u: Any) -> np.ndarray:
+        """Map uniforms ``u`` (n, d) to physical inputs (n, d)."""
+        u = self._cols(u, "u")
+        return np.column_stack([m.ppf(u[:, j]) for j, m in enumerate(self.marginals)])
+
+    def cdf(self, x: Any) -> np.ndarray:
+        """Marginal CDFs of ``x`` (n, d), shape (n, d)."""
+        x = self._cols(x, "x")
+        return np.column_stack([m.cdf(x[:, j]) for j, m in enumerate(self.marginals)])
+
+    def pdf(self, x: Any) -> np.ndarray:
+        """Joint density (product of marginals) of ``x`` (n, d), shape (n,)."""
+        x = self._cols(x, "x")
+        return np.prod([m.pdf(x[:, j]) for j, m in enumerate(self.marginals)], axis=0)
+
+    def from_normal_germ(self, xi: Any) -> np.ndarray:
+        """Map independent standard normals ``xi`` (n, d) to physical inputs (n, d)."""
+        xi = self._cols(xi, "xi")
+        return np.column_stack(
+            [m.from_normal_germ(xi[:, j]) for j, m in enumerate(self.marginals)])
+
+    def to_normal_germ(self, x: Any) -> np.ndarray:
+        """Inverse of :meth:`from_normal_germ`, shape (n, d)."""
+        x = self._cols(x, "x")
+        return np.column_stack([m.to_normal_germ(x[:, j]) for j, m in enumerate(self.marginals)])
+
+    def sample(self, n: int, rng: np.random.Generator | int | None = None) -> np.ndarray:
+        """``n`` independent samples, shape (n, d): ``ppf(rng.random((n, d)))``."""
+        return self.ppf(as_rng(rng).random((_count(n), self.dim)))
+
+    def mean(self) -> np.ndarray:
+        """Marginal means, shape (d,)."""
+        return np.array([m.mean() for m in self.marginals])
+
+    def std(self) -> np.ndarray:
+        """Marginal standard deviations, shape (d,)."""
+        return np.array([m.std() for m in self.marginals])
+
+
+def as_joint(dists: Any) -> Joint:
+    """A :class:`Joint` from a Joint, one Distribution or a sequence of Distributions."""
+    return dists if isinstance(dists, Joint) else Joint(dists)
