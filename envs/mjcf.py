@@ -1,0 +1,205 @@
+"""Build the 7-DOF bus MJCF from :class:`~busuq.envs.params.BusParams`.
+
+Structure (every element named, names in :mod:`busuq.envs.names`):
+
+- ``sprung_body`` with three joints in series: ``heave`` (slide, +z up), ``roll`` (hinge about
+  +x, positive lifts the left side) and ``pitch`` (hinge about -y, positive lifts the front).
+  Its CG lies on both hinge axes, so gravity exerts no moment.
+- four ``wheel_*`` bodies, each on a vertical slide joint to the world (the paper's four
+  unsprung DOF). Joint positions are zero at static equilibrium.
+- four fixed tendons ``deflection_*``: length = z_s +- B/2 theta_x +- l theta_y - z_t, exactly
+  the linear corner kinematics of Eq. 8, i.e. the spring extension d (positive = extension).
+- per corner four actuators: ``air_spring_*`` (biastype user: the polytropic force, evaluated
+  by the C callback at every physics step from ``biasprm``), ``damper_*`` (affine gain
+  ``-d'(t)``: force ``-c d'``, ctrl = c in N s/m), ``active_*`` (force = ctrl, N) and
+  ``tyre_*`` on the wheel joint: an integrator actuator whose activation is the road height q
+  and whose ctrl is the road velocity, force ``F_t0 + k_t (q - z_t)``. The road is then exactly
+  piecewise linear between control updates, at native speed.
+- contacts disabled: the tyre is a bilateral spring, never a contact (the road is not a body).
+
+Gravity is on; the static preloads (``F_0`` in the springs, ``F_t0`` in the tyres) balance it,
+so ``qpos = 0`` is the exact equilibrium for the mass the model was last set to.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from busuq.envs import names as N
+from busuq.envs.airspring import static_state
+from busuq.envs.params import BusParams
+
+#: ``biasprm`` layout of the ``air_spring_*`` actuators, shared with ``_airspring.c``.
+BIAS_TAG = 7301.0
+"""biasprm[0]: marks an actuator as a busuq polytropic spring (the callback checks it)."""
+BIAS_AREA, BIAS_PM0, BIAS_HM0, BIAS_LAMBDA, BIAS_PATM, BIAS_CORNER = 1, 2, 3, 4, 5, 6
+
+#: Spring models :func:`build_xml` can emit.
+SPRING_MODELS = ("polytropic", "linear")
+
+
+def _f(x: float) -> str:
+    return repr(float(x))
+
+
+def body_inertia(params: BusParams, mass_kg: float) -> np.ndarray:
+    """Diagonal inertia of the sprung body, kg m^2: I_x = m r_x^2, I_y = I_z = m r_y^2."""
+    ix = mass_kg * params.body.roll_gyration_radius_m**2
+    iy = mass_kg * params.body.pitch_gyration_radius_m**2
+    return np.array([ix, iy, iy])
+
+
+def corner_geometry(params: BusParams) -> tuple[np.ndarray, np.ndarray]:
+    """(x, y) of the four suspension points relative to the CG, m, order FL, FR, RL, RR."""
+    lf, lr = params.front.cg_distance_m, params.rear.cg_distance_m
+    bf, br = params.front.track_width_m / 2, params.rear.track_width_m / 2
+    return np.array([lf, lf, -lr, -lr]), np.array([bf, -bf, br, -br])
+
+
+def spring_biasprm(params: BusParams, mass_kg: float) -> np.ndarray:
+    """biasprm rows (4, 10) of the polytropic springs for sprung mass ``mass_kg``."""
+    s = static_state(params, mass_kg)
+    prm = np.zeros((4, 10))
+    prm[:, 0] = BIAS_TAG
+    prm[:, BIAS_AREA] = s.area_m2
+    prm[:, BIAS_PM0] = s.pressure_pa
+    prm[:, BIAS_HM0] = s.height_m
+    prm[:, BIAS_LAMBDA] = s.polytropic_index
+    prm[:, BIAS_PATM] = s.atmospheric_pressure_pa
+    prm[:, BIAS_CORNER] = np.arange(4)
+    return prm
+
+
+def linear_spring_biasprm(params: BusParams, mass_kg: float) -> np.ndarray:
+    """biasprm rows (4, 10) of linear springs (F_0 - k d) with the same static state."""
+    s = static_state(params, mass_kg)
+    prm = np.zeros((4, 10))
+    prm[:, 0] = s.load_n
+    prm[:, 1] = -s.stiffness_n_per_m
+    return prm
+
+
+def tyre_preload(params: BusParams, mass_kg: float) -> np.ndarray:
+    """Static tyre forces F_t0 = F_0 + m_t g per wheel, N, shape (4,)."""
+    s = static_state(params, mass_kg)
+    mt = np.array([params.front.unsprung_mass_kg] * 2 + [params.rear.unsprung_mass_kg] * 2)
+    return s.load_n + mt * params.gravity_mps2
+
+
+def build_xml(params: BusParams | None = None, *, spring_model: str = "polytropic") -> str:
+    """Return the MJCF text of the bus for ``params`` at its ``body.sprung_mass_kg``.
+
+    Args:
+        params: bus parameters (default: Table 1).
+        spring_model: ``"polytropic"`` (the paper's nonlinear spring, via the C callback) or
+            ``"linear"`` (a linear spring with the same static load and stiffness: the
+            benchmark's baseline, no callback).
+
+    Raises:
+        ValueError: unknown ``spring_model``.
+    """
+    p = params or BusParams()
+    if spring_model not in SPRING_MODELS:
+        raise ValueError(f"spring_model={spring_model!r} is not one of {SPRING_MODELS}")
+    m = p.body.sprung_mass_kg
+    inertia = body_inertia(p, m)
+    xs, ys = corner_geometry(p)
+    axles = [p.front, p.front, p.rear, p.rear]
+    r_w = [a.tyre.rolling_radius_m for a in axles]
+    h_cg = p.body.cg_height_m
+    bias = spring_biasprm(p, m) if spring_model == "polytropic" else linear_spring_biasprm(p, m)
+    ft0 = tyre_preload(p, m)
+    b = p.body
+    lines = [
+        f'<mujoco model="{N.MODEL}">',
+        '  <compiler angle="radian" autolimits="true"/>',
+        f'  <option timestep="{_f(p.sim.timestep_s)}" integrator="{p.sim.integrator}"'
+        f' gravity="0 0 {_f(-p.gravity_mps2)}">',
+        '    <flag contact="disable"/>',
+        "  </option>",
+        '  <size nuserdata="4"/>',
+        '  <visual><global offwidth="960" offheight="540"/></visual>',
+        "  <asset>",
+        '    <texture name="grid" type="2d" builtin="checker" width="512" height="512"'
+        ' rgb1="0.32 0.34 0.36" rgb2="0.27 0.29 0.31"/>',
+        '    <material name="road" texture="grid" texrepeat="8 8" reflectance="0.05"/>',
+        '    <material name="paint" rgba="0.85 0.45 0.12 0.55"/>',
+        '    <material name="rubber" rgba="0.08 0.08 0.08 1"/>',
+        "  </asset>",
+        "  <worldbody>",
+        f'    <light name="{N.LIGHT}" pos="0 -6 12" dir="0 0.4 -1" directional="true"/>',
+        f'    <geom name="{N.GROUND_GEOM}" type="plane" size="40 10 0.1" material="road"'
+        ' contype="0" conaffinity="0"/>',
+        f'    <camera name="{N.TRACKING_CAMERA}" pos="2 -16 3.5" xyaxes="1 0 0 0 0.25 1"'
+        ' mode="fixed"/>',
+        f'    <body name="{N.SPRUNG_BODY}" pos="0 0 {_f(h_cg)}">',
+        f'      <joint name="{N.HEAVE_JOINT}" type="slide" axis="0 0 1"/>',
+        f'      <joint name="{N.ROLL_JOINT}" type="hinge" axis="1 0 0"/>',
+        f'      <joint name="{N.PITCH_JOINT}" type="hinge" axis="0 -1 0"/>',
+        f'      <inertial pos="0 0 0" mass="{_f(m)}" diaginertia="{" ".join(map(_f, inertia))}"/>',
+        f'      <geom name="{N.BODY_GEOM}" type="box" material="paint" contype="0"'
+        f' conaffinity="0" mass="0" pos="0 0 {_f(b.height_m / 2 - 0.4)}"'
+        f' size="{_f(b.length_m / 2)} {_f(b.width_m / 2)} {_f(b.height_m / 2)}"/>',
+    ]
+    for i, c in enumerate(N.CORNERS):
+        z_mount = r_w[i] - h_cg + 0.35
+        lines.append(
+            f'      <site name="{N.body_corner_site(c)}" pos="{_f(xs[i])} {_f(ys[i])}'
+            f' {_f(z_mount)}" size="0.06"/>'
+        )
+    lines.append("    </body>")
+    for i, c in enumerate(N.CORNERS):
+        a = axles[i]
+        lines += [
+            f'    <body name="{N.wheel_body(c)}" pos="{_f(xs[i])} {_f(ys[i])} {_f(r_w[i])}">',
+            f'      <joint name="{N.wheel_joint(c)}" type="slide" axis="0 0 1"/>',
+            f'      <inertial pos="0 0 0" mass="{_f(a.unsprung_mass_kg)}"'
+            ' diaginertia="40 60 40"/>',
+            f'      <geom name="{N.wheel_geom(c)}" type="cylinder" material="rubber"'
+            f' contype="0" conaffinity="0" mass="0" size="{_f(r_w[i])} 0.15"'
+            ' euler="1.5707963267948966 0 0"/>',
+            f'      <site name="{N.wheel_site(c)}" pos="0 0 0" size="0.05"/>',
+            "    </body>",
+        ]
+    lines += ["  </worldbody>", "  <tendon>"]
+    for i, c in enumerate(N.CORNERS):
+        lines += [
+            f'    <fixed name="{N.deflection_tendon(c)}">',
+            f'      <joint joint="{N.HEAVE_JOINT}" coef="1"/>',
+            f'      <joint joint="{N.ROLL_JOINT}" coef="{_f(ys[i])}"/>',
+            f'      <joint joint="{N.PITCH_JOINT}" coef="{_f(xs[i])}"/>',
+            f'      <joint joint="{N.wheel_joint(c)}" coef="-1"/>',
+            "    </fixed>",
+        ]
+    lines += ["  </tendon>", "  <actuator>"]
+    for i, c in enumerate(N.CORNERS):
+        prm = " ".join(_f(v) for v in bias[i])
+        if spring_model == "polytropic":
+            lines.append(
+                f'    <general name="{N.spring_actuator(c)}" tendon="{N.deflection_tendon(c)}"'
+                f' gaintype="fixed" gainprm="0" biastype="user" biasprm="{prm}"/>'
+            )
+        else:
+            lines.append(
+                f'    <general name="{N.spring_actuator(c)}" tendon="{N.deflection_tendon(c)}"'
+                f' gaintype="fixed" gainprm="0" biastype="affine" biasprm="{prm}"/>'
+            )
+    for c in N.CORNERS:
+        lines.append(
+            f'    <general name="{N.damper_actuator(c)}" tendon="{N.deflection_tendon(c)}"'
+            ' gaintype="affine" gainprm="0 0 -1" biastype="none"/>'
+        )
+    for c in N.CORNERS:
+        lines.append(
+            f'    <motor name="{N.active_actuator(c)}" tendon="{N.deflection_tendon(c)}"'
+            ' gear="1"/>'
+        )
+    for i, c in enumerate(N.CORNERS):
+        kt = axles[i].tyre.stiffness_n_per_m
+        lines.append(
+            f'    <general name="{N.tyre_actuator(c)}" joint="{N.wheel_joint(c)}"'
+            f' dyntype="integrator" gaintype="fixed" gainprm="{_f(kt)}"'
+            f' biastype="affine" biasprm="{_f(ft0[i])} {_f(-kt)} 0"/>'
+        )
+    lines += ["  </actuator>", "</mujoco>", ""]
+    return "\n".join(lines)

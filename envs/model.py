@@ -1,0 +1,227 @@
+"""The compiled MuJoCo bus model, re-parameterisable in place for any sprung mass.
+
+:class:`BusModel` compiles the MJCF of :mod:`busuq.envs.mjcf` once, installs the native
+air-spring callback, and maps a sprung mass onto the model's fields without rebuilding XML:
+the body mass and inertias, the springs' static pressure and height (``biasprm``), the tyre
+preloads, then ``mj_setConst``. ``qpos = qvel = 0`` (with the road at zero) is then the exact
+static equilibrium of that mass.
+
+Example:
+    >>> bus = BusModel()
+    >>> bus.set_mass(15_742.0)
+    >>> data = bus.make_data()
+    >>> bool(abs(data.qacc).max() < 1e-6)
+    True
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from busuq.envs import mjcf, native
+from busuq.envs import names as N
+from busuq.envs.airspring import StaticState, check_mass, static_state
+from busuq.envs.params import BusParams
+
+__all__ = ["BusModel", "ModelIndex", "SimulationDiverged", "check_diverged_userdata"]
+
+
+class SimulationDiverged(RuntimeError):
+    """A simulation left the physical domain (non-finite state or a crushed spring).
+
+    Attributes:
+        time_s: simulated time of the event, s.
+        corner: corner name (``"fl"``, ...) or None when not corner-specific.
+        sim: index of the simulation in a batch (0 for a single run).
+        reason: short description.
+    """
+
+    def __init__(self, reason: str, *, time_s: float, corner: str | None = None,
+                 sim: int = 0) -> None:
+        self.reason, self.time_s, self.corner, self.sim = reason, float(time_s), corner, sim
+        where = f" at corner {corner}" if corner else ""
+        super().__init__(f"simulation {sim} diverged at t={time_s:.4f} s{where}: {reason}")
+
+
+def check_diverged_userdata(userdata: NDArray, *, sims: ArrayLike | None = None) -> None:
+    """Raise :class:`SimulationDiverged` if the C callback flagged a crushed spring.
+
+    Args:
+        userdata: ``(n, >=4)`` (or ``(4,)``) userdata rows of the simulations.
+        sims: their indices for the message (default ``0..n-1``).
+    """
+    u = np.atleast_2d(np.asarray(userdata))
+    hit = np.flatnonzero(u[:, 0] != 0)
+    if hit.size:
+        i = int(hit[0])
+        idx = int(np.asarray(sims)[i]) if sims is not None else i
+        corner = N.CORNERS[int(u[i, 0]) - 1]
+        raise SimulationDiverged(
+            f"air-spring height {u[i, 2]:.4g} m <= 0 (extension {u[i, 3]:.4g} m): the spring "
+            "is crushed", time_s=u[i, 1], corner=corner, sim=idx)
+
+
+@dataclass(frozen=True)
+class ModelIndex:
+    """Integer ids of the model's elements, looked up once by name."""
+
+    body: int
+    body_dofs: NDArray[np.int_]
+    """dof addresses of heave, roll, pitch."""
+    wheel_dofs: NDArray[np.int_]
+    """dof addresses of the four wheel slides (FL, FR, RL, RR)."""
+    spring: NDArray[np.int_]
+    damper: NDArray[np.int_]
+    active: NDArray[np.int_]
+    tyre: NDArray[np.int_]
+    tyre_act: NDArray[np.int_]
+    """addresses of the tyre actuators' activations (the road heights) in ``act``."""
+
+    @classmethod
+    def of(cls, model: mujoco.MjModel) -> ModelIndex:
+        def aid(name: str) -> int:
+            return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
+
+        def dof(name: str) -> int:
+            j = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, name)
+            return int(model.jnt_dofadr[j])
+
+        tyre = np.array([aid(n) for n in N.TYRE_ACTUATORS])
+        return cls(
+            body=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, N.SPRUNG_BODY),
+            body_dofs=np.array([dof(n) for n in N.BODY_JOINTS]),
+            wheel_dofs=np.array([dof(n) for n in N.WHEEL_JOINTS]),
+            spring=np.array([aid(n) for n in N.SPRING_ACTUATORS]),
+            damper=np.array([aid(n) for n in N.DAMPER_ACTUATORS]),
+            active=np.array([aid(n) for n in N.ACTIVE_ACTUATORS]),
+            tyre=tyre,
+            tyre_act=np.array([model.actuator_actadr[i] for i in tyre]),
+        )
+
+
+class BusModel:
+    """The 7-DOF bus as a MuJoCo model whose sprung mass can be changed in place.
+
+    Args:
+        params: bus parameters (default: the paper's Table 1); ``params.body.sprung_mass_kg``
+            is the initial mass.
+        spring_model: ``"polytropic"`` (default, the paper's air spring through the native
+            callback) or ``"linear"`` (same static state and stiffness, for comparison).
+
+    Attributes:
+        model: the ``mujoco.MjModel`` (mutated by :meth:`set_mass`).
+        index: element ids (:class:`ModelIndex`).
+        corner_jacobian: ``(4, 3)`` map from body (heave, roll, pitch) to corner heights.
+    """
+
+    def __init__(self, params: BusParams | None = None, *,
+                 spring_model: str = "polytropic") -> None:
+        self.params = params or BusParams()
+        self.spring_model = spring_model
+        if spring_model == "polytropic":
+            native.install()
+        self.model = mujoco.MjModel.from_xml_string(
+            mjcf.build_xml(self.params, spring_model=spring_model)
+        )
+        self.index = ModelIndex.of(self.model)
+        xs, ys = mjcf.corner_geometry(self.params)
+        self.corner_jacobian = np.stack([np.ones(4), ys, xs], axis=1)
+        self._scratch = mujoco.MjData(self.model)
+        self._mass_kg = float("nan")
+        self.set_mass(self.params.body.sprung_mass_kg)
+
+    # ------------------------------------------------------------------ parameters
+    @property
+    def mass_kg(self) -> float:
+        """The sprung mass the model is currently set to, kg."""
+        return self._mass_kg
+
+    @property
+    def timestep_s(self) -> float:
+        return float(self.model.opt.timestep)
+
+    @property
+    def passive_damping_n_s_per_m(self) -> NDArray[np.float64]:
+        """Nominal damper coefficients per corner (4,), N s/m."""
+        p = self.params
+        return np.array([p.front.damper.damping_n_s_per_m] * 2
+                        + [p.rear.damper.damping_n_s_per_m] * 2)
+
+    @property
+    def tyre_stiffness_n_per_m(self) -> NDArray[np.float64]:
+        p = self.params
+        return np.array([p.front.tyre.stiffness_n_per_m] * 2 + [p.rear.tyre.stiffness_n_per_m] * 2)
+
+    def static_state(self, mass_kg: ArrayLike | None = None) -> StaticState:
+        """Static spring state for ``mass_kg`` (default: the current mass)."""
+        return static_state(self.params, self._mass_kg if mass_kg is None else mass_kg)
+
+    def mass_fields(self, masses_kg: ArrayLike) -> dict[str, NDArray[np.float64]]:
+        """Model fields that depend on the sprung mass, for each mass.
+
+        Returns:
+            ``{"body_mass": (n, nbody), "body_inertia": (n, nbody, 3),
+            "actuator_biasprm": (n, nu, 10)}``; write them into a model (or a
+            ``mujoco.batch.Batch`` via ``expand``) and run ``mj_setConst`` afterwards.
+
+        Raises:
+            ValueError: a mass outside the allowed range.
+        """
+        m = np.atleast_1d(check_mass(masses_kg))
+        n = m.shape[0]
+        ix = self.index
+        body_mass = np.broadcast_to(self.model.body_mass, (n, self.model.nbody)).copy()
+        body_inertia = np.broadcast_to(self.model.body_inertia, (n, self.model.nbody, 3)).copy()
+        biasprm = np.broadcast_to(self.model.actuator_biasprm, (n, self.model.nu, 10)).copy()
+        body_mass[:, ix.body] = m
+        for k in range(n):
+            body_inertia[k, ix.body] = mjcf.body_inertia(self.params, m[k])
+            if self.spring_model == "polytropic":
+                biasprm[k, ix.spring] = mjcf.spring_biasprm(self.params, m[k])
+            else:
+                biasprm[k, ix.spring] = mjcf.linear_spring_biasprm(self.params, m[k])
+            biasprm[k, ix.tyre, 0] = mjcf.tyre_preload(self.params, m[k])
+        return {"body_mass": body_mass, "body_inertia": body_inertia,
+                "actuator_biasprm": biasprm}
+
+    def set_mass(self, mass_kg: float) -> None:
+        """Re-parameterise the model for sprung mass ``mass_kg`` in place (no XML rebuild).
+
+        Raises:
+            ValueError: a mass outside the allowed range (names value, unit, range).
+        """
+        fields = self.mass_fields([mass_kg])
+        for name, value in fields.items():
+            getattr(self.model, name)[...] = value[0]
+        mujoco.mj_setConst(self.model, self._scratch)
+        self._mass_kg = float(mass_kg)
+
+    # ------------------------------------------------------------------ state
+    def nominal_ctrl(self) -> NDArray[np.float64]:
+        """Controls for a passive run: dampers at their nominal c, no active force, flat road."""
+        u = np.zeros(self.model.nu)
+        u[self.index.damper] = self.passive_damping_n_s_per_m
+        return u
+
+    def make_data(self, road_m: ArrayLike | None = None) -> mujoco.MjData:
+        """A fresh ``MjData`` at rest in the static equilibrium, forward dynamics computed.
+
+        Args:
+            road_m: initial road height under each wheel (4,), m (default 0). A non-zero
+                start height leaves the bus out of equilibrium by that much.
+        """
+        d = mujoco.MjData(self.model)
+        self.reset_data(d, road_m)
+        return d
+
+    def reset_data(self, data: mujoco.MjData, road_m: ArrayLike | None = None) -> None:
+        """Reset ``data`` to rest at the static equilibrium and run ``mj_forward``."""
+        mujoco.mj_resetData(self.model, data)
+        data.ctrl[:] = self.nominal_ctrl()
+        if road_m is not None:
+            data.act[self.index.tyre_act] = np.asarray(road_m, float)
+        mujoco.mj_forward(self.model, data)
