@@ -3,6 +3,7 @@
 - :mod:`~busuq.uq.distributions`: 1-D input distributions in physical units.
 - :mod:`~busuq.uq.io`: the ``busuq.distribution`` JSON format, named built-ins, fitting.
 - :mod:`~busuq.uq.sampling`: rejection sampling, inverse-CDF and QMC (Sobol, Halton) points.
+- :mod:`~busuq.uq.propagation`: Monte Carlo, QMC and polynomial chaos (chaospy) propagation.
 """
 
 from __future__ import annotations
@@ -30,6 +31,18 @@ from busuq.uq.io import (
     save_distribution,
     write_json_atomic,
 )
+from busuq.uq.propagation import (
+    PROPAGATION_METHODS,
+    PCEResult,
+    SampleResult,
+    from_chaospy,
+    monte_carlo,
+    n_terms,
+    pce,
+    propagate,
+    quasi_monte_carlo,
+    to_chaospy,
+)
 from busuq.uq.sampling import (
     SAMPLING_METHODS,
     RejectionResult,
@@ -48,21 +61,31 @@ __all__ = [
     "Joint",
     "KDE",
     "Normal",
+    "PCEResult",
+    "PROPAGATION_METHODS",
     "RejectionResult",
     "SAMPLING_METHODS",
+    "SampleResult",
     "SkewNormal",
     "Truncated",
     "as_joint",
     "as_rng",
     "check_density_values",
     "fit_distribution",
+    "from_chaospy",
     "from_dict",
     "goodness_of_fit",
     "inverse_cdf_sample",
     "load_distribution",
+    "monte_carlo",
+    "n_terms",
+    "pce",
+    "propagate",
+    "quasi_monte_carlo",
     "rejection_sample",
     "sample_inputs",
     "save_distribution",
+    "to_chaospy",
     "uniform_points",
     "write_json_atomic",
 ]

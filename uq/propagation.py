@@ -1,0 +1,450 @@
+"""Uncertainty propagation: Monte Carlo, quasi-Monte Carlo and polynomial chaos (chaospy).
+
+A *model* maps a batch of inputs ``x`` of shape ``(n, d)`` (physical units, one row per
+sample, columns in the order of the :class:`~busuq.uq.distributions.Joint`) to outputs of
+shape ``(n, ...)``: a scalar per sample ``(n,)``, a time series ``(n, T)``, or any trailing
+shape. All statistics keep the trailing shape.
+
+Polynomial chaos is built on a standard germ: xi ~ N(0, 1) (Hermite, default) or
+U(-1, 1) (Legendre) per input, mapped to the physical input by the inverse CDF
+(x = F^-1(Phi(xi)) resp. F^-1((xi + 1)/2)). Building the expansion directly on inputs near
+15,000 kg is numerically useless; on the germ it is exact to round-off for smooth models.
+
+Example:
+    >>> import numpy as np
+    >>> from busuq.uq import Normal, pce, monte_carlo
+    >>> model = lambda x: np.exp(x[:, 0] / 1000.0)      # lognormal output
+    >>> r = pce(model, Normal(500.0, 100.0), n=9)       # degree 8, 9 Gauss-Hermite nodes
+    >>> r.degree, r.n_evaluations
+    (8, 9)
+    >>> exact = np.exp(0.5 + 0.5 * 0.1 ** 2)
+    >>> bool(abs(r.mean / exact - 1) < 1e-12), bool(r.loo_error < 1e-8)
+    (True, True)
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import chaospy
+import numpy as np
+from busuq.uq.distributions import Joint, as_joint, as_rng
+from busuq.uq.sampling import uniform_points
+
+__all__ = [
+    "SampleResult",
+    "PCEResult",
+    "monte_carlo",
+    "quasi_monte_carlo",
+    "pce",
+    "propagate",
+    "to_chaospy",
+    "from_chaospy",
+    "n_terms",
+    "PROPAGATION_METHODS",
+]
+
+#: methods of :func:`propagate`.
+PROPAGATION_METHODS = ("mc", "qmc", "pce")
+Model = Callable[[np.ndarray], Any]
+
+
+def to_chaospy(x: Any) -> np.ndarray:
+    """Convert samples from the ``(n, d)`` layout used here to chaospy's ``(d, n)``."""
+    x = np.asarray(x, dtype=float)
+    return x[None, :] if x.ndim == 1 else x.T
+
+
+def from_chaospy(a: Any) -> np.ndarray:
+    """Convert chaospy's ``(d, n)`` samples to the ``(n, d)`` layout used here."""
+    a = np.asarray(a, dtype=float)
+    return a[:, None] if a.ndim == 1 else a.T
+
+
+def n_terms(degree: int, d: int) -> int:
+    """Number of terms of a total-degree expansion: C(degree + d, d)."""
+    return math.comb(int(degree) + int(d), int(d))
+
+
+def _evaluate(model: Model, x: np.ndarray) -> np.ndarray:
+    y = np.asarray(model(x), dtype=float)
+    if y.ndim == 0 or y.shape[0] != x.shape[0]:
+        raise ValueError(f"model returned shape {y.shape} for {x.shape[0]} input rows; "
+                         f"expected ({x.shape[0]}, ...)")
+    if not np.all(np.isfinite(y)):
+        raise ValueError(f"model returned {int(np.sum(~np.isfinite(y)))} non-finite values")
+    return y
+
+
+def _check_n(n: Any, minimum: int = 2) -> int:
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < minimum:
+        raise ValueError(f"n={n!r} evaluations is outside the allowed range [{minimum}, inf)")
+    return int(n)
+
+
+@dataclass
+class SampleResult:
+    """Outcome of :func:`monte_carlo` / :func:`quasi_monte_carlo`.
+
+    Attributes:
+        method: ``"mc"`` or ``"qmc"``.
+        inputs: shape ``(n, d)``.
+        outputs: shape ``(n, ...)``.
+        mean: sample mean, shape ``(...)``.
+        variance: sample variance (ddof = 1), shape ``(...)``.
+        joint: the input distribution.
+        sequence: point set (``"random"``, ``"sobol"``, ``"halton"``).
+    """
+
+    method: str
+    inputs: np.ndarray
+    outputs: np.ndarray
+    mean: np.ndarray
+    variance: np.ndarray
+    joint: Joint
+    sequence: str = "random"
+
+    @property
+    def std(self) -> np.ndarray:
+        """Sample standard deviation, shape ``(...)``."""
+        return np.sqrt(self.variance)
+
+    @property
+    def n_evaluations(self) -> int:
+        """Number of model evaluations."""
+        return int(self.inputs.shape[0])
+
+    def response_samples(self, n: int | None = None, rng: Any = None) -> np.ndarray:
+        """The output samples ``(n, ...)`` (``n``/``rng`` are ignored: no surrogate)."""
+        return self.outputs
+
+
+def _sampled(model, dists, n, rng, sequence, method) -> SampleResult:
+    j = as_joint(dists)
+    n = _check_n(n)
+    x = j.ppf(uniform_points(n, j.dim, sequence, rng))
+    y = _evaluate(model, x)
+    return SampleResult(method, x, y, y.mean(axis=0), y.var(axis=0, ddof=1), j, sequence)
+
+
+def monte_carlo(model: Model, dists: Any, n: int, rng: Any = None) -> SampleResult:
+    """Plain Monte Carlo: ``n`` i.i.d. inputs (inverse CDF of ``rng.random``), one batch call.
+
+    Args:
+        model: ``(n, d) -> (n, ...)``.
+        dists: a Distribution, a sequence of them, or a Joint.
+        n: number of samples (>= 2).
+        rng: Generator or seed.
+    """
+    return _sampled(model, dists, n, rng, "random", "mc")
+
+
+def quasi_monte_carlo(model: Model, dists: Any, n: int, rng: Any = None,
+                      sequence: str = "sobol") -> SampleResult:
+    """Quasi-Monte Carlo with a scrambled Sobol or Halton set (scrambling seeded by ``rng``).
+
+    Powers of two keep Sobol's balance properties.
+    """
+    if sequence not in ("sobol", "halton"):
+        raise ValueError(f"sequence={sequence!r} is not 'sobol' or 'halton'")
+    return _sampled(model, dists, n, rng, sequence, "qmc")
+
+
+# ----------------------------------------------------------------------------------------
+# polynomial chaos
+# ----------------------------------------------------------------------------------------
+_GERMS = ("normal", "uniform")
+_FITS = ("quadrature", "regression")
+
+
+def _germ_dist(germ: str):
+    return chaospy.Normal(0.0, 1.0) if germ == "normal" else chaospy.Uniform(-1.0, 1.0)
+
+
+def _germ_inv(germ: str, u: np.ndarray) -> np.ndarray:
+    """Map uniforms ``u`` (n, d) to germ values (n, d) with the chaospy germ's ``inv``."""
+    n, d = u.shape
+    gd = chaospy.Iid(_germ_dist(germ), d) if d > 1 else _germ_dist(germ)
+    return from_chaospy(np.asarray(gd.inv(to_chaospy(u) if d > 1 else u[:, 0])).reshape(d, n))
+
+
+def _germ_to_physical(joint: Joint, germ: str, xi: np.ndarray) -> np.ndarray:
+    if germ == "normal":
+        return joint.from_normal_germ(xi)
+    return joint.ppf(np.clip((xi + 1.0) / 2.0, 0.0, 1.0))
+
+
+def _physical_to_germ(joint: Joint, germ: str, x: np.ndarray) -> np.ndarray:
+    if germ == "normal":
+        return joint.to_normal_germ(x)
+    return 2.0 * joint.cdf(x) - 1.0
+
+
+def _basis_matrix(xi: np.ndarray, multi: np.ndarray, germ: str) -> np.ndarray:
+    """Orthonormal product basis at germ points ``xi`` (m, d): shape (m, P)."""
+    degree = int(multi.max()) if multi.size else 0
+    uni = chaospy.generate_expansion(degree, _germ_dist(germ), normed=True)
+    out = np.ones((xi.shape[0], multi.shape[0]))
+    for j in range(xi.shape[1]):
+        vals = np.asarray(uni(xi[:, j]), dtype=float).reshape(degree + 1, -1)  # (p+1, m)
+        out *= vals[multi[:, j], :].T
+    return out
+
+
+def _loo(phi: np.ndarray, y2: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, int]:
+    """Leave-one-out residuals (n, k) of least squares of ``y2`` on ``phi``.
+
+    When the basis interpolates (P >= n), the largest graded sub-basis with n - 1 terms is
+    used instead. Returns the residuals and the basis size used.
+    """
+    n, p = phi.shape
+    if p >= n:
+        p = n - 1
+        phi = phi[:, :p]
+    q, _ = np.linalg.qr(phi)
+    h = np.sum(q * q, axis=1)
+    coef, *_ = np.linalg.lstsq(phi, y2, rcond=None)
+    res = y2 - phi @ coef
+    h = np.minimum(h, 1.0 - 1e-12)
+    return res / (1.0 - h)[:, None], p
+
+
+@dataclass
+class PCEResult:
+    """A polynomial chaos expansion y(xi) = sum_k c_k Psi_k(xi) on an orthonormal germ basis.
+
+    Attributes:
+        fit: ``"quadrature"`` (pseudo-spectral, Gauss nodes) or ``"regression"``.
+        germ: ``"normal"`` (Hermite) or ``"uniform"`` (Legendre on [-1, 1]).
+        degree: total degree p.
+        multi_indices: shape ``(P, d)``, graded order (the constant term first).
+        coefficients: shape ``(P, ...)``.
+        germ_nodes: evaluation points in germ space, shape ``(n, d)``.
+        inputs: the same points in physical units, shape ``(n, d)``.
+        outputs: model outputs, shape ``(n, ...)``.
+        weights: node weights (quadrature weights, or 1/n), shape ``(n,)``.
+        mean: c_0, shape ``(...)``.
+        variance: sum of c_k^2 over k >= 1, shape ``(...)``.
+        loo_error: pooled relative leave-one-out error: sum over outputs of the weighted mean
+            squared LOO residual divided by the sum of the weighted output variances.
+        loo_error_output: the same per output, shape ``(...)``.
+        loo_basis_size: number of basis terms of the LOO fit (P, or n - 1 if interpolating).
+        sobol_first, sobol_total: first-order and total Sobol indices, shape ``(d, ...)``
+            (0 where the variance is 0).
+        joint: input distribution.
+    """
+
+    fit: str
+    germ: str
+    degree: int
+    multi_indices: np.ndarray
+    coefficients: np.ndarray
+    germ_nodes: np.ndarray
+    inputs: np.ndarray
+    outputs: np.ndarray
+    weights: np.ndarray
+    loo_error: float
+    loo_error_output: np.ndarray
+    loo_basis_size: int
+    joint: Joint
+    mean: np.ndarray = field(init=False)
+    variance: np.ndarray = field(init=False)
+    sobol_first: np.ndarray = field(init=False)
+    sobol_total: np.ndarray = field(init=False)
+    method: str = "pce"
+
+    def __post_init__(self) -> None:
+        c = self.coefficients
+        self.mean = c[0].copy()
+        c2 = c[1:] ** 2
+        self.variance = c2.sum(axis=0)
+        nz = self.multi_indices[1:] > 0  # (P-1, d)
+        only = nz & (nz.sum(axis=1, keepdims=True) == 1)
+        shape = (self.joint.dim, *c.shape[1:])
+        first, total = np.zeros(shape), np.zeros(shape)
+        for j in range(self.joint.dim):
+            first[j] = np.tensordot(only[:, j].astype(float), c2, axes=1)
+            total[j] = np.tensordot(nz[:, j].astype(float), c2, axes=1)
+        v = self.variance
+        with np.errstate(divide="ignore", invalid="ignore"):
+            self.sobol_first = np.where(v > 0, first / v, 0.0)
+            self.sobol_total = np.where(v > 0, total / v, 0.0)
+
+    @property
+    def std(self) -> np.ndarray:
+        """Standard deviation from the coefficients, shape ``(...)``."""
+        return np.sqrt(self.variance)
+
+    @property
+    def n_evaluations(self) -> int:
+        """Number of model evaluations used."""
+        return int(self.inputs.shape[0])
+
+    @property
+    def n_terms(self) -> int:
+        """Number of basis terms P."""
+        return int(self.multi_indices.shape[0])
+
+    def predict_germ(self, xi: Any) -> np.ndarray:
+        """Evaluate the expansion at germ points ``xi`` (m, d): shape ``(m, ...)``."""
+        xi = self.joint._cols(xi, "xi")
+        phi = _basis_matrix(xi, self.multi_indices, self.germ)
+        return np.tensordot(phi, self.coefficients, axes=1)
+
+    def predict(self, x: Any) -> np.ndarray:
+        """Evaluate the surrogate at physical inputs ``x`` (m, d): shape ``(m, ...)``."""
+        x = self.joint._cols(x, "x")
+        return self.predict_germ(_physical_to_germ(self.joint, self.germ, x))
+
+    def response_samples(self, n: int, rng: Any = None) -> np.ndarray:
+        """``n`` output samples ``(n, ...)`` of the surrogate at random germ draws (``rng``)."""
+        n = _check_n(n, 1)
+        u = as_rng(rng).random((n, self.joint.dim))
+        return self.predict_germ(_germ_inv(self.germ, u))
+
+
+def _auto_regression_degree(n: int, d: int, oversampling: float) -> int:
+    p = 0
+    while n_terms(p + 1, d) * oversampling <= n and n_terms(p + 1, d) < n:
+        p += 1
+    return p
+
+
+def pce(
+    model: Model,
+    dists: Any,
+    n: int | None = None,
+    *,
+    degree: int | None = None,
+    fit: str = "quadrature",
+    germ: str = "normal",
+    rng: Any = None,
+    sampler: str = "sobol",
+    oversampling: float = 2.0,
+    sparse: bool = False,
+) -> PCEResult:
+    """Polynomial chaos expansion of ``model`` on a standard germ.
+
+    Degree and evaluations:
+
+    - ``fit="quadrature"``: Gauss nodes of the germ (tensor grid, or Smolyak with
+      ``sparse=True``), coefficients by pseudo-spectral projection. Without ``degree``,
+      q = floor(n^(1/d)) nodes per input and degree q - 1 (d = 1: n nodes, degree n - 1).
+      With ``degree``, (degree + 1)^d nodes; more than ``n`` (if given) is an error.
+    - ``fit="regression"``: ``n`` points (``sampler`` "random"/"sobol"/"halton" drawn with
+      ``rng`` and mapped by the chaospy germ's ``inv``), least squares. Without ``degree``,
+      the largest p with ``oversampling`` x P(p) <= n; a ``degree`` needs n > P(p) =
+      C(p + d, d).
+
+    Args:
+        model: ``(n, d) -> (n, ...)``.
+        dists: a Distribution, a sequence of them, or a Joint.
+        n: evaluation budget (required for regression).
+        degree: total degree (>= 0); default from ``n``.
+        fit, germ, rng, sampler, oversampling, sparse: see above.
+
+    Returns:
+        A :class:`PCEResult` (mean, variance, LOO error, Sobol indices, surrogate).
+
+    Raises:
+        ValueError: degree too high for the sample count, bad options.
+    """
+    j = as_joint(dists)
+    d = j.dim
+    if germ not in _GERMS:
+        raise ValueError(f"germ={germ!r} is not one of {_GERMS}")
+    if fit not in _FITS:
+        raise ValueError(f"fit={fit!r} is not one of {_FITS}")
+    if degree is not None and (isinstance(degree, bool) or not isinstance(
+            degree, (int, np.integer)) or degree < 0):
+        raise ValueError(f"degree={degree!r} is outside the allowed range [0, inf)")
+    gd = chaospy.Iid(_germ_dist(germ), d) if d > 1 else _germ_dist(germ)
+
+    if fit == "quadrature":
+        if degree is None:
+            if n is None:
+                raise ValueError("pce: give n (evaluations) or degree")
+            n = _check_n(n, 2 ** d)
+            q = int(math.floor(n ** (1.0 / d) + 1e-9))
+            degree = q - 1
+        elif n is not None and not sparse and (degree + 1) ** d > n:
+            raise ValueError(
+                f"degree={degree} needs (degree + 1)^d = {(degree + 1) ** d} quadrature "
+                f"evaluations for d={d} inputs; n={n} is too few (allowed degree <= "
+                f"{int(math.floor(n ** (1.0 / d) + 1e-9)) - 1})"
+            )
+        nodes, weights = chaospy.generate_quadrature(int(degree), gd, rule="gaussian",
+                                                     sparse=sparse)
+        xi = from_chaospy(nodes)
+        w = np.asarray(weights, dtype=float)
+        if sparse and n is not None and xi.shape[0] > n:
+            raise ValueError(f"degree={degree} needs {xi.shape[0]} sparse-grid evaluations "
+                             f"for d={d}; n={n} is too few")
+    else:
+        if n is None:
+            raise ValueError("pce: fit='regression' needs n (the number of evaluations)")
+        n = _check_n(n, 2)
+        if degree is None:
+            degree = _auto_regression_degree(n, d, float(oversampling))
+        elif n_terms(degree, d) >= n:
+            raise ValueError(
+                f"degree={degree} has P={n_terms(degree, d)} terms for d={d} inputs; "
+                f"regression needs n > P evaluations, got n={n} (allowed degree <= "
+                f"{_auto_regression_degree(n, d, 1.0)})"
+            )
+        xi = _germ_inv(germ, uniform_points(n, d, sampler, rng))
+        w = np.full(n, 1.0 / n)
+
+    multi = np.asarray(chaospy.glexindex(0, int(degree) + 1, d, graded=True, reverse=True),
+                       dtype=int).reshape(-1, d)
+    x = _germ_to_physical(j, germ, xi)
+    y = _evaluate(model, x)
+    out_shape = y.shape[1:]
+    y2 = y.reshape(y.shape[0], -1)
+    phi = _basis_matrix(xi, multi, germ)
+    if fit == "quadrature":
+        coef = phi.T @ (w[:, None] * y2)
+    else:
+        coef, *_ = np.linalg.lstsq(phi, y2, rcond=None)
+    loo_res, p_loo = _loo(phi, y2, w)
+    wn = w / w.sum()
+    ybar = wn @ y2
+    var_nodes = wn @ (y2 - ybar) ** 2
+    mse = wn @ loo_res**2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        per = np.where(var_nodes > 0, mse / var_nodes, np.where(mse > 0, np.inf, 0.0))
+    tot_var = float(var_nodes.sum())
+    pooled = float(mse.sum() / tot_var) if tot_var > 0 else (0.0 if mse.sum() == 0 else math.inf)
+    return PCEResult(
+        fit=fit, germ=germ, degree=int(degree), multi_indices=multi,
+        coefficients=coef.reshape((multi.shape[0], *out_shape)), germ_nodes=xi, inputs=x,
+        outputs=y, weights=w, loo_error=pooled, loo_error_output=per.reshape(out_shape),
+        loo_basis_size=p_loo, joint=j,
+    )
+
+
+def propagate(model: Model, dists: Any, method: str = "mc", n: int | None = None,
+              rng: Any = None, **options: Any) -> SampleResult | PCEResult:
+    """Propagate input uncertainty through ``model`` with ``method`` "mc", "qmc" or "pce".
+
+    ``options`` go to :func:`quasi_monte_carlo` (``sequence``) or :func:`pce` (``degree``,
+    ``fit``, ``germ``, ``sampler``, ``oversampling``, ``sparse``). Every result has
+    ``mean``, ``variance``, ``std``, ``n_evaluations`` and ``response_samples(n, rng)``.
+
+    Example:
+        >>> import numpy as np
+        >>> from busuq.uq import Normal, propagate
+        >>> r = propagate(lambda x: 2.0 * x[:, 0], Normal(1.0, 0.5), "pce", n=3)
+        >>> [round(float(v), 12) for v in (r.mean, r.variance)]
+        [2.0, 1.0]
+    """
+    if method == "mc":
+        return monte_carlo(model, dists, n, rng, **options)
+    if method == "qmc":
+        return quasi_monte_carlo(model, dists, n, rng, **options)
+    if method == "pce":
+        return pce(model, dists, n, rng=rng, **options)
+    raise ValueError(f"method={method!r} is not one of {PROPAGATION_METHODS}")
