@@ -53,7 +53,7 @@ def check_mass(mass_kg: ArrayLike, name: str = "mass_kg") -> NDArray[np.float64]
     lo, hi = MASS_RANGE_KG
     bad = ~np.isfinite(m) | (m < lo) | (m > hi)
     if np.any(bad):
-        v = m[bad].flat[0] if m.ndim else float(m)
+        v = float(m[bad].flat[0]) if m.ndim else float(m)
         raise ValueError(f"{name}={v!r} kg is outside the allowed range [{lo:g}, {hi:g}] kg")
     return m
 
