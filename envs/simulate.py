@@ -138,7 +138,7 @@ class SimResult:
         try:
             return self.channels[name]
         except KeyError:
-            raise KeyError(f"channel {name!r} was not recorded; have {list(self.channels)}")
+            raise KeyError(f"channel {name!r} was not recorded; have {list(self.channels)}") from None
 
     @property
     def n(self) -> int:
