@@ -4,6 +4,7 @@
 - :mod:`~busuq.uq.io`: the ``busuq.distribution`` JSON format, named built-ins, fitting.
 - :mod:`~busuq.uq.sampling`: rejection sampling, inverse-CDF and QMC (Sobol, Halton) points.
 - :mod:`~busuq.uq.propagation`: Monte Carlo, QMC and polynomial chaos (chaospy) propagation.
+- :mod:`~busuq.uq.statistics`: envelopes, MVR/MMR, PDFs at instants, resonance peaks.
 """
 
 from __future__ import annotations
@@ -51,6 +52,16 @@ from busuq.uq.sampling import (
     sample_inputs,
     uniform_points,
 )
+from busuq.uq.statistics import (
+    kde_pdf,
+    mmr,
+    mvr,
+    mvr_mmr,
+    mvr_mmr_from_moments,
+    pdfs_at,
+    peak_statistics,
+    response_statistics,
+)
 
 __all__ = [
     "BUILTIN_NAMES",
@@ -76,13 +87,21 @@ __all__ = [
     "from_dict",
     "goodness_of_fit",
     "inverse_cdf_sample",
+    "kde_pdf",
     "load_distribution",
+    "mmr",
     "monte_carlo",
+    "mvr",
+    "mvr_mmr",
+    "mvr_mmr_from_moments",
     "n_terms",
     "pce",
+    "pdfs_at",
+    "peak_statistics",
     "propagate",
     "quasi_monte_carlo",
     "rejection_sample",
+    "response_statistics",
     "sample_inputs",
     "save_distribution",
     "to_chaospy",
