@@ -119,7 +119,7 @@ def _num(
         ) from None
     ok = math.isfinite(v) and (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
     if not ok:
-        raise ValueError(f"{field}={value!r} {unit} is outside the allowed range {rng_txt}")
+        raise ValueError(f"{field}={v!r} {unit} is outside the allowed range {rng_txt}")
     return v
 
 
@@ -198,14 +198,15 @@ class Road(ABC):
         """
         t = _times(t_s)
         u = self._abscissa(t.ravel())
-        out = np.empty((u.size, 4))
-        left, right = self._track_values(np.maximum(u, 0.0))
-        out[:, 0], out[:, 1] = left, right
+        n = u.size
+        out = np.empty((n, 4))
         if self._lag > 0.0:
-            left_r, right_r = self._track_values(np.maximum(u - self._lag, 0.0))
-            out[:, 2], out[:, 3] = left_r, right_r
+            # Front and rear in one evaluation (halves the per-call overhead of small calls).
+            left, right = self._track_values(np.maximum(np.concatenate([u, u - self._lag]), 0.0))
+            out[:, 0], out[:, 1], out[:, 2], out[:, 3] = left[:n], right[:n], left[n:], right[n:]
         else:
-            out[:, 2], out[:, 3] = left, right
+            left, right = self._track_values(np.maximum(u, 0.0))
+            out[:, 0], out[:, 1], out[:, 2], out[:, 3] = left, right, left, right
         return out.reshape(t.shape + (4,))
 
 

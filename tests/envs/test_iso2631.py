@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from busuq.envs.iso2631 import WkFilter, wk_filter, wk_response, wk_sos, wk_weighted_rms
 from scipy import signal
+
+from busuq.envs.iso2631 import WkFilter, wk_filter, wk_response, wk_sos, wk_weighted_rms
 
 # ISO 2631-1:1997 Table 3, W_k column (factor / 1000), at the nominal 1/3-octave frequencies.
 ISO_TABLE_WK = {

@@ -7,8 +7,9 @@ import math
 
 import numpy as np
 import pytest
-from busuq.envs import roads as R
 from scipy import signal
+
+from busuq.envs import roads as R
 
 # ----------------------------------------------------------------------------- sine
 
