@@ -73,13 +73,11 @@ def _check_fs(fs_hz: float) -> float:
         fs = float(fs_hz)
     except (TypeError, ValueError):
         raise ValueError(
-            f"fs_hz={fs_hz!r} Hz is not a number; allowed range [{_FS_MIN_HZ:g}, "
-            f"{_FS_MAX_HZ:g}] Hz"
+            f"fs_hz={fs_hz!r} Hz is not a number; allowed range [{_FS_MIN_HZ:g}, {_FS_MAX_HZ:g}] Hz"
         ) from None
     if not (math.isfinite(fs) and _FS_MIN_HZ <= fs <= _FS_MAX_HZ):
         raise ValueError(
-            f"fs_hz={fs_hz!r} Hz is outside the allowed range [{_FS_MIN_HZ:g}, "
-            f"{_FS_MAX_HZ:g}] Hz"
+            f"fs_hz={fs_hz!r} Hz is outside the allowed range [{_FS_MIN_HZ:g}, {_FS_MAX_HZ:g}] Hz"
         )
     return fs
 
