@@ -5,10 +5,18 @@
 - :mod:`~busuq.uq.sampling`: rejection sampling, inverse-CDF and QMC (Sobol, Halton) points.
 - :mod:`~busuq.uq.propagation`: Monte Carlo, QMC and polynomial chaos (chaospy) propagation.
 - :mod:`~busuq.uq.statistics`: envelopes, MVR/MMR, PDFs at instants, resonance peaks.
+- :mod:`~busuq.uq.campaign`: chunked, resumable campaigns, serial or on Dask.
 """
 
 from __future__ import annotations
 
+from busuq.uq.campaign import (
+    CampaignResult,
+    campaign_inputs,
+    load_campaign,
+    run_campaign,
+    sample_seeds,
+)
 from busuq.uq.distributions import (
     KDE,
     Distribution,
@@ -65,6 +73,7 @@ from busuq.uq.statistics import (
 
 __all__ = [
     "BUILTIN_NAMES",
+    "CampaignResult",
     "Distribution",
     "Empirical",
     "FromScipy",
@@ -81,6 +90,7 @@ __all__ = [
     "Truncated",
     "as_joint",
     "as_rng",
+    "campaign_inputs",
     "check_density_values",
     "fit_distribution",
     "from_chaospy",
@@ -88,6 +98,7 @@ __all__ = [
     "goodness_of_fit",
     "inverse_cdf_sample",
     "kde_pdf",
+    "load_campaign",
     "load_distribution",
     "mmr",
     "monte_carlo",
@@ -102,7 +113,9 @@ __all__ = [
     "quasi_monte_carlo",
     "rejection_sample",
     "response_statistics",
+    "run_campaign",
     "sample_inputs",
+    "sample_seeds",
     "save_distribution",
     "to_chaospy",
     "uniform_points",
