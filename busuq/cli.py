@@ -2,7 +2,8 @@
 
 Every sub-command lives in :mod:`busuq.commands` and is listed in :data:`COMMANDS`.
 Bad input (a ``ValueError`` or ``FileNotFoundError`` raised anywhere below) is reported
-as one line on stderr with exit code 2, and nothing is written.
+as one line on stderr with exit code 2, and nothing is written. A diverging simulation
+(:class:`busuq.envs.model.SimulationDiverged`) is one line with exit code 3.
 """
 
 from __future__ import annotations
@@ -51,6 +52,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         msg = str(exc).replace("\n", " ").strip() or type(exc).__name__
         print(f"busuq {args.command}: error: {msg}", file=sys.stderr)
         return 2
+    except RuntimeError as exc:
+        model = sys.modules.get("busuq.envs.model")
+        if model is not None and isinstance(exc, model.SimulationDiverged):
+            print(f"busuq {args.command}: simulation diverged: {exc}", file=sys.stderr)
+            return 3
+        raise
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,0 +1,120 @@
+"""Options shared by several sub-commands: the road, the bus parameters, output files."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+ROAD_CHOICES = ("sine", "paper-noise", "iso8608", "bump", "csv")
+
+
+def add_params_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--preset NAME|FILE`` and repeated ``--set dotted.path=value``."""
+    g = parser.add_argument_group("bus parameters")
+    g.add_argument("--preset", default="table1",
+                   help="preset name in assets/presets or a TOML file (default: table1)")
+    g.add_argument("--set", dest="overrides", action="append", default=[], metavar="PATH=VALUE",
+                   help="override a parameter, e.g. --set front.damper.damping_n_s_per_m=9000")
+
+
+def params_from_args(args: argparse.Namespace):
+    """The :class:`~busuq.envs.params.BusParams` selected by ``--preset`` and ``--set``."""
+    from busuq.envs.params import load_preset, with_overrides
+
+    params = load_preset(args.preset)
+    overrides: dict[str, Any] = {}
+    for item in args.overrides:
+        if "=" not in item:
+            raise ValueError(f"--set {item!r}: expected PATH=VALUE")
+        key, value = item.split("=", 1)
+        try:
+            overrides[key.strip()] = float(value)
+        except ValueError:
+            overrides[key.strip()] = value.strip()
+    return with_overrides(params, overrides)
+
+
+def add_road_arguments(parser: argparse.ArgumentParser, *, default: str = "sine") -> None:
+    """The road options (``--road`` and the parameters of each kind)."""
+    g = parser.add_argument_group("road")
+    g.add_argument("--road", choices=ROAD_CHOICES, default=default,
+                   help=f"road excitation (default: {default})")
+    g.add_argument("--amplitude-m", type=float, default=0.05,
+                   help="sine amplitude, m (default 0.05)")
+    g.add_argument("--frequency-hz", type=float, default=1.0,
+                   help="sine frequency, Hz (default 1)")
+    g.add_argument("--rear-delay", action="store_true",
+                   help="delay the rear wheels by wheelbase / speed (sine, paper-noise)")
+    g.add_argument("--speed-mps", type=float, default=16.67,
+                   help="vehicle speed, m/s (default 16.67)")
+    g.add_argument("--iso-class", default="A", help="ISO 8608 class A-H (default A)")
+    g.add_argument("--road-seed", type=int, default=None,
+                   help="seed of a random road (default: --seed)")
+    g.add_argument("--coefficient", choices=("consistent", "paper"), default="consistent",
+                   help="Eq. 9 gain for --road paper-noise (default consistent)")
+    g.add_argument("--bump-height-m", type=float, default=0.05, help="bump height, m")
+    g.add_argument("--bump-length-m", type=float, default=2.0, help="bump length, m")
+    g.add_argument("--bump-time-s", type=float, default=1.0,
+                   help="time the front wheels reach the bump, s")
+    g.add_argument("--csv", dest="road_csv", default=None,
+                   help="road profile CSV for --road csv")
+
+
+def road_from_args(args: argparse.Namespace, params) -> Any:
+    """Build the road of ``args`` for a bus with ``params`` (wheelbase)."""
+    from busuq.envs import roads
+
+    wheelbase = params.wheelbase_m
+    seed = args.road_seed if args.road_seed is not None else getattr(args, "seed", None)
+    if args.road == "sine":
+        delay = roads.rear_delay_s(wheelbase, args.speed_mps) if args.rear_delay else None
+        return roads.sine_road(args.amplitude_m, args.frequency_hz, rear_delay_s=delay)
+    if args.road == "paper-noise":
+        delay = roads.rear_delay_s(wheelbase, args.speed_mps) if args.rear_delay else None
+        return roads.paper_noise_road(speed_mps=args.speed_mps, coefficient=args.coefficient,
+                                      rear_delay_s=delay, seed=seed)
+    if args.road == "iso8608":
+        return roads.iso8608_road(args.iso_class, speed_mps=args.speed_mps,
+                                  wheelbase_m=wheelbase, seed=seed)
+    if args.road == "bump":
+        return roads.bump_road(args.bump_height_m, args.bump_length_m, time_s=args.bump_time_s,
+                               speed_mps=args.speed_mps, wheelbase_m=wheelbase)
+    if args.road == "csv":
+        if not args.road_csv:
+            raise ValueError("--road csv needs --csv FILE")
+        return roads.csv_road(args.road_csv, speed_mps=args.speed_mps, wheelbase_m=wheelbase)
+    raise ValueError(f"--road {args.road!r} is unknown; known: {', '.join(ROAD_CHOICES)}")
+
+
+def positive(name: str, value: float, unit: str) -> float:
+    """Validate a strictly positive finite option value."""
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{name}={value!r} {unit} must be > 0 {unit}")
+    return value
+
+
+def check_writable(path: str | Path, option: str) -> Path:
+    """Fail early (before any work) if ``path``'s folder cannot be created or written."""
+    p = Path(path)
+    parent = p.parent if str(p.parent) else Path(".")
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"{option} {p}: cannot create folder {parent}: {exc.strerror}") from exc
+    import os
+
+    if not os.access(parent, os.W_OK):
+        raise ValueError(f"{option} {p}: folder {parent} is not writable")
+    if p.is_dir():
+        raise ValueError(f"{option} {p}: is a directory")
+    return p
+
+
+def emit_json(obj: Any) -> None:
+    """Print one JSON object on stdout."""
+    json.dump(obj, sys.stdout, indent=2, allow_nan=False)
+    sys.stdout.write("\n")

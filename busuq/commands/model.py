@@ -1,0 +1,53 @@
+"""``busuq model``: static state and linear modes of the bus for one sprung mass."""
+
+from __future__ import annotations
+
+import argparse
+
+from busuq.commands._common import add_params_arguments, emit_json, params_from_args
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("model", help="static spring state and vibration modes for a mass",
+                       description=__doc__)
+    p.add_argument("--mass-kg", type=float, required=True,
+                   help="sprung mass, kg (5,000-40,000)")
+    add_params_arguments(p)
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=run)
+
+
+def describe(params, mass_kg: float) -> dict:
+    """The ``busuq model --json`` object for ``mass_kg``."""
+    from busuq.envs.airspring import static_state
+    from busuq.envs.linear import modal_analysis
+
+    s = static_state(params, mass_kg)
+    static = {}
+    for axle, k in (("front", 0), ("rear", 2)):
+        static[axle] = {
+            "height_m": float(s.height_m[k]),
+            "pressure_pa": float(s.pressure_pa[k]),
+            "stiffness_n_per_m": float(s.stiffness_n_per_m[k]),
+            "load_n": float(s.load_n[k]),
+        }
+    modes = [m.to_dict() for m in modal_analysis(params, mass_kg)]
+    return {"mass_kg": float(mass_kg), "static": static, "modes": modes}
+
+
+def run(args: argparse.Namespace) -> int:
+    params = params_from_args(args)
+    out = describe(params, args.mass_kg)
+    if args.json:
+        emit_json(out)
+        return 0
+    print(f"sprung mass {out['mass_kg']:.1f} kg")
+    print(f"{'axle':<6} {'load N':>10} {'pressure Pa':>13} {'height m':>9} {'k N/m':>11}")
+    for axle, s in out["static"].items():
+        print(f"{axle:<6} {s['load_n']:>10.1f} {s['pressure_pa']:>13.0f} {s['height_m']:>9.4f}"
+              f" {s['stiffness_n_per_m']:>11.0f}")
+    print(f"\n{'mode':<18} {'f_d Hz':>8} {'f_n Hz':>8} {'zeta':>7}")
+    for m in out["modes"]:
+        print(f"{m['name']:<18} {m['frequency_hz']:>8.3f} {m['undamped_frequency_hz']:>8.3f}"
+              f" {m['damping_ratio']:>7.3f}")
+    return 0
