@@ -176,14 +176,30 @@ class Distribution:
         return self._ppf(as_rng(rng).random(n))
 
     def from_normal_germ(self, xi: Any) -> np.ndarray:
-        """Map standard-normal values ``xi`` to this distribution: ``ppf(Phi(xi))``."""
+        """Map standard-normal values ``xi`` to this distribution: ``ppf(Phi(xi))``.
+
+        The upper half uses the survival side (``isf(Phi(-xi))``) to keep precision in the
+        upper tail.
+        """
         xi = np.asarray(xi, dtype=float)
-        u = special.ndtr(xi)
-        return self._ppf(np.clip(u, 0.0, 1.0))
+        lo = self._ppf(special.ndtr(np.minimum(xi, 0.0)))
+        hi = self._isf(special.ndtr(-np.maximum(xi, 0.0)))
+        return np.where(xi <= 0.0, lo, hi)
 
     def to_normal_germ(self, x: Any) -> np.ndarray:
-        """Inverse of :meth:`from_normal_germ`: ``Phi^-1(cdf(x))``."""
-        return special.ndtri(np.clip(self.cdf(x), 1e-300, 1.0 - 1e-16))
+        """Inverse of :meth:`from_normal_germ`: ``Phi^-1(cdf(x))`` (tails kept precise)."""
+        x = np.asarray(x, dtype=float)
+        c = self._cdf(x)
+        with np.errstate(divide="ignore"):
+            lo = special.ndtri(np.clip(c, 0.0, 1.0))
+            hi = -special.ndtri(np.clip(self._sf(x), 0.0, 1.0))
+        return np.where(c <= 0.5, lo, hi)
+
+    def _isf(self, q: np.ndarray) -> np.ndarray:
+        return self._ppf(np.clip(1.0 - q, 0.0, 1.0))
+
+    def _sf(self, x: np.ndarray) -> np.ndarray:
+        return 1.0 - self._cdf(x)
 
     def to_dict(self) -> dict[str, Any]:
         """The ``busuq.distribution`` JSON object (version 1) of this distribution."""
@@ -347,6 +363,12 @@ class SkewNormal(Distribution):
     def _ppf(self, u):
         return self._frozen.ppf(u)
 
+    def _isf(self, q):
+        return self._frozen.isf(q)
+
+    def _sf(self, x):
+        return self._frozen.sf(x)
+
     def _moments(self):
         delta = self.shape / math.sqrt(1.0 + self.shape**2)
         b = delta * math.sqrt(2.0 / math.pi)
@@ -509,22 +531,41 @@ class KDE(Distribution):
                 (flat[i:i + step, None] - self.samples[None, :]) / h).mean(axis=1)
         return out.reshape(x.shape)
 
-    def _ppf(self, u):
-        # Vectorised bisection on a bracket that contains all the mass to double precision.
+    def _sf(self, x):
         h = self.bandwidth
-        flat = u.reshape(-1)
+        flat = x.reshape(-1)
+        out = np.empty(flat.shape)
+        step = max(1, 2_000_000 // self.samples.size)
+        for i in range(0, flat.size, step):
+            out[i:i + step] = special.ndtr(
+                (self.samples[None, :] - flat[i:i + step, None]) / h).mean(axis=1)
+        return out.reshape(x.shape)
+
+    def _bisect(self, target: np.ndarray, upper_tail: bool) -> np.ndarray:
+        # Vectorised bisection on a bracket that holds all the mass to double precision;
+        # on the cdf (increasing) or, for the upper tail, on the sf (decreasing).
+        h = self.bandwidth
+        flat = target.reshape(-1)
         lo = np.full(flat.shape, self.samples[0] - 40.0 * h)
         hi = np.full(flat.shape, self.samples[-1] + 40.0 * h)
         for _ in range(200):
             mid = 0.5 * (lo + hi)
-            below = self._cdf(mid) < flat
-            lo = np.where(below, mid, lo)
-            hi = np.where(below, hi, mid)
+            left = self._sf(mid) > flat if upper_tail else self._cdf(mid) < flat
+            lo = np.where(left, mid, lo)
+            hi = np.where(left, hi, mid)
             if np.all(hi - lo <= 1e-12 * np.maximum(1.0, np.abs(hi))):
                 break
         out = 0.5 * (lo + hi)
-        out = np.where(flat <= 0.0, -np.inf, np.where(flat >= 1.0, np.inf, out))
-        return out.reshape(u.shape)
+        low_end, high_end = (flat >= 1.0, flat <= 0.0) if upper_tail else (flat <= 0.0,
+                                                                           flat >= 1.0)
+        out = np.where(low_end, -np.inf, np.where(high_end, np.inf, out))
+        return out.reshape(target.shape)
+
+    def _ppf(self, u):
+        return self._bisect(u, upper_tail=False)
+
+    def _isf(self, q):
+        return self._bisect(q, upper_tail=True)
 
     def sample(self, n, rng=None):
         """Draw ``n`` samples exactly: a random data point plus kernel noise."""
@@ -702,6 +743,12 @@ class FromScipy(Distribution):
 
     def _ppf(self, u):
         return self.frozen.ppf(u)
+
+    def _isf(self, q):
+        return self.frozen.isf(q)
+
+    def _sf(self, x):
+        return self.frozen.sf(x)
 
     def _moments(self):
         m, v, s = self.frozen.stats(moments="mvs")

@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from scipy import stats
+
 from busuq.uq import (
     FromScipy,
     Normal,
@@ -18,7 +20,6 @@ from busuq.uq import (
     quasi_monte_carlo,
     to_chaospy,
 )
-from scipy import stats
 
 A, B = 7.0, 0.1
 
@@ -137,3 +138,16 @@ def test_model_output_checked():
         monte_carlo(lambda x: np.full(len(x), np.nan), Normal(0.0, 1.0), 4, rng=0)
     with pytest.raises(ValueError, match="shape"):
         monte_carlo(lambda x: np.zeros(3), Normal(0.0, 1.0), 4, rng=0)
+
+
+def test_germ_map_keeps_both_tails_and_high_degree_works():
+    xi = np.array([-12.0, -3.0, 0.0, 3.0, 12.0])
+    s = SkewNormal(17424.4, 2444.2, -1.706)
+    x = s.from_normal_germ(xi)
+    assert np.all(np.isfinite(x)) and np.all(np.diff(x) > 0)
+    np.testing.assert_allclose(x, stats.skewnorm.isf(stats.norm.sf(xi), -1.706, 17424.4,
+                                                     2444.2), rtol=1e-12)
+    np.testing.assert_allclose(s.to_normal_germ(x[1:4]), xi[1:4], atol=1e-9)
+    r = pce(lambda x: x[:, 0], s, n=60)  # Gauss-Hermite nodes reach |xi| ~ 10.2
+    assert float(r.mean) == pytest.approx(s.mean(), rel=1e-12)
+    assert float(r.variance) == pytest.approx(s.var(), rel=1e-10)
