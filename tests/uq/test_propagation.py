@@ -145,8 +145,9 @@ def test_germ_map_keeps_both_tails_and_high_degree_works():
     s = SkewNormal(17424.4, 2444.2, -1.706)
     x = s.from_normal_germ(xi)
     assert np.all(np.isfinite(x)) and np.all(np.diff(x) > 0)
-    np.testing.assert_allclose(x, stats.skewnorm.isf(stats.norm.sf(xi), -1.706, 17424.4,
-                                                     2444.2), rtol=1e-12)
+    ref = np.where(xi <= 0, stats.skewnorm.ppf(stats.norm.cdf(xi), -1.706, 17424.4, 2444.2),
+                   stats.skewnorm.isf(stats.norm.sf(xi), -1.706, 17424.4, 2444.2))
+    np.testing.assert_allclose(x, ref, rtol=1e-12)
     np.testing.assert_allclose(s.to_normal_germ(x[1:4]), xi[1:4], atol=1e-9)
     r = pce(lambda x: x[:, 0], s, n=60)  # Gauss-Hermite nodes reach |xi| ~ 10.2
     assert float(r.mean) == pytest.approx(s.mean(), rel=1e-12)
