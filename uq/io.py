@@ -31,6 +31,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy import stats
+
 from busuq.uq.distributions import (
     KDE,
     Distribution,
@@ -42,7 +44,6 @@ from busuq.uq.distributions import (
     Truncated,
     _samples_1d,
 )
-from scipy import stats
 
 __all__ = [
     "BUILTIN_NAMES",

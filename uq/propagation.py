@@ -31,6 +31,7 @@ from typing import Any
 
 import chaospy
 import numpy as np
+
 from busuq.uq.distributions import Joint, as_joint, as_rng
 from busuq.uq.sampling import uniform_points
 

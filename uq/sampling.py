@@ -19,6 +19,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from scipy import integrate
+from scipy.stats import qmc
+
 from busuq.uq.distributions import (
     Distribution,
     Joint,
@@ -28,8 +31,6 @@ from busuq.uq.distributions import (
     as_rng,
     check_density_values,
 )
-from scipy import integrate
-from scipy.stats import qmc
 
 __all__ = [
     "RejectionResult",

@@ -6,9 +6,11 @@ import doctest
 import json
 import math
 
-import busuq.uq
 import numpy as np
 import pytest
+from scipy import integrate, stats
+
+import busuq.uq
 from busuq.uq import (
     KDE,
     Empirical,
@@ -22,7 +24,6 @@ from busuq.uq import (
     load_distribution,
     save_distribution,
 )
-from scipy import integrate, stats
 
 RNG_DATA = np.random.default_rng(123).normal(10.0, 2.0, size=400)
 

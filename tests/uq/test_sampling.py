@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from scipy import stats
+
 from busuq.uq import (
     FromScipy,
     Normal,
@@ -15,7 +17,6 @@ from busuq.uq import (
     sample_inputs,
     uniform_points,
 )
-from scipy import stats
 
 
 def _rate_within(res, sigmas=5.0):
