@@ -19,6 +19,8 @@ from busuq import __version__
 COMMANDS: tuple[str, ...] = (
     "model",
     "simulate",
+    "record",
+    "play",
 )
 
 

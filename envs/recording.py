@@ -512,6 +512,9 @@ def _temp_in(path: Path) -> Path:
         raise ValueError(f"path {str(path)!r}: folder {str(parent)!r} is not writable "
                          f"({exc.strerror})") from None
     os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual mode
     return Path(tmp)
 
 
