@@ -19,6 +19,7 @@ from busuq import __version__
 COMMANDS: tuple[str, ...] = (
     "model",
     "simulate",
+    "estimate",
     "record",
     "play",
 )

@@ -64,6 +64,9 @@ def _atomic_dir(out: Path, files: dict[str, bytes]) -> Path:
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}."))
     try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o777 & ~umask)
         for name, data in files.items():
             (tmp / name).write_bytes(data)
         if out.exists():
