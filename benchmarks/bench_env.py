@@ -1,0 +1,107 @@
+"""Env speed: BusAirSuspension-v0 (single and native vector) against HalfCheetah-v5.
+
+Random actions, steps per second, all made with ``gym.make`` / ``gym.make_vec`` (so the
+standard wrappers are on for both single envs). The three are measured in alternating
+blocks in the same process, and the ratios use the median block rate of each, so that load
+from other processes on a shared machine hits all of them alike.
+
+Usage:
+    .venv/bin/python benchmarks/bench_env.py [--blocks 7] [--steps 3000] [--num-envs 64]
+        [--nthread N] [--json]
+
+Goals (issue 5): single env >= 1.0x HalfCheetah-v5; vector env (64 buses) >= 5x
+HalfCheetah-v5 in total env steps per second.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import busuq.envs  # noqa: F401  (registers BusAirSuspension-v0)
+
+
+def _single_block(env: gym.Env, actions: np.ndarray, steps: int) -> float:
+    t0 = time.perf_counter()
+    na = len(actions)
+    for i in range(steps):
+        _, _, term, trunc, _ = env.step(actions[i % na])
+        if term or trunc:
+            env.reset()
+    return steps / (time.perf_counter() - t0)
+
+
+def _vector_block(env, actions: np.ndarray, steps: int) -> float:
+    t0 = time.perf_counter()
+    na = len(actions)
+    for i in range(steps):
+        env.step(actions[i % na])
+    return steps * env.num_envs / (time.perf_counter() - t0)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--blocks", type=int, default=7, help="alternating blocks per env")
+    ap.add_argument("--steps", type=int, default=3000, help="single-env steps per block")
+    ap.add_argument("--num-envs", type=int, default=64, help="buses in the vector env")
+    ap.add_argument("--nthread", type=int, default=None,
+                    help="batch threads (default: all CPUs, at most num-envs)")
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    args = ap.parse_args(argv)
+
+    rng = np.random.default_rng(0)
+    cheetah = gym.make("HalfCheetah-v5")
+    bus = gym.make("busuq.envs:BusAirSuspension-v0")
+    vec = gym.make_vec("busuq.envs:BusAirSuspension-v0", num_envs=args.num_envs,
+                       vectorization_mode="vector_entry_point",
+                       **({} if args.nthread is None else {"nthread": args.nthread}))
+    cheetah.reset(seed=0)
+    bus.reset(seed=0)
+    vec.reset(seed=0)
+    a_hc = rng.uniform(-1, 1, (512,) + cheetah.action_space.shape).astype(np.float32)
+    a_bus = rng.uniform(-1, 1, (512, 4)).astype(np.float32)
+    a_vec = rng.uniform(-1, 1, (64, args.num_envs, 4)).astype(np.float32)
+    vec_steps = max(20, args.steps // args.num_envs * 4)
+    # warm-up
+    _single_block(cheetah, a_hc, 200)
+    _single_block(bus, a_bus, 200)
+    _vector_block(vec, a_vec, 5)
+    rates: dict[str, list[float]] = {"halfcheetah_v5": [], "bus_single": [], "bus_vector": []}
+    for _ in range(args.blocks):
+        rates["halfcheetah_v5"].append(_single_block(cheetah, a_hc, args.steps))
+        rates["bus_single"].append(_single_block(bus, a_bus, args.steps))
+        rates["bus_vector"].append(_vector_block(vec, a_vec, vec_steps))
+    med = {k: statistics.median(v) for k, v in rates.items()}
+    out = {
+        "steps_per_s": {k: round(v, 1) for k, v in med.items()},
+        "ratio_single": round(med["bus_single"] / med["halfcheetah_v5"], 3),
+        "ratio_vector": round(med["bus_vector"] / med["halfcheetah_v5"], 3),
+        "num_envs": args.num_envs,
+        "nthread": vec.unwrapped.batch.nthread,
+        "cpu_count": os.cpu_count(),
+        "blocks": args.blocks,
+        "goals": {"single": 1.0, "vector": 5.0},
+    }
+    if args.json:
+        print(json.dumps(out))
+    else:
+        s = out["steps_per_s"]
+        print(f"HalfCheetah-v5           {s['halfcheetah_v5']:>10.0f} steps/s")
+        print(f"BusAirSuspension-v0      {s['bus_single']:>10.0f} steps/s  "
+              f"{out['ratio_single']:.2f}x (goal >= 1.0x)")
+        print(f"vector, {args.num_envs} buses ({out['nthread']} thr) {s['bus_vector']:>10.0f} "
+              f"env steps/s  {out['ratio_vector']:.2f}x (goal >= 5x)")
+    cheetah.close()
+    bus.close()
+    vec.close()
+    return out
+
+
+if __name__ == "__main__":
+    main()
