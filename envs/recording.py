@@ -14,8 +14,8 @@ Layout of a recording of a batch :class:`~busuq.envs.simulate.SimResult`
                                           static Boxes3D (the body shell, coloured by mass)
     runs/0003_m15234kg/bus/wheels         Cylinders3D over time (4 wheels at z_t)
     runs/0003_m15234kg/bus/springs        LineStrips3D over time (4 coils, mount to hub)
-    runs/0003_m15234kg/road               Transform3D over time (the road moves at -v)
-    runs/0003_m15234kg/road/<corner>      static LineStrips3D: the road profile under a wheel
+    runs/0003_m15234kg/road               Transform3D over time (the road moves at -v); static
+                                          LineStrips3D: the road profile under each wheel
     runs/0003_m15234kg/series/cg_accel_mps2              Scalars over time
     runs/0003_m15234kg/series/<quantity>/<corner>        Scalars over time, quantities
         deflection_m, wheel_load_n, spring_height_m, spring_pressure_pa; corners fl fr rl rr
@@ -311,12 +311,13 @@ def _send_bus_motion(rec: rr.RecordingStream, root: str, geo: _Geometry,
     rec.send_columns(f"{root}/bus/springs", indexes=times,
                      columns=rr.LineStrips3D.columns(strips=_strips_array(strips))
                      .partition(four))
-    # the road: one static strip per wheel, x = x_i - v t', moved by +v t over time, so the
-    # point under wheel i at time t is its height q_i(t)
+    # the road: one static strip per wheel, x = x_i + v t' (what lies ahead arrives later),
+    # moved by -v t over time (the bus drives towards +x), so the point under wheel i at
+    # time t is its height q_i(t); the rear strip then lies on the front one in space
     shift = np.zeros((n, 3))
-    shift[:, 0] = speed_mps * t_s
+    shift[:, 0] = -speed_mps * t_s
     pts = np.empty((4, n, 3))
-    pts[..., 0] = geo.xs[:, None] - speed_mps * t_s
+    pts[..., 0] = geo.xs[:, None] + speed_mps * t_s
     pts[..., 1] = geo.ys[:, None]
     pts[..., 2] = motion_scale * road.T
     rec.log(f"{root}/road", rr.LineStrips3D(_strips_array(pts), colors=[_ROAD_COLOR],
