@@ -411,7 +411,7 @@ def log_runs(rec: rr.RecordingStream, result: Any, *, params: BusParams | None =
     geo = _Geometry.of(params)
     dt = result.dt_s
     k = decimation_step(dt, display_rate_hz)
-    idx = np.arange(0, result.time_s.size, k)
+    idx = slice(0, None, k)  # a view: every k-th physics sample
     t = result.time_s[idx]
     masses = np.asarray(result.mass_kg, float)
     scale = (float(masses.min()), float(masses.max())) if mass_range_kg is None else (
@@ -441,7 +441,7 @@ def log_runs(rec: rr.RecordingStream, result: Any, *, params: BusParams | None =
         _send_run_series(rec, root, times, {q: ch[q][i, idx] for q in SERIES_QUANTITIES},
                          colors[i], label)
     layout = RunsLayout(entities=tuple(roots), decimation_step=k, display_rate_hz=1.0 / (k * dt),
-                        timestep_s=dt, n_samples=int(idx.size), mass_range_kg=scale,
+                        timestep_s=dt, n_samples=int(t.size), mass_range_kg=scale,
                         speed_mps=v)
     rec.send_property(prefix, rr.AnyValues(
         n_runs=int(masses.size), timestep_s=dt, decimation_step=k,
