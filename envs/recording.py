@@ -421,6 +421,7 @@ def log_runs(rec: rr.RecordingStream, result: Any, *, params: BusParams | None =
     v = _road_speed(road_desc, geo.wheelbase_m, speed_mps)
     ch = result.channels
     times = _time(t)
+    rec.log("/", rr.ViewCoordinates.FLU, static=True)  # x forward, y left, z up
     roots = []
     for i, m in enumerate(masses):
         root = run_entity(first_index + i, m, prefix)
@@ -726,6 +727,8 @@ class RecordEpisodes(gym.Wrapper):
         color = mass_colors([b["mass_kg"]], self._mass_range, self._cmap)[0]
         rows = b["rows"]
         t = np.array([r["time_s"] for r in rows])
+        if i == 0:
+            rec.log("/", rr.ViewCoordinates.FLU, static=True)
         ch = {name: np.stack([r[name] for r in rows]) for name in rows[0] if name != "time_s"}
         values = {"mass_kg": b["mass_kg"], "episode_index": i,
                   "episode_return": float(np.sum(b["reward"])),

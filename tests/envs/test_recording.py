@@ -141,6 +141,8 @@ def test_entity_paths_and_row_counts(recorded):
     for r in roots:
         assert f"/{r}" in data and not data[f"/{r}"]["t_ns"].size  # static only
     assert len(RrdReader(path).blueprints()) == 1
+    # the model's axes: x forward, y left, z up (rerun ViewDir Forward=5, Left=4, Up=1)
+    np.testing.assert_array_equal(data["/"]["static"]["ViewCoordinates:xyz"], [[5, 4, 1]])
 
 
 def test_series_equal_simulated_values(recorded):
