@@ -19,9 +19,12 @@ from busuq import __version__
 COMMANDS: tuple[str, ...] = (
     "model",
     "simulate",
+    "uq",
     "estimate",
     "record",
     "play",
+    "train",
+    "evaluate",
 )
 
 

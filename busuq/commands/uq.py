@@ -1,0 +1,270 @@
+"""``busuq uq run`` (MC/QMC/PCE, optional Dask campaign) and ``busuq uq paper``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from busuq.commands._common import (
+    add_params_arguments,
+    add_road_arguments,
+    check_writable,
+    emit_json,
+    params_from_args,
+    positive,
+    road_from_args,
+)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("uq", help="uncertainty propagation of the sprung mass",
+                       description=__doc__)
+    uqsub = p.add_subparsers(dest="uq_command", required=True, parser_class=type(p))
+
+    r = uqsub.add_parser("run", help="propagate one mass distribution through the bus")
+    r.add_argument("--dist", default="real",
+                   help="real | ass1 | ass2 | a distribution JSON file (default real)")
+    r.add_argument("--method", choices=("mc", "qmc", "pce"), default="mc",
+                   help="Monte Carlo, Sobol QMC or polynomial chaos (default mc)")
+    r.add_argument("--samples", type=int, default=1000,
+                   help="MC/QMC samples, or PCE model evaluations (default 1000)")
+    r.add_argument("--degree", type=int, default=None,
+                   help="PCE total degree (default: from --samples)")
+    r.add_argument("--fit", choices=("quadrature", "regression"), default="quadrature",
+                   help="PCE coefficients by Gauss quadrature or least squares on Sobol points")
+    r.add_argument("--sampler", choices=("inverse", "rejection"), default="inverse",
+                   help="MC masses by inverse CDF or acceptance-rejection (default inverse)")
+    r.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
+    r.add_argument("--duration-s", type=float, default=5.0, help="simulated time, s (default 5)")
+    add_road_arguments(r)
+    add_params_arguments(r)
+    r.add_argument("--out", default=None,
+                   help="folder for the time-series statistics (.npz, .json) and plots")
+    r.add_argument("--rrd", default=None, help="also write a rerun recording of the samples")
+    r.add_argument("--rrd-samples", type=int, default=20,
+                   help="samples shown in the recording (default 20)")
+    g = r.add_argument_group("campaign (chunked, resumable, optionally on Dask)")
+    g.add_argument("--campaign-dir", default=None,
+                   help="write one .npz per chunk here; required for --workers/--scheduler")
+    g.add_argument("--workers", type=int, default=None,
+                   help="run chunks on a local Dask cluster with N worker processes")
+    g.add_argument("--scheduler", default=None, help="an existing Dask scheduler tcp://host:port")
+    g.add_argument("--chunk-size", type=int, default=200, help="samples per chunk (default 200)")
+    g.add_argument("--resume", action="store_true", help="skip chunks already on disk")
+    g.add_argument("--record-every", type=int, default=10,
+                   help="campaigns store the responses every N physics steps (default 10)")
+    g.add_argument("--road-per-sample", action="store_true",
+                   help="a random road (iso8608, paper-noise) of its own for every sample")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--json", action="store_true", help="print one JSON object")
+    r.set_defaults(func=run_cmd)
+
+    pp = uqsub.add_parser("paper", help="the paper's whole study: Real vs Ass1 vs Ass2")
+    pp.add_argument("--out", required=True, help="output folder (figures, JSON, report.md)")
+    pp.add_argument("--samples", type=int, default=500,
+                    help="rejection-sampled masses per distribution for the bundles (default 500)")
+    pp.add_argument("--pce-evaluations", type=int, default=20,
+                    help="PCE model evaluations per distribution for Table 4 (default 20)")
+    pp.add_argument("--seed", type=int, default=2023, help="seed (default 2023)")
+    add_params_arguments(pp)
+    pp.add_argument("--no-progress", action="store_true", help="no progress bar")
+    pp.add_argument("--json", action="store_true", help="print the summary JSON")
+    pp.set_defaults(func=paper_cmd)
+
+
+def _validate_run(args: argparse.Namespace) -> None:
+    positive("--duration-s", args.duration_s, "s")
+    if args.samples < 1:
+        raise ValueError(f"--samples={args.samples} must be >= 1")
+    if args.degree is not None and args.degree < 0:
+        raise ValueError(f"--degree={args.degree} must be >= 0")
+    campaign = args.workers is not None or args.scheduler or args.campaign_dir
+    if campaign and args.method == "pce":
+        raise ValueError("--method pce needs only a few evaluations: run it without "
+                         "--campaign-dir/--workers/--scheduler")
+    if (args.workers is not None or args.scheduler) and not args.campaign_dir:
+        raise ValueError("--workers/--scheduler need --campaign-dir DIR (chunks are written "
+                         "there)")
+    if args.workers is not None and args.workers < 1:
+        raise ValueError(f"--workers={args.workers} must be >= 1")
+    if args.chunk_size < 1:
+        raise ValueError(f"--chunk-size={args.chunk_size} must be >= 1")
+    if args.record_every < 1:
+        raise ValueError(f"--record-every={args.record_every} must be >= 1")
+    if args.road_per_sample and args.road not in ("iso8608", "paper-noise"):
+        raise ValueError("--road-per-sample needs a random road (--road iso8608 or paper-noise)")
+
+
+def run_cmd(args: argparse.Namespace) -> int:
+    from busuq import uq
+    from busuq.uq_study import run_uq
+
+    _validate_run(args)
+    uq.load_distribution(args.dist)  # an unknown name fails before any work
+    params = params_from_args(args)
+    road = road_from_args(args, params)
+    out_dir = Path(args.out) if args.out else None
+    if out_dir:
+        check_writable(out_dir / "summary.json", "--out")
+    if args.rrd:
+        check_writable(args.rrd, "--rrd")
+    if args.campaign_dir:
+        summary = _campaign(args, params, road)
+    else:
+        res = run_uq(args.dist, args.method, args.samples, seed=args.seed, road=road,
+                     duration_s=args.duration_s, params=params, degree=args.degree,
+                     sampler=args.sampler, fit=args.fit, progress=not args.no_progress)
+        summary = res.summary
+        if out_dir:
+            summary["files"] = write_run_outputs(res, out_dir)
+        if args.rrd:
+            summary["rrd"] = _record(res, args, params, road)
+    if args.json:
+        emit_json(summary)
+    else:
+        _print_summary(summary)
+    return 0
+
+
+def _print_summary(summary: dict) -> None:
+    m = summary["mass_kg"]
+    print(f"{summary['dist']} ({summary['method']}, {summary['n_evaluations']} evaluations): "
+          f"mass mean {m['mean']:.0f} kg, std {m['std']:.0f} kg")
+    print(f"{'response (FL corner)':<22} {'MVR max|mean|':>15} {'at s':>7} {'MMR max var':>15}"
+          f" {'at s':>7}")
+    for name, r in summary["responses"].items():
+        print(f"{name:<22} {r['max_abs_mean']:>15.6g} {r['t_max_abs_mean_s']:>7.3f}"
+              f" {r['max_var']:>15.6g} {r['t_max_var_s']:>7.3f}")
+
+
+def write_run_outputs(res, out_dir: Path) -> dict[str, str]:
+    """Statistics (.npz), summary (.json) and an envelope plot of a :func:`run_uq` result."""
+    import os
+    import tempfile
+
+    from busuq.uq import write_json_atomic
+    from busuq.uq_study import RESPONSES
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    arrays = {"time_s": res.time_s, "mass_kg": res.masses_kg, "mean": res.mean,
+              "variance": res.variance, "responses": np.array(list(RESPONSES))}
+    if res.outputs is not None:
+        q = np.quantile(res.outputs, [0.05, 0.5, 0.95], axis=0)
+        arrays["quantiles_05_50_95"] = q
+    fd, tmp = tempfile.mkstemp(dir=out_dir, suffix=".npz.tmp")
+    os.close(fd)
+    with open(tmp, "wb") as fh:
+        np.savez_compressed(fh, **arrays)
+    os.replace(tmp, out_dir / "statistics.npz")
+    write_json_atomic(res.summary, out_dir / "summary.json")
+    from busuq.paper_study import plot_envelopes
+
+    plot_envelopes({res.summary["dist"]: res}, out_dir / "envelopes.png")
+    return {"statistics": str(out_dir / "statistics.npz"),
+            "summary": str(out_dir / "summary.json"),
+            "plot": str(out_dir / "envelopes.png")}
+
+
+def _record(res, args, params, road) -> str:
+    from busuq.envs.recording import record_runs
+    from busuq.envs.simulate import simulate
+
+    k = min(args.rrd_samples, len(res.masses_kg))
+    if k < 1:
+        raise ValueError(f"--rrd-samples={args.rrd_samples} must be >= 1")
+    idx = np.linspace(0, len(res.masses_kg) - 1, k).round().astype(int)
+    sim = simulate(res.masses_kg[idx], road, args.duration_s, params=params)
+    record_runs(sim, args.rrd, params=params)
+    return str(args.rrd)
+
+
+def _campaign(args: argparse.Namespace, params, road) -> dict:
+    """MC/QMC over a chunked, resumable campaign (serial, local Dask or a scheduler)."""
+    from busuq import uq
+    from busuq.envs import roads
+    from busuq.envs.simulate import simulate
+    from busuq.uq_study import RESPONSES, physical_mass_distribution, response_summary
+
+    dist, cut = physical_mass_distribution(uq.load_distribution(args.dist))
+    method = "random" if args.method == "mc" else "sobol"
+    x = uq.campaign_inputs([dist], args.samples, seed=args.seed, method=method)
+    road_seeds = uq.sample_seeds(args.seed, args.samples) if args.road_per_sample else None
+    every = args.record_every
+    duration = args.duration_s
+    road_desc = road.describe()
+
+    def fn(chunk: np.ndarray, start: int | None = None) -> dict:
+        masses = chunk[:, 0]
+        if road_seeds is not None:
+            # seeds are a pure function of the sample index (the chunk carries it)
+            idx = chunk[:, 1].astype(int)
+            spec = {k: v for k, v in road_desc.items() if k not in ("kind", "seed")}
+            rr = [roads.make_road(road_desc["kind"], **spec, seed=int(road_seeds[i]))
+                  for i in idx]
+        else:
+            rr = road
+        res = simulate(masses, rr, duration, params=params,
+                       channels=sorted({c for c, _ in RESPONSES.values()}), nthread=1)
+        out = {}
+        series = []
+        for channel, corner in RESPONSES.values():
+            a = res[channel] if corner is None else res[channel][..., corner]
+            series.append(a[:, ::every])
+        out["series"] = np.stack(series, axis=-1).astype(np.float32)
+        out["max_abs"] = np.max(np.abs(np.stack(series, axis=-1)), axis=1)
+        out["wk_rms_mps2"] = res.wk_rms()
+        return out
+
+    inputs = np.column_stack([x, np.arange(args.samples, dtype=float)])
+    settings = {"dist": args.dist, "method": args.method, "duration_s": duration,
+                "record_every": every, "road": road_desc, "road_per_sample": bool(road_seeds
+                                                                               is not None),
+                "params": params.to_dict()}
+    camp = uq.run_campaign(fn, inputs, args.campaign_dir, chunk_size=args.chunk_size,
+                           seed=args.seed, settings=json.loads(json.dumps(settings)),
+                           workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                           progress=not args.no_progress)
+    series = camp.outputs["series"].astype(float)
+    dt = params.sim.timestep_s
+    t = np.arange(series.shape[1]) * dt * every
+    mean, var = series.mean(axis=0), series.var(axis=0, ddof=1)
+    summary = {
+        "dist": args.dist, "method": args.method, "samples": args.samples,
+        "n_evaluations": args.samples, "seed": args.seed,
+        "mass_kg": {"mean": float(dist.mean()), "std": float(dist.std()),
+                    "truncated_probability": cut},
+        "road": road_desc, "road_per_sample": road_seeds is not None,
+        "duration_s": duration, "corner": "fl",
+        "responses": response_summary(t, mean, var),
+        "campaign": {"dir": str(camp.out_dir), "chunks": camp.n_chunks,
+                     "computed": len(camp.computed), "skipped": len(camp.skipped),
+                     "record_every_steps": every,
+                     "record_dt_s": dt * every},
+        "max_abs_mean": {name: float(np.mean(camp.outputs["max_abs"][:, j]))
+                         for j, name in enumerate(RESPONSES)},
+        "wk_rms_mean_mps2": float(np.mean(camp.outputs["wk_rms_mps2"])),
+    }
+    return summary
+
+
+def paper_cmd(args: argparse.Namespace) -> int:
+    from busuq.paper_study import run_paper_study
+
+    if args.samples < 2:
+        raise ValueError(f"--samples={args.samples} must be >= 2")
+    if args.pce_evaluations < 2:
+        raise ValueError(f"--pce-evaluations={args.pce_evaluations} must be >= 2")
+    out = Path(args.out)
+    check_writable(out / "report.md", "--out")
+    params = params_from_args(args)
+    summary = run_paper_study(out, params=params, samples=args.samples,
+                              pce_evaluations=args.pce_evaluations, seed=args.seed,
+                              progress=not args.no_progress)
+    if args.json:
+        emit_json(summary)
+    else:
+        print(f"wrote {out / 'report.md'} and {len(summary['figures'])} figures to {out}")
+    return 0

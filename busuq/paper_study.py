@@ -1,0 +1,394 @@
+"""The paper's section-4 study in one call: Real vs Ass1 vs Ass2 (``busuq uq paper``).
+
+For each of the three mass distributions:
+
+- masses by acceptance-rejection sampling (the paper's method; acceptance rates reported),
+  simulated under the 0.05 m, 1 Hz sine for 5 s: response bundles (Fig. 12), KDE PDFs at
+  1.4, 2.8 and 4.1 s (Fig. 13) and mean / quantile envelopes (Fig. 14);
+- a polynomial chaos expansion (Gauss-Hermite quadrature on a standard normal germ, 20 model
+  evaluations by default) for the Table 4 analogue (MVR = max over time of |mean|, MMR = max
+  over time of the variance), cross-checked against the sampled estimate;
+- the FRF uncertainty 0.1-30 Hz (Fig. 15) from the linearised model at every sampled mass and
+  the PDFs of the peaks near the body and wheel-hop resonances (Fig. 16).
+
+Outputs in ``out_dir``: PNG figures, ``results.json`` (every number) and ``report.md``.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from busuq import uq
+from busuq.envs.params import BusParams
+from busuq.uq_study import (
+    PAPER_INSTANTS_S,
+    RESPONSE_LABELS,
+    RESPONSES,
+    UQRun,
+    frf_bundle,
+    run_uq,
+    table4,
+)
+
+DISTS = ("real", "ass1", "ass2")
+LABELS = {"real": "Real", "ass1": "Ass1", "ass2": "Ass2"}
+COLORS = {"real": "tab:red", "ass1": "tab:blue", "ass2": "tab:green"}
+#: Frequency grid of the paper's FRF study: 0.1 Hz steps up to 30 Hz.
+FRF_FREQS_HZ = np.round(np.arange(1, 301) * 0.1, 10)
+#: Bands searched for the resonance peaks (Fig. 16): body modes and wheel hop, Hz.
+PEAK_BANDS_HZ = {"body": (0.5, 2.5), "wheel_hop": (4.0, 12.0)}
+#: The paper's Table 4 as printed (its wheel-load row is not physically consistent).
+PAPER_TABLE4 = {
+    "cg_accel_mps2": {"real": (17.09, 7.45), "ass1": (18.00, 7.75), "ass2": (17.24, 7.50)},
+    "deflection_m": {"real": (0.31, 0.86), "ass1": (0.32, 0.89), "ass2": (0.31, 0.87)},
+    "wheel_load_n": {"real": (322_171_837, 22_825), "ass1": (350_493_663, 23_868),
+                     "ass2": (326_983_850, 22_996)},
+}
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: Path) -> str:
+    plt = _plt()
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".png.tmp")
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=110, format="png")
+        os.replace(tmp, path)
+    finally:
+        plt.close(fig)
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path.name
+
+
+def plot_envelopes(runs: dict[str, UQRun], path: Path) -> str:
+    """Mean and 5-95 % envelopes (sampled runs) or mean +- 2 std (PCE) over time (Fig. 14)."""
+    plt = _plt()
+    fig, axes = plt.subplots(len(RESPONSES), 1, figsize=(9, 9), sharex=True)
+    for name, run in runs.items():
+        c = COLORS.get(name, None)
+        t = run.time_s
+        for j, resp in enumerate(RESPONSES):
+            ax = axes[j]
+            ax.plot(t, run.mean[:, j], color=c, lw=1.2, label=f"{LABELS.get(name, name)} mean")
+            if run.outputs is not None:
+                lo, hi = np.quantile(run.outputs[:, :, j], [0.05, 0.95], axis=0)
+                band = "5-95 %"
+            else:
+                sd = np.sqrt(np.maximum(run.variance[:, j], 0))
+                lo, hi = run.mean[:, j] - 2 * sd, run.mean[:, j] + 2 * sd
+                band = "±2σ"
+            ax.fill_between(t, lo, hi, color=c, alpha=0.18, lw=0,
+                            label=f"{LABELS.get(name, name)} {band}")
+            ax.set_ylabel(RESPONSE_LABELS[resp], fontsize=8)
+            ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, ncol=3)
+    axes[-1].set_xlabel("time (s)")
+    fig.suptitle("Uncertainty envelopes of the responses (cf. paper Fig. 14)")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _plot_mass_pdfs(dists: dict[str, uq.Distribution], samples: dict[str, np.ndarray],
+                    path: Path) -> str:
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
+    x = np.linspace(5_000, 26_000, 800)
+    axes[0].hist(samples["real"], bins=40, density=True, color="0.8",
+                 label="rejection samples of Real")
+    axes[0].plot(x, dists["real"].pdf(x), color=COLORS["real"],
+                 label="Real: moment-consistent skew normal")
+    published = uq.SkewNormal(14_696.0, 1_737.0, -0.3667)
+    axes[0].plot(x, published.pdf(x), "k--", lw=1,
+                 label="paper's printed triple (inconsistent)")
+    axes[0].plot(x, uq.Normal(15_742.0, 1_773.0).pdf(x), color="tab:purple", lw=1,
+                 label="normal fit N(15,742, 1,773)")
+    axes[0].set_title("Sprung-mass distribution (cf. Fig. 9)")
+    for name in DISTS:
+        axes[1].plot(x, dists[name].pdf(x), color=COLORS[name], label=LABELS[name])
+    axes[1].set_title("Real vs assumed densities (cf. Fig. 10)")
+    for ax in axes:
+        ax.set_xlabel("sprung mass (kg)")
+        ax.set_ylabel("probability density (1/kg)")
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _plot_bundles(run: UQRun, path: Path, k: int = 60) -> str:
+    plt = _plt()
+    from matplotlib import cm, colors
+
+    idx = np.linspace(0, run.outputs.shape[0] - 1, min(k, run.outputs.shape[0])).astype(int)
+    norm = colors.Normalize(run.masses_kg.min(), run.masses_kg.max())
+    cmap = cm.viridis
+    fig, axes = plt.subplots(len(RESPONSES), 1, figsize=(9, 9), sharex=True)
+    for j, resp in enumerate(RESPONSES):
+        for i in idx:
+            axes[j].plot(run.time_s, run.outputs[i, :, j], lw=0.6,
+                         color=cmap(norm(run.masses_kg[i])))
+        axes[j].set_ylabel(RESPONSE_LABELS[resp], fontsize=8)
+        axes[j].grid(alpha=0.3)
+    axes[-1].set_xlabel("time (s)")
+    fig.colorbar(cm.ScalarMappable(norm=norm, cmap=cmap), ax=axes, label="sprung mass (kg)")
+    fig.suptitle("Responses of sampled masses, Real distribution (cf. Fig. 12)")
+    return _save(fig, path)
+
+
+def _plot_pdfs_at(pdfs: dict[str, dict], path: Path) -> str:
+    plt = _plt()
+    fig, axes = plt.subplots(len(RESPONSES), len(PAPER_INSTANTS_S), figsize=(12, 9))
+    for j, resp in enumerate(RESPONSES):
+        for k, t in enumerate(PAPER_INSTANTS_S):
+            ax = axes[j, k]
+            for name in DISTS:
+                p = pdfs[name][resp]
+                ax.plot(p["grid"][k], p["pdf"][k], color=COLORS[name], label=LABELS[name])
+            ax.set_title(f"t = {t} s", fontsize=9)
+            ax.set_xlabel(RESPONSE_LABELS[resp], fontsize=7)
+            ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle("PDFs of the responses at fixed instants (cf. Fig. 13)")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _plot_frf(freqs: np.ndarray, bundle: dict[str, np.ndarray], masses: np.ndarray,
+              path: Path) -> str:
+    plt = _plt()
+    fig, axes = plt.subplots(len(RESPONSES), 1, figsize=(9, 9), sharex=True)
+    idx = np.linspace(0, masses.size - 1, min(60, masses.size)).astype(int)
+    units = {"cg_accel_mps2": "(m/s²)/m", "deflection_m": "m/m", "wheel_load_n": "N/m"}
+    for j, resp in enumerate(RESPONSES):
+        a = bundle[resp]
+        for i in idx:
+            axes[j].plot(freqs, a[i], color="0.7", lw=0.4)
+        lo, hi = np.quantile(a, [0.05, 0.95], axis=0)
+        axes[j].fill_between(freqs, lo, hi, color=COLORS["real"], alpha=0.25, label="5-95 %")
+        axes[j].plot(freqs, a.mean(axis=0), color=COLORS["real"], label="mean")
+        axes[j].set_yscale("log")
+        axes[j].set_ylabel(f"|H| {resp.split('_')[0]} {units[resp]}", fontsize=8)
+        axes[j].grid(alpha=0.3, which="both")
+    axes[0].legend(fontsize=8)
+    axes[-1].set_xlabel("frequency (Hz)")
+    fig.suptitle("FRF uncertainty, Real distribution, 0.1-30 Hz (cf. Fig. 15)")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _plot_peaks(peaks: dict[str, dict[str, Any]], path: Path) -> str:
+    plt = _plt()
+    fig, axes = plt.subplots(len(RESPONSES), 2, figsize=(11, 9))
+    for j, resp in enumerate(RESPONSES):
+        for k, band in enumerate(PEAK_BANDS_HZ):
+            ax = axes[j, k]
+            for name in DISTS:
+                p = peaks[name][resp][band]
+                ax.plot(p["value_grid"], p["value_pdf"], color=COLORS[name], label=LABELS[name])
+            lo, hi = PEAK_BANDS_HZ[band]
+            ax.set_title(f"{band} peak ({lo}-{hi} Hz)", fontsize=9)
+            ax.set_xlabel(f"peak |H| of {resp}", fontsize=7)
+            ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=8)
+    fig.suptitle("PDFs of the FRF peaks near the resonances (cf. Fig. 16)")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        return float(obj) if np.isfinite(obj) else None
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    return obj
+
+
+def run_paper_study(out_dir: str | os.PathLike, *, params: BusParams | None = None,
+                    samples: int = 500, pce_evaluations: int = 20, seed: int = 2023,
+                    progress: bool = True) -> dict[str, Any]:
+    """Run the whole study and write figures, ``results.json`` and ``report.md``.
+
+    Args:
+        out_dir: output folder (created).
+        params: bus parameters (default Table 1).
+        samples: rejection-sampled masses per distribution (bundles, PDFs, envelopes, FRFs).
+        pce_evaluations: model evaluations of each PCE (Table 4).
+        seed: seed of every random draw; each distribution gets its own child seed.
+
+    Returns:
+        The JSON-able summary (also in ``results.json``).
+    """
+    from tqdm.auto import tqdm
+
+    from busuq.envs.roads import sine_road
+
+    t_start = time.perf_counter()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    params = params or BusParams()
+    road = sine_road(0.05, 1.0)
+    duration = 5.0
+    seeds = np.random.SeedSequence(seed).spawn(2 * len(DISTS))
+    mc: dict[str, UQRun] = {}
+    pce: dict[str, UQRun] = {}
+    steps = tqdm(total=2 * len(DISTS) + 3, desc="busuq uq paper", disable=not progress)
+    for k, name in enumerate(DISTS):
+        s_mc = int(seeds[2 * k].generate_state(1)[0])
+        s_pce = int(seeds[2 * k + 1].generate_state(1)[0])
+        mc[name] = run_uq(name, "mc", samples, seed=s_mc, road=road, duration_s=duration,
+                          params=params, sampler="rejection")
+        steps.update()
+        pce[name] = run_uq(name, "pce", pce_evaluations, seed=s_pce, road=road,
+                           duration_s=duration, params=params)
+        steps.update()
+    dists = {name: uq.load_distribution(name) for name in DISTS}
+    figures = [_plot_mass_pdfs(dists, {n: r.masses_kg for n, r in mc.items()},
+                               out / "fig09_10_mass_pdfs.png"),
+               _plot_bundles(mc["real"], out / "fig12_response_bundles.png")]
+    pdfs = {name: {resp: uq.pdfs_at(run.time_s, run.outputs[:, :, j], PAPER_INSTANTS_S)
+                   for j, resp in enumerate(RESPONSES)} for name, run in mc.items()}
+    figures.append(_plot_pdfs_at(pdfs, out / "fig13_pdfs_at_instants.png"))
+    figures.append(plot_envelopes(mc, out / "fig14_envelopes.png"))
+    steps.update()
+    frf = {name: frf_bundle(params, run.masses_kg, FRF_FREQS_HZ) for name, run in mc.items()}
+    peaks = {name: {resp: {band: uq.peak_statistics(FRF_FREQS_HZ, frf[name][resp], rng)
+                           for band, rng in PEAK_BANDS_HZ.items()}
+                    for resp in RESPONSES} for name in DISTS}
+    figures.append(_plot_frf(FRF_FREQS_HZ, frf["real"], mc["real"].masses_kg,
+                             out / "fig15_frf_uncertainty.png"))
+    figures.append(_plot_peaks(peaks, out / "fig16_peak_pdfs.png"))
+    steps.update()
+    t4_pce, t4_mc = table4(pce), table4(mc)
+    summary = {
+        "study": "busuq uq paper",
+        "road": road.describe(), "duration_s": duration, "corner": "fl",
+        "samples_per_distribution": samples, "pce_evaluations": pce_evaluations, "seed": seed,
+        "distributions": {name: {"mean_kg": d.mean(), "std_kg": d.std(),
+                                 "skewness": d.skewness(), "kind": d.kind,
+                                 "acceptance_rate": mc[name].summary["mc"]["acceptance_rate"],
+                                 "truncated_probability":
+                                     mc[name].summary["mass_kg"]["truncated_probability"]}
+                          for name, d in dists.items()},
+        "table4_pce": t4_pce, "table4_mc": t4_mc,
+        "pce": {name: r.summary["pce"] for name, r in pce.items()},
+        "paper_table4": PAPER_TABLE4,
+        "pdfs_at_instants_s": list(PAPER_INSTANTS_S),
+        "pdf_modes": {name: {resp: {str(t): float(p["grid"][k][np.argmax(p["pdf"][k])])
+                                    for k, t in enumerate(PAPER_INSTANTS_S)}
+                             for resp, p in d.items()} for name, d in pdfs.items()},
+        "frf_peaks": {name: {resp: {band: {
+            "frequency_hz_mean": float(np.mean(p["peak_frequency_hz"])),
+            "frequency_hz_std": float(np.std(p["peak_frequency_hz"])),
+            "value_mean": float(np.mean(p["peak_value"])),
+            "value_std": float(np.std(p["peak_value"]))}
+            for band, p in bands.items()} for resp, bands in r.items()}
+            for name, r in peaks.items()},
+        "figures": figures,
+        "wall_time_s": None,
+    }
+    summary["wall_time_s"] = time.perf_counter() - t_start
+    summary = _jsonable(summary)
+    uq.write_json_atomic(summary, out / "results.json")
+    _write_report(summary, out / "report.md")
+    steps.update()
+    steps.close()
+    return summary
+
+
+def _write_report(s: dict[str, Any], path: Path) -> None:
+    lines = ["# busuq uq paper: Real vs Ass1 vs Ass2", ""]
+    lines += [f"Road: {s['road']}, {s['duration_s']} s; responses at the front-left corner; "
+              f"{s['samples_per_distribution']} rejection-sampled masses and a "
+              f"{s['pce_evaluations']}-evaluation PCE per distribution; seed {s['seed']}; "
+              f"wall time {s['wall_time_s']:.0f} s.", ""]
+    lines += ["## Mass distributions (Figs. 9-10)", "",
+              "| | mean (kg) | std (kg) | skewness | rejection acceptance | truncated to "
+              "5,000-40,000 kg |", "|---|---|---|---|---|---|"]
+    for name, d in s["distributions"].items():
+        lines.append(f"| {LABELS[name]} | {d['mean_kg']:,.0f} | {d['std_kg']:,.0f} | "
+                     f"{d['skewness']:+.3f} | {d['acceptance_rate']:.3f} | "
+                     f"{d['truncated_probability']:.2e} |")
+    lines += ["", "![mass pdfs](fig09_10_mass_pdfs.png)", ""]
+    lines += ["## Table 4 analogue (PCE; MVR = max over t of |mean|, MMR = max over t of "
+              "variance)", "",
+              "| response | Real MVR | Real MMR | Ass1 MVR (RE) | Ass1 MMR (RE) | Ass2 MVR (RE) "
+              "| Ass2 MMR (RE) |", "|---|---|---|---|---|---|---|"]
+    for resp, row in s["table4_pce"].items():
+        r = row["real"]
+        cells = [f"{r['mvr']:.4g}", f"{r['mmr']:.4g}"]
+        for name in ("ass1", "ass2"):
+            a = row[name]
+            cells += [f"{a['mvr']:.4g} ({100 * a['mvr_re']:+.1f} %)",
+                      f"{a['mmr']:.4g} ({100 * a['mmr_re']:+.1f} %)"]
+        lines.append(f"| {resp} | " + " | ".join(cells) + " |")
+    lines += ["", "Cross-check, the same from the rejection-sampled runs (sampling error "
+              "included):", "", "| response | Real MVR | Real MMR | Ass1 MVR | Ass1 MMR | "
+              "Ass2 MVR | Ass2 MMR |", "|---|---|---|---|---|---|---|"]
+    for resp, row in s["table4_mc"].items():
+        lines.append(f"| {resp} | " + " | ".join(
+            f"{row[n]['mvr']:.4g} | {row[n]['mmr']:.4g}" for n in DISTS) + " |")
+    lines += ["", "PCE leave-one-out errors (pooled over time): " + "; ".join(
+        f"{LABELS[n]} " + ", ".join(f"{k} {v:.1e}" for k, v in p["loo_error"].items())
+        for n, p in s["pce"].items()), ""]
+    lines += ["## Figures", "",
+              "![bundles](fig12_response_bundles.png)", "",
+              "![pdfs at instants](fig13_pdfs_at_instants.png)", "",
+              "![envelopes](fig14_envelopes.png)", "",
+              "![frf](fig15_frf_uncertainty.png)", "",
+              "![peaks](fig16_peak_pdfs.png)", ""]
+    lines += ["## FRF peaks (Fig. 16), Real", "", "| response | band | peak frequency (Hz) "
+              "mean ± std | peak value mean ± std |", "|---|---|---|---|"]
+    for resp, bands in s["frf_peaks"]["real"].items():
+        for band, p in bands.items():
+            lines.append(f"| {resp} | {band} | {p['frequency_hz_mean']:.3f} ± "
+                         f"{p['frequency_hz_std']:.3f} | {p['value_mean']:.4g} ± "
+                         f"{p['value_std']:.3g} |")
+    lines += ["", "## What cannot be reproduced from the paper, and why", "",
+              "- **The published skew-normal triple** (location 14,696 kg, scale 1,737 kg, "
+              "skewness -0.3667) contradicts the paper's own mean 15,742 kg and std 1,773 kg: "
+              "with a negative shape the mean lies below the location, and the triple read as "
+              "(loc, scale, shape) has mean 14,219 kg. busuq's `real` is the skew normal "
+              "matching the reported mean, std and skewness -0.3667 (read as the sample "
+              "skewness): loc 17,424 kg, scale 2,444 kg, shape -1.706. The dashed curve in "
+              "Fig. 9 is the printed triple.",
+              "- **Table 4's numbers.** The paper reports MVR/MMR of acceleration 17.09 / 7.45, "
+              "deflection 0.31 / 0.86 and wheel load 322,171,837 / 22,825 (Real). The "
+              "wheel-load row reads as a mean of 3.2e8 N and a variance of 2.3e4 N² (a "
+              "standard deviation of 151 N for a mean of 322 MN): the columns appear swapped "
+              "or mislabelled (3.2e8 N² would be a variance of a ~18 kN standard deviation), "
+              "and a deflection variance of 0.86 m² exceeds any physical stroke. The paper "
+              "also gives no body inertias, no initial conditions and no sign conventions "
+              "(its damper and tyre forces are printed with non-restoring signs), so absolute "
+              "values cannot be matched; busuq reports its own values from Table 1 plus the "
+              "documented assumptions. The paper's values are in `results.json` under "
+              "`paper_table4` for reference.",
+              "- **Relative errors.** The paper finds the largest relative error (9 %) for the "
+              "wheel load under Ass1. The table above gives busuq's relative errors of Ass1 "
+              "and Ass2 against Real for the same responses; their signs follow from the "
+              "distributions (Ass1 and Ass2 have a lower mean mass than Real).",
+              "- **FRF.** The paper's FRF is built from a sweep of sine simulations; busuq uses "
+              "the exact linearised FRF at each sampled mass (0.1-30 Hz, 0.1 Hz steps), which "
+              "the tests show matches small-amplitude steady-state simulations within 1 %.",
+              ""]
+    path.write_text("\n".join(lines))

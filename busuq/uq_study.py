@@ -1,0 +1,262 @@
+"""Uncertainty propagation of the sprung mass through the bus model (paper section 4).
+
+Composes :mod:`busuq.uq` (distributions, sampling, MC/QMC/PCE, statistics) with
+:mod:`busuq.envs` (the MuJoCo model, roads, the linear FRF). The model evaluated for the UQ is
+:class:`BusResponseModel`: masses ``(n, 1)`` -> responses ``(n, T+1, 3)`` on the physics time
+grid, the three responses being the CG vertical acceleration and the front-left deflection and
+dynamic wheel load (the paper's Figures 12-14, Table 4), simulated in batches.
+
+Masses outside the model's valid range (5,000-40,000 kg) have no physical meaning; an input
+distribution whose support extends beyond it (a normal) is truncated to it, and the truncated
+probability is reported (1.6e-4 for ``ass2``). The PCE then uses a standard normal germ mapped
+by the truncated distribution's inverse CDF, so every Gauss node is a valid mass.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from busuq import uq
+from busuq.envs.params import MASS_RANGE_KG, BusParams
+
+#: Responses of the study: name -> (simulator channel, corner index or None).
+RESPONSES: dict[str, tuple[str, int | None]] = {
+    "cg_accel_mps2": ("cg_accel_mps2", None),
+    "deflection_m": ("deflection_m", 0),
+    "wheel_load_n": ("wheel_load_n", 0),
+}
+RESPONSE_UNITS = {"cg_accel_mps2": "m/s^2", "deflection_m": "m", "wheel_load_n": "N"}
+RESPONSE_LABELS = {"cg_accel_mps2": "CG vertical acceleration (m/s²)",
+                   "deflection_m": "FL suspension deflection (m)",
+                   "wheel_load_n": "FL dynamic wheel load (N)"}
+#: Paper's Figure 13 instants, s.
+PAPER_INSTANTS_S = (1.4, 2.8, 4.1)
+
+
+def physical_mass_distribution(dist: uq.Distribution) -> tuple[uq.Distribution, float]:
+    """``dist`` truncated to the model's mass range if its support exceeds it.
+
+    Returns:
+        (distribution, probability outside the range that was cut off).
+    """
+    lo, hi = MASS_RANGE_KG
+    s_lo, s_hi = dist.support
+    if s_lo >= lo and s_hi <= hi:
+        return dist, 0.0
+    cut = float(dist.cdf(lo) + (1.0 - dist.cdf(hi)))
+    if cut > 0.01:
+        raise ValueError(
+            f"distribution {dist.name or dist!r} puts {cut:.2%} of its mass outside the model's "
+            f"range [{lo:g}, {hi:g}] kg (allowed: at most 1%)"
+        )
+    t = uq.Truncated(dist, max(lo, s_lo), min(hi, s_hi), name=dist.name, unit="kg",
+                     provenance=f"{dist.name or 'distribution'} truncated to the model's mass "
+                                f"range [{lo:g}, {hi:g}] kg")
+    return t, cut
+
+
+@dataclass
+class BusResponseModel:
+    """The UQ model: sprung masses ``(n, 1)`` (kg) -> responses ``(n, T+1, 3)``.
+
+    Args:
+        road: the road (shared by every sample).
+        duration_s: simulated time, s.
+        params: bus parameters (the mass among them is ignored).
+        chunk: masses per native batch call (bounds memory).
+        nthread: simulation threads (default: all cores; results do not depend on it).
+        progress: show a progress bar over chunks.
+    """
+
+    road: Any
+    duration_s: float
+    params: BusParams = field(default_factory=BusParams)
+    chunk: int = 500
+    nthread: int | None = None
+    progress: bool = False
+    n_calls: int = 0
+
+    def __post_init__(self) -> None:
+        from busuq.envs.model import BusModel
+
+        self._bus = BusModel(self.params)
+        dt = self._bus.timestep_s
+        self.time_s = np.arange(int(round(self.duration_s / dt)) + 1) * dt
+
+    def __call__(self, inputs: NDArray) -> NDArray[np.float64]:
+        from tqdm.auto import tqdm
+
+        from busuq.envs.simulate import simulate
+
+        x = np.asarray(inputs, float)
+        masses = x[:, 0] if x.ndim == 2 else x
+        out = np.empty((masses.size, self.time_s.size, len(RESPONSES)))
+        starts = range(0, masses.size, self.chunk)
+        bar = tqdm(starts, desc="simulating", unit="chunk", disable=not self.progress,
+                   leave=False)
+        for s in bar:
+            sl = slice(s, min(masses.size, s + self.chunk))
+            res = simulate(masses[sl], self.road, self.duration_s, bus=self._bus,
+                           channels=sorted({c for c, _ in RESPONSES.values()}),
+                           nthread=self.nthread)
+            for j, (channel, corner) in enumerate(RESPONSES.values()):
+                arr = res[channel]
+                out[sl, :, j] = arr if corner is None else arr[..., corner]
+        self.n_calls += int(masses.size)
+        return out
+
+
+def response_summary(time_s: NDArray, mean: NDArray, variance: NDArray) -> dict[str, Any]:
+    """Per response: MVR (max over time of |mean|), MMR (max over time of the variance)."""
+    out: dict[str, Any] = {}
+    for j, name in enumerate(RESPONSES):
+        m, v = mean[:, j], variance[:, j]
+        i_m, i_v = int(np.argmax(np.abs(m))), int(np.argmax(v))
+        out[name] = {"max_abs_mean": float(abs(m[i_m])), "t_max_abs_mean_s": float(time_s[i_m]),
+                     "max_var": float(v[i_v]), "t_max_var_s": float(time_s[i_v]),
+                     "unit": RESPONSE_UNITS[name]}
+    return out
+
+
+@dataclass
+class UQRun:
+    """The outcome of :func:`run_uq`."""
+
+    summary: dict[str, Any]
+    time_s: NDArray[np.float64]
+    masses_kg: NDArray[np.float64]
+    outputs: NDArray[np.float64] | None
+    """``(n, T+1, 3)`` sampled responses (MC/QMC), None for PCE."""
+    mean: NDArray[np.float64]
+    variance: NDArray[np.float64]
+    result: Any = None
+
+
+def run_uq(dist_name: str, method: str, samples: int, *, seed: int, road: Any,
+           duration_s: float, params: BusParams | None = None, degree: int | None = None,
+           sampler: str = "inverse", fit: str = "quadrature", nthread: int | None = None,
+           progress: bool = False) -> UQRun:
+    """Propagate a mass distribution through the bus model.
+
+    Args:
+        dist_name: ``"real"``, ``"ass1"``, ``"ass2"`` or a distribution JSON file.
+        method: ``"mc"``, ``"qmc"`` (Sobol) or ``"pce"``.
+        samples: MC/QMC sample count, or the PCE's number of model evaluations.
+        seed: seed of every random draw (SPEC 7).
+        road, duration_s, params: the simulation.
+        degree: PCE total degree (default: from ``samples``).
+        sampler: MC masses by ``"inverse"`` CDF or ``"rejection"`` sampling (the paper's).
+        fit: PCE ``"quadrature"`` (Gauss-Hermite) or ``"regression"`` (Sobol points).
+
+    Raises:
+        ValueError: unknown distribution/method/sampler, a bad count, a PCE degree too high.
+    """
+    if method not in ("mc", "qmc", "pce"):
+        raise ValueError(f"--method {method!r} is not one of mc, qmc, pce")
+    if sampler not in ("inverse", "rejection"):
+        raise ValueError(f"--sampler {sampler!r} is not one of inverse, rejection")
+    if not isinstance(samples, int) or samples < 1:
+        raise ValueError(f"--samples={samples!r} must be an integer >= 1")
+    if method in ("mc", "qmc") and samples < 2:
+        raise ValueError(f"--samples={samples} must be >= 2 for {method} (a variance needs 2)")
+    dist, cut = physical_mass_distribution(uq.load_distribution(dist_name))
+    params = params or BusParams()
+    model = BusResponseModel(road, duration_s, params, nthread=nthread, progress=progress)
+    rng = np.random.default_rng(seed)
+    info: dict[str, Any] = {}
+    if method == "mc" and sampler == "rejection":
+        rej = uq.rejection_sample(dist, samples, rng)
+        masses = rej.samples
+        info = {"acceptance_rate": float(rej.acceptance_rate), "envelope_M": float(rej.M)}
+        y = model(masses[:, None])
+        mean, var = y.mean(axis=0), y.var(axis=0, ddof=1)
+        result = None
+    elif method in ("mc", "qmc"):
+        result = uq.propagate(model, dist, method=method, n=samples, rng=rng)
+        masses, y = result.inputs[:, 0], result.outputs
+        mean, var = result.mean, result.variance
+    else:
+        result = uq.pce(model, dist, n=samples, degree=degree, fit=fit, rng=rng)
+        masses, y = result.inputs[:, 0], None
+        mean, var = result.mean, result.variance
+        info = {"degree": int(result.degree), "fit": fit, "germ": result.germ,
+                "loo_error": dict(zip(RESPONSES, pooled_loo(result), strict=True))}
+    summary = {
+        "dist": dist_name, "method": method, "samples": int(samples),
+        "n_evaluations": int(model.n_calls), "seed": int(seed),
+        "sampler": sampler if method == "mc" else None,
+        "mass_kg": {"mean": float(dist.mean()), "std": float(dist.std()),
+                    "truncated_probability": cut,
+                    "sample_mean": float(np.mean(masses)), "sample_min": float(np.min(masses)),
+                    "sample_max": float(np.max(masses))},
+        "road": road.describe() if hasattr(road, "describe") else {},
+        "duration_s": float(model.time_s[-1]), "timestep_s": float(model.time_s[1]),
+        "corner": "fl",
+        "responses": response_summary(model.time_s, mean, var),
+        **({method: info} if info else {}),
+    }
+    return UQRun(summary=summary, time_s=model.time_s, masses_kg=np.asarray(masses),
+                 outputs=y, mean=mean, variance=var, result=result)
+
+
+def pooled_loo(result: Any) -> list[float]:
+    """Relative leave-one-out error of a PCE per response, pooled over time.
+
+    ``sum_t LOO_t var_t / sum_t var_t`` over the instants whose variance exceeds 1e-12 of the
+    response's peak variance: instants with (numerically) zero variance, such as the rest
+    start, carry no weight instead of an undefined ratio. A non-finite LOO error at an instant
+    that does carry weight is reported as infinite.
+    """
+    var = np.maximum(np.asarray(result.variance, float), 0.0)
+    loo = np.asarray(result.loo_error_output, float)
+    weight = np.where(var > 1e-12 * var.max(axis=0, keepdims=True), var, 0.0)
+    bad = (weight > 0) & ~np.isfinite(loo)
+    num = np.where(weight > 0, np.where(np.isfinite(loo), loo, 0.0) * weight, 0.0).sum(axis=0)
+    den = weight.sum(axis=0)
+    return [math.inf if b.any() else (float(a / d) if d > 0 else 0.0)
+            for a, d, b in zip(num, den, bad.T, strict=True)]
+
+
+def frf_bundle(params: BusParams, masses_kg: NDArray, freqs_hz: NDArray, *,
+               rear_delay_s: float | None = None) -> dict[str, NDArray[np.float64]]:
+    """|FRF| per sampled mass, ``(n, nf)`` each: CG accel, FL deflection, FL wheel load."""
+    from busuq.envs.linear import frf
+
+    out: dict[str, list] = {name: [] for name in RESPONSES}
+    for s in range(0, len(masses_kg), 500):
+        h = frf(params, masses_kg[s:s + 500], freqs_hz, rear_delay_s=rear_delay_s)
+        for name, (channel, corner) in RESPONSES.items():
+            a = h[channel]
+            out[name].append(np.abs(a if corner is None else a[..., corner]))
+    return {k: np.concatenate(v) for k, v in out.items()}
+
+
+def relative_error(assumed: float, real: float) -> float:
+    """(assumed - real) / |real|."""
+    return (assumed - real) / abs(real) if real else math.nan
+
+
+def table4(runs: dict[str, UQRun], reference: str = "real") -> dict[str, Any]:
+    """The Table 4 analogue: MVR and MMR per response and distribution, with relative errors."""
+    ref = runs[reference].summary["responses"]
+    table: dict[str, Any] = {}
+    for name in RESPONSES:
+        row: dict[str, Any] = {}
+        for label, run in runs.items():
+            r = run.summary["responses"][name]
+            row[label] = {"mvr": r["max_abs_mean"], "mmr": r["max_var"]}
+            if label != reference:
+                row[label]["mvr_re"] = relative_error(r["max_abs_mean"], ref[name]["max_abs_mean"])
+                row[label]["mmr_re"] = relative_error(r["max_var"], ref[name]["max_var"])
+        table[name] = row
+    return table
+
+
+def sequence_of(values: Sequence[float]) -> list[float]:
+    return [float(v) for v in values]

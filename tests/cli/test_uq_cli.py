@@ -1,0 +1,123 @@
+"""``busuq uq run`` / ``busuq uq paper``: JSON contract, PCE vs MC on the bus, campaigns."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from busuq.cli import main
+
+SHORT = ["--duration-s", "1.0", "--no-progress", "--json"]
+
+
+def run_json(capsys, argv: list[str]) -> dict:
+    code = main(argv)
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    return json.loads(captured.out)
+
+
+def test_uq_run_json_contract(capsys) -> None:
+    out = run_json(capsys, ["uq", "run", "--dist", "ass1", "--method", "mc", "--samples", "16",
+                            "--seed", "3", "--road", "sine", "--amplitude-m", "0.05",
+                            "--frequency-hz", "1", *SHORT])
+    assert set(out["responses"]) == {"cg_accel_mps2", "deflection_m", "wheel_load_n"}
+    for r in out["responses"].values():
+        assert r["max_abs_mean"] > 0 and r["max_var"] > 0
+        assert 0 <= r["t_max_abs_mean_s"] <= 1.0
+    assert out["n_evaluations"] == 16 and out["corner"] == "fl"
+    again = run_json(capsys, ["uq", "run", "--dist", "ass1", "--method", "mc", "--samples", "16",
+                              "--seed", "3", *SHORT])
+    assert again["responses"] == out["responses"]  # same seed, same numbers
+    other = run_json(capsys, ["uq", "run", "--dist", "ass1", "--method", "mc", "--samples",
+                              "16", "--seed", "4", *SHORT])
+    assert other["responses"] != out["responses"]
+
+
+@pytest.mark.slow
+def test_pce_reproduces_monte_carlo_on_the_bus(capsys) -> None:
+    """A 12-evaluation PCE against a 24-evaluation one and 4,096 Sobol samples.
+
+    The sampled variance converges slowly from below here (512 points: -4.7 %, 2,048:
+    -2.3 % on the deflection), so the sampled reference gets a 2 % band and the PCE's own
+    convergence a 0.1 % one.
+    """
+    pce = run_json(capsys, ["uq", "run", "--dist", "real", "--method", "pce", "--samples",
+                            "12", *SHORT])
+    fine = run_json(capsys, ["uq", "run", "--dist", "real", "--method", "pce", "--samples",
+                             "24", *SHORT])
+    qmc = run_json(capsys, ["uq", "run", "--dist", "real", "--method", "qmc", "--samples",
+                            "4096", *SHORT])
+    assert pce["n_evaluations"] == 12 and pce["pce"]["degree"] == 11
+    for name in pce["responses"]:
+        a, b, c = pce["responses"][name], qmc["responses"][name], fine["responses"][name]
+        assert a["max_abs_mean"] == pytest.approx(b["max_abs_mean"], rel=1e-3), name
+        assert a["max_var"] == pytest.approx(b["max_var"], rel=2e-2), name
+        assert a["max_abs_mean"] == pytest.approx(c["max_abs_mean"], rel=1e-4), name
+        assert a["max_var"] == pytest.approx(c["max_var"], rel=1e-3), name
+        assert pce["pce"]["loo_error"][name] < 1e-3
+
+
+def test_uq_run_rejection_sampler_and_outputs(capsys, tmp_path) -> None:
+    out = run_json(capsys, ["uq", "run", "--dist", "real", "--samples", "12", "--sampler",
+                            "rejection", "--out", str(tmp_path / "o"), *SHORT])
+    assert 0.3 < out["mc"]["acceptance_rate"] <= 1.0
+    stats = np.load(tmp_path / "o" / "statistics.npz")
+    assert stats["mean"].shape == (1001, 3) and stats["mass_kg"].shape == (12,)
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["responses"] == out["responses"]
+    assert (tmp_path / "o" / "envelopes.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize(("argv", "needle"), [
+    (["--dist", "nope"], "nope"),
+    (["--method", "pce", "--samples", "4", "--degree", "9"], "degree"),
+    (["--samples", "0"], "--samples=0"),
+    (["--duration-s", "-2"], "--duration-s=-2.0 s must be > 0 s"),
+    (["--workers", "2"], "need --campaign-dir"),
+    (["--method", "pce", "--campaign-dir", "x"], "without"),
+])
+def test_uq_run_errors(capsys, argv, needle) -> None:
+    assert main(["uq", "run", *argv, "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and "\n" not in err
+
+
+@pytest.mark.slow
+def test_campaign_serial_equals_dask_and_resumes(capsys, tmp_path) -> None:
+    base = ["uq", "run", "--dist", "ass2", "--method", "mc", "--samples", "12",
+            "--chunk-size", "4", "--seed", "5", "--road", "iso8608", "--iso-class", "C",
+            "--road-per-sample", *SHORT]
+    serial = run_json(capsys, [*base, "--campaign-dir", str(tmp_path / "s")])
+    dask = run_json(capsys, [*base, "--campaign-dir", str(tmp_path / "d"), "--workers", "2"])
+    assert serial["responses"] == dask["responses"]
+    assert serial["max_abs_mean"] == dask["max_abs_mean"]
+    assert serial["campaign"]["chunks"] == 3
+    again = run_json(capsys, [*base, "--campaign-dir", str(tmp_path / "s"), "--resume"])
+    assert again["campaign"]["skipped"] == 3 and again["campaign"]["computed"] == 0
+    assert again["responses"] == serial["responses"]
+    # a different seed must not silently mix with the chunks on disk
+    bad = base.copy()
+    bad[bad.index("5")] = "6"
+    assert main([*bad, "--campaign-dir", str(tmp_path / "s"), "--resume"]) == 2
+
+
+@pytest.mark.slow
+def test_uq_paper_writes_every_artifact(capsys, tmp_path) -> None:
+    out = run_json(capsys, ["uq", "paper", "--out", str(tmp_path), "--samples", "24",
+                            "--pce-evaluations", "6", "--no-progress", "--json"])
+    for fig in out["figures"]:
+        assert (tmp_path / fig).stat().st_size > 10_000
+    assert len(out["figures"]) == 6
+    results = json.loads((tmp_path / "results.json").read_text())
+    t4 = results["table4_pce"]
+    assert set(t4) == {"cg_accel_mps2", "deflection_m", "wheel_load_n"}
+    assert set(t4["cg_accel_mps2"]) == {"real", "ass1", "ass2"}
+    re = t4["wheel_load_n"]["ass1"]["mvr_re"]
+    assert re == pytest.approx((t4["wheel_load_n"]["ass1"]["mvr"]
+                                - t4["wheel_load_n"]["real"]["mvr"])
+                               / t4["wheel_load_n"]["real"]["mvr"])
+    report = (tmp_path / "report.md").read_text()
+    assert "cannot be reproduced" in report and "Table 4" in report
