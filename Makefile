@@ -1,5 +1,5 @@
 # busuq: two commands do all the set-up on a fresh machine.
-#   make demo   - create .venv (first use), run the main study, write figures to out/
+#   make demo   - create .venv (first use), run the paper's UQ study, write out/paper/
 #   make test   - create .venv (first use), run the test suite
 PYTHON ?= python3
 VENV   := .venv
@@ -16,8 +16,8 @@ $(STAMP): pyproject.toml constraints.txt envs/_airspring.c
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/busuq simulate --mass-kg 15742 --road sine --amplitude-m 0.05 --frequency-hz 1 \
-		--duration-s 5 --rear-delay --speed-mps 16.67 --out out/demo/run.csv --plot out/demo/run.png
+	$(VENV)/bin/busuq uq paper --out out/paper
+	@echo "open out/paper/report.md"
 
 test: $(STAMP)
 	$(PY) -m pytest -q
