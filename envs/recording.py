@@ -39,7 +39,7 @@ import math
 import os
 import tempfile
 import uuid
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -71,6 +71,7 @@ __all__ = [
     "mass_colors",
     "open_file_stream",
     "record_runs",
+    "record_sets",
     "run_entity",
     "runs_blueprint",
 ]
@@ -376,7 +377,7 @@ def log_runs(rec: rr.RecordingStream, result: Any, *, params: BusParams | None =
              prefix: str = RUN_PREFIX, mass_range_kg: tuple[float, float] | None = None,
              cmap: str = "viridis", lane_spacing_m: float = 3.5,
              speed_mps: float | None = None, motion_scale: float = 1.0,
-             first_index: int = 0) -> RunsLayout:
+             first_index: int = 0, first_lane: int = 0) -> RunsLayout:
     """Log a batch :class:`~busuq.envs.simulate.SimResult` into ``rec``, one subtree per run.
 
     Args:
@@ -394,6 +395,7 @@ def log_runs(rec: rr.RecordingStream, result: Any, *, params: BusParams | None =
         motion_scale: factor on every displayed displacement (1 = true scale); the series
             are never scaled.
         first_index: index of the first run in the entity names.
+        first_lane: lane of the first run in 3D (to put several sets side by side).
 
     Returns:
         :class:`RunsLayout`.
@@ -435,7 +437,8 @@ def log_runs(rec: rr.RecordingStream, result: Any, *, params: BusParams | None =
             "min_spring_height_m": float(np.min(ch["spring_height_m"][i])),
             "max_spring_pressure_pa": float(np.max(ch["spring_pressure_pa"][i])),
         }
-        _log_bus_static(rec, root, geo, colors[i], label, lane_spacing_m * i, values)
+        _log_bus_static(rec, root, geo, colors[i], label, lane_spacing_m * (first_lane + i),
+                        values)
         _send_bus_motion(rec, root, geo, times, t, ch["heave_m"][i, idx],
                          ch["roll_rad"][i, idx], ch["pitch_rad"][i, idx],
                          ch["wheel_z_m"][i, idx], ch["road_m"][i, idx], v, motion_scale)
@@ -565,7 +568,7 @@ def record_runs(result: Any, path: str | os.PathLike, *, blueprint: bool = True,
 
     This is the function other commands call (``busuq evaluate --rrd``, ``busuq uq run
     --rrd``). The file is written to a temporary file in the same folder and renamed; on any
-    error nothing is left behind.
+    error nothing is left behind (an existing file at ``path`` is left untouched).
 
     Args:
         result: a :class:`~busuq.envs.simulate.SimResult` (see :func:`log_runs`).
@@ -577,19 +580,57 @@ def record_runs(result: Any, path: str | os.PathLike, *, blueprint: bool = True,
     Raises:
         ValueError: unwritable path, missing channels, bad options.
     """
+    prefix = log_kwargs.pop("prefix", RUN_PREFIX)
+    return record_sets({prefix: result}, path, blueprint=blueprint,
+                       recording_name=recording_name, **log_kwargs)
+
+
+def record_sets(results: Mapping[str, Any], path: str | os.PathLike, *,
+                blueprint: bool = True, recording_name: str | None = None,
+                **log_kwargs: Any) -> Path:
+    """Write several batch results side by side in one ``.rrd`` (atomically).
+
+    Each set gets its own prefix (the mapping's key, e.g. ``"passive"``, ``"skyhook"`` or
+    ``"mc"``, ``"pce"``), the lanes continue from one set to the next, and all sets share
+    one mass colour scale (the min..max over all sets unless ``mass_range_kg`` is given), so
+    the panels overlay comparable curves.
+
+    Args:
+        results: prefix -> :class:`~busuq.envs.simulate.SimResult`.
+        path, blueprint, recording_name: as in :func:`record_runs`.
+        **log_kwargs: passed to :func:`log_runs` (not ``prefix`` nor ``first_lane``).
+
+    Raises:
+        ValueError: no results, a bad prefix, unwritable path, missing channels.
+    """
     path = Path(path)
+    if not results:
+        raise ValueError("results is empty: nothing to record")
+    for key in ("prefix", "first_lane"):
+        if key in log_kwargs:
+            raise ValueError(f"{key} is set per set by record_sets")
     # validate what can be validated before any file exists
-    missing = [c for c in _REQUIRED if c not in result.channels]
-    if missing:
-        raise ValueError(f"result lacks channel(s) {missing} needed for a recording")
-    prefix = log_kwargs.get("prefix", RUN_PREFIX)
-    first = int(log_kwargs.get("first_index", 0))
-    entities = [run_entity(first + i, m, prefix) for i, m in enumerate(result.mass_kg)]
+    entities: list[str] = []
+    for prefix, result in results.items():
+        if not prefix or "/" in prefix.strip("/") or prefix != prefix.strip():
+            raise ValueError(f"prefix {prefix!r} must be one non-empty entity path segment")
+        missing = [c for c in _REQUIRED if c not in result.channels]
+        if missing:
+            raise ValueError(f"result {prefix!r} lacks channel(s) {missing} needed for a "
+                             "recording")
+        first = int(log_kwargs.get("first_index", 0))
+        entities += [run_entity(first + i, m, prefix) for i, m in enumerate(result.mass_kg)]
+    if log_kwargs.get("mass_range_kg") is None:
+        allm = np.concatenate([np.asarray(r.mass_kg, float) for r in results.values()])
+        log_kwargs["mass_range_kg"] = (float(allm.min()), float(allm.max()))
     bp = runs_blueprint(entities) if blueprint else None
     rec, tmp = open_file_stream(path, bp, recording_name=recording_name or path.name)
     ok = False
     try:
-        log_runs(rec, result, **log_kwargs)
+        lane = 0
+        for prefix, result in results.items():
+            log_runs(rec, result, prefix=prefix, first_lane=lane, **log_kwargs)
+            lane += result.n
         ok = True
     finally:
         _finish(rec, tmp, path, ok)

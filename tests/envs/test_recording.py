@@ -282,6 +282,32 @@ def test_log_into_a_caller_stream(tmp_path):
         assert not any(e.startswith(f"/set{1 - j}/") for e in ents)
 
 
+def test_record_sets_side_by_side_on_one_scale(tmp_path):
+    road = sine_road(0.03, 1.2)
+    a = simulate([10_000.0, 12_000.0], road, 0.1)
+    b = simulate([12_000.0, 30_000.0], road, 0.1, damping_n_s_per_m=4_000.0)
+    path = R.record_sets({"passive": a, "soft": b}, tmp_path / "sets.rrd")
+    data = read_rrd(path)
+    # same mass, same colour across sets; scale over both sets (10,000..30,000 kg)
+    c_a = data["/passive/0001_m12000kg/series/cg_accel_mps2"]["static"]["SeriesLines:colors"]
+    c_b = data["/soft/0000_m12000kg/series/cg_accel_mps2"]["static"]["SeriesLines:colors"]
+    assert c_a == c_b
+    assert scalar(data["/__properties/soft"]["static"]["mass_scale_low_kg"]) == 10_000.0
+    # lanes continue: the soft set starts at lane 2
+    np.testing.assert_allclose(data["/soft/0001_m30000kg"]["static"]["Transform3D:translation"],
+                               [[0.0, 3 * 3.5, 0.0]])
+    # softer dampers: the values differ from the passive run of the same mass
+    va = values(data["/passive/0001_m12000kg/series/deflection_m"])
+    vb = values(data["/soft/0000_m12000kg/series/deflection_m"])
+    np.testing.assert_array_equal(vb, b["deflection_m"][0, ::10])
+    assert not np.array_equal(va, vb)
+    with pytest.raises(ValueError, match="prefix"):
+        R.record_sets({"a/b": a}, tmp_path / "bad.rrd")
+    with pytest.raises(ValueError, match="empty"):
+        R.record_sets({}, tmp_path / "bad.rrd")
+    assert _listing(tmp_path) == ["sets.rrd"]
+
+
 def test_blueprint_groups_quantities():
     bp = R.runs_blueprint(["runs/0000_m9000kg", "runs/0001_m15234kg"])
     horizontal = bp.root_container
