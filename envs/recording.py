@@ -69,6 +69,7 @@ __all__ = [
     "decimation_step",
     "log_runs",
     "mass_colors",
+    "close_file_stream",
     "open_file_stream",
     "record_runs",
     "record_sets",
@@ -527,7 +528,7 @@ def open_file_stream(path: str | os.PathLike, blueprint: rrb.Blueprint | None = 
                      *, recording_name: str | None = None) -> tuple[rr.RecordingStream, Path]:
     """A new :class:`rerun.RecordingStream` saving to a temporary file next to ``path``.
 
-    Log into the stream, then call :func:`_finish` (or use :func:`record_runs` /
+    Log into the stream, then call :func:`close_file_stream` (or use :func:`record_runs` /
     :class:`RecordEpisodes`, which do) to close it and rename the file into place.
 
     Returns:
@@ -548,8 +549,14 @@ def open_file_stream(path: str | os.PathLike, blueprint: rrb.Blueprint | None = 
     return rec, tmp
 
 
-def _finish(rec: rr.RecordingStream, tmp: Path, path: Path, ok: bool) -> None:
-    """Flush and close the file sink; rename ``tmp`` to ``path`` if ``ok``, else delete it."""
+def close_file_stream(rec: rr.RecordingStream, tmp: Path, path: Path, ok: bool) -> None:
+    """Flush and close the file sink; rename ``tmp`` to ``path`` if ``ok``, else delete it.
+
+    Args:
+        rec, tmp: what :func:`open_file_stream` returned.
+        path: the final file.
+        ok: True to keep the recording, False to discard it (after an error).
+    """
     try:
         rec.flush()
         rr.disconnect(recording=rec)
@@ -633,7 +640,7 @@ def record_sets(results: Mapping[str, Any], path: str | os.PathLike, *,
             lane += result.n
         ok = True
     finally:
-        _finish(rec, tmp, path, ok)
+        close_file_stream(rec, tmp, path, ok)
     return path
 
 
@@ -808,7 +815,7 @@ class RecordEpisodes(gym.Wrapper):
                         self._rec.send_blueprint(runs_blueprint(
                             self.entities, extra=("obs", "action", "reward/**"),
                             name="busuq episodes"))
-                    _finish(self._rec, self._tmp, self._path, ok=True)
+                    close_file_stream(self._rec, self._tmp, self._path, ok=True)
             finally:
                 if self._tmp is not None and self._tmp.exists():
                     self._tmp.unlink()
