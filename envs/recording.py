@@ -805,18 +805,19 @@ class RecordEpisodes(gym.Wrapper):
         self.episode_count += 1
 
     def close(self) -> None:
-        """Send the current episode, close the file (path mode) and the env."""
+        """Send the current episode, close the file (path mode: renamed into place; on an
+        error the temporary file is deleted) and the env."""
         if not self._closed:
             self._closed = True
+            ok = False
             try:
                 self._flush_episode()
-                if self._path is not None and self._tmp is not None:
-                    if self._bp and self.entities:
-                        self._rec.send_blueprint(runs_blueprint(
-                            self.entities, extra=("obs", "action", "reward/**"),
-                            name="busuq episodes"))
-                    close_file_stream(self._rec, self._tmp, self._path, ok=True)
+                if self._path is not None and self._bp and self.entities:
+                    self._rec.send_blueprint(runs_blueprint(
+                        self.entities, extra=("obs", "action", "reward/**"),
+                        name="busuq episodes"))
+                ok = True
             finally:
-                if self._tmp is not None and self._tmp.exists():
-                    self._tmp.unlink()
+                if self._path is not None and self._tmp is not None:
+                    close_file_stream(self._rec, self._tmp, self._path, ok=ok)
         super().close()
