@@ -228,6 +228,7 @@ class EnvSettings:
             _number(name, getattr(self, name), "", 0.0, 1e9)
         _number("stroke_limit_m", self.stroke_limit_m, "m", 0.0, 0.3, lo_open=True)
         _number("mass_noise_std_kg", self.mass_noise_std_kg, "kg", 0.0, 20_000.0)
+        MassSource(self.mass_dist)  # names mass_dist if it is not a usable mass source
 
     @property
     def frame_skip(self) -> int:
@@ -785,7 +786,9 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._act2d = self.data.act[None, :]
         self._warn_ids = np.array([int(w) for w in _RESET_WARNINGS])
         self._userdata = self.data.userdata
-        self._half_dt = 0.5 * self.dt
+        # live view of MuJoCo's warning counters (a bad qpos/qvel/qacc resets the data and
+        # counts a warning; reset_data clears them)
+        self._warn_number = self.data.warning.number
         self._tyre_act = self.core.tyre_act_sl
         self._term_keys = tuple(f"reward_{t}" for t in REWARD_TERMS)
         self._renderer = None
@@ -815,15 +818,14 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         a = core.check_action(action, (4,))[None, :]
         d = self.data
         q1 = core.controls(a, self._ctrl2d)
-        t_next = d.time + self._half_dt  # a MuJoCo reset (bad qacc...) sets the time to 0
         mujoco.mj_step(self.model, d, nstep=self.frame_skip)
         self._act2d[:, self._tyre_act] = q1
         if self._userdata[0] != 0.0:
             check_diverged_userdata(self._userdata)
         obs, reward, terminated, truncated = core.observe(self._qpos2d, self._qvel2d, q1, a)
-        if not math.isfinite(core.S.sum()) or d.time < t_next:
+        if not math.isfinite(core.S.sum()) or self._warn_number.any():
             check_finite_state(self._qpos2d, self._qvel2d,
-                               d.warning.number[self._warn_ids][None].sum(axis=1), d.time)
+                               self._warn_number[self._warn_ids][None].sum(axis=1), d.time)
         term, trunc = bool(terminated[0]), bool(truncated[0])
         if term or trunc:
             self._needs_reset = True

@@ -110,7 +110,6 @@ class BusAirSuspensionVectorEnv(VectorEnv):
         self._started = False
         self._true = np.ones(n, dtype=bool)
         self._term_keys = tuple(f"reward_{t}" for t in REWARD_TERMS)
-        self._half_dt = 0.5 * self.dt
         self._warn_ids = np.array([int(w) for w in _RESET_WARNINGS])
 
     @property
@@ -180,7 +179,6 @@ class BusAirSuspensionVectorEnv(VectorEnv):
             ids = None
             a_step = a
             ctrl_rows = self._ctrl
-        t_next = self._time + self._half_dt
         q1_rows = core.controls(a_step, ctrl_rows, ids)
         if ids is not None:
             self._ctrl[ids] = ctrl_rows
@@ -197,17 +195,13 @@ class BusAirSuspensionVectorEnv(VectorEnv):
         if ud[:, 0].any():
             check_diverged_userdata(np.asarray(ud))
         obs, reward, terminated, truncated = core.observe(self._qpos, self._qvel, q1, a)
-        tn = self._time
-        if ids is None:
-            if not np.isfinite(core.S.sum()) or (tn < t_next).any():
-                bad = (tn < t_next) | ~np.isfinite(core.S).all(axis=1)
-                check_finite_state(np.asarray(self._qpos), np.asarray(self._qvel),
-                                   bad.astype(int), float(tn.max()))
-        elif ids.size:
-            bad = ~np.isfinite(core.S[ids]).all(axis=1) | (tn[ids] < t_next[ids])
+        warn = np.asarray(b.warning)[:, self._warn_ids, 1].sum(axis=1)
+        if not np.isfinite(core.S.sum()) or warn.any():
+            rows = np.arange(n) if ids is None else ids
+            bad = (warn[rows] > 0) | ~np.isfinite(core.S[rows]).all(axis=1)
             if bad.any():
-                check_finite_state(np.asarray(self._qpos)[ids], np.asarray(self._qvel)[ids],
-                                   bad.astype(int), float(tn.max()), sims=ids)
+                check_finite_state(np.asarray(self._qpos)[rows], np.asarray(self._qvel)[rows],
+                                   bad.astype(int), float(np.max(self._time)), sims=rows)
         if reset_rows is not None:
             self._reset_rows(reset_rows, None)
             obs[reset_rows] = core.obs_rows(reset_rows)

@@ -1,0 +1,94 @@
+"""``busuq evaluate``: metrics of a controller on evaluation roads, or the robustness study."""
+
+from __future__ import annotations
+
+import argparse
+
+from busuq.commands._common import emit_json, positive
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("evaluate", help="evaluate a controller / run the robustness study",
+                       description=__doc__)
+    p.add_argument("--policy", default="default",
+                   help="default (the shipped policy), passive, skyhook, groundhook, hybrid, "
+                        "lqr, or a trained policy folder/zip (default: default)")
+    p.add_argument("--episodes", type=int, default=32, help="episodes (default 32)")
+    p.add_argument("--seed", type=int, default=0, help="evaluation seed index (default 0)")
+    p.add_argument("--mass-kg", type=float, default=None,
+                   help="fix the sprung mass, kg (default: drawn from --mass-dist)")
+    p.add_argument("--mass-dist", default=None,
+                   help="mass distribution: real (default), ass1, ass2 or a file")
+    p.add_argument("--study", choices=("robustness",), default=None,
+                   help="run a study instead (needs --out)")
+    p.add_argument("--per-decile", type=int, default=8,
+                   help="study: episodes per mass decile (default 8)")
+    p.add_argument("--episodes-per-dist", type=int, default=48,
+                   help="study: episodes per mass distribution (default 48)")
+    p.add_argument("--policies", default=None,
+                   help="study: comma-separated policies (default: passive, skyhook, "
+                        "groundhook, hybrid, default and the shipped Ass1-trained policy)")
+    p.add_argument("--duration-s", type=float, default=None,
+                   help="episode duration, s (default: the env's 10 s)")
+    p.add_argument("--out", default=None, help="study output folder")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from busuq.evaluation import (
+        _env_kwargs_of,
+        evaluate_policy,
+        robustness_study,
+        summarize,
+    )
+
+    if args.episodes < 1:
+        raise ValueError(f"--episodes={args.episodes} must be >= 1")
+    if args.seed < 0:
+        raise ValueError(f"--seed={args.seed} must be >= 0")
+    overrides = {}
+    if args.duration_s is not None:
+        positive("--duration-s", args.duration_s, "s")
+        overrides["episode_duration_s"] = args.duration_s
+    if args.study == "robustness":
+        if not args.out:
+            raise ValueError("--study robustness needs --out DIR")
+        if args.per_decile < 1 or args.episodes_per_dist < 1:
+            raise ValueError("--per-decile and --episodes-per-dist must be >= 1")
+        pols = ([p.strip() for p in args.policies.split(",") if p.strip()]
+                if args.policies else None)
+        res = robustness_study(args.out, policies=pols, per_decile=args.per_decile,
+                               episodes_per_dist=args.episodes_per_dist, seed=args.seed,
+                               env_overrides=overrides,
+                               progress=None if args.json else print)
+        if args.json:
+            emit_json({"study": "robustness", "out": args.out, **res})
+        else:
+            print(f"wrote {args.out}/robustness.md, robustness.json, deciles.png, "
+                  "distributions.png")
+        return 0
+    if args.mass_kg is not None:
+        from busuq.envs.airspring import check_mass
+
+        check_mass(args.mass_kg)
+    kw = {**_env_kwargs_of(args.policy), **overrides}
+    if args.mass_dist is not None:
+        kw["mass_dist"] = args.mass_dist
+    res = evaluate_policy(args.policy, episodes=args.episodes, seed=args.seed,
+                          mass_kg=args.mass_kg, env_kwargs=kw)
+    metrics = summarize(res)
+    report = {"policy": args.policy, "episodes": res["episodes"], "seed": args.seed,
+              "mass_kg": args.mass_kg, "mass_dist": kw.get("mass_dist", "real"),
+              "metrics": metrics,
+              "mean_mass_kg": float(res["mass_kg"].mean()),
+              "terminated_episodes": int(res["terminated"].sum()),
+              "eval_seeds": [int(res["seeds"][0]), int(res["seeds"][-1])]}
+    if args.json:
+        emit_json(report)
+        return 0
+    print(f"policy {args.policy}: {res['episodes']} episodes (eval seeds "
+          f"{report['eval_seeds'][0]}..{report['eval_seeds'][1]})")
+    for k, v in metrics.items():
+        print(f"  {k:<20} {v:.5g}")
+    return 0

@@ -1,0 +1,79 @@
+"""``busuq train``: train a suspension controller with SB3 on the native vector env."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from busuq.commands._common import emit_json, positive
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("train", help="train a controller (SAC/PPO/TD3) on BusAirSuspension-v0",
+                       description=__doc__)
+    p.add_argument("--algo", choices=("sac", "ppo", "td3"), default="sac",
+                   help="SB3 algorithm (default sac)")
+    p.add_argument("--action-mode", choices=("semi_active", "active"), default="semi_active",
+                   help="env action mode (default semi_active)")
+    p.add_argument("--timesteps", type=int, default=200_000,
+                   help="total env steps, all buses together (default 200,000)")
+    p.add_argument("--out", required=True, help="output folder (model.zip, config.json, ...)")
+    p.add_argument("--seed", type=int, default=0, help="training seed (default 0)")
+    p.add_argument("--n-envs", type=int, default=8, help="buses in the vector env (default 8)")
+    p.add_argument("--mass-dist", default="real",
+                   help="mass distribution: real, ass1, ass2, a file or a mass in kg")
+    p.add_argument("--max-wall-s", type=float, default=None,
+                   help="stop after this wall time, s (default: no limit)")
+    p.add_argument("--checkpoint-every", type=int, default=50_000,
+                   help="env steps between checkpoints (default 50,000)")
+    p.add_argument("--env-kwargs", default=None,
+                   help="JSON object of further env keyword arguments")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true", help="print the saved config as JSON")
+    p.set_defaults(func=run)
+
+
+def _mass_dist(text: str) -> str | float:
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def run(args: argparse.Namespace) -> int:
+    from busuq.training import DEFAULT_TRAIN_ENV_KWARGS, train
+
+    if args.timesteps < 1:
+        raise ValueError(f"--timesteps={args.timesteps} must be >= 1")
+    if args.n_envs < 1:
+        raise ValueError(f"--n-envs={args.n_envs} must be >= 1")
+    if args.checkpoint_every < 1:
+        raise ValueError(f"--checkpoint-every={args.checkpoint_every} must be >= 1")
+    if args.max_wall_s is not None:
+        positive("--max-wall-s", args.max_wall_s, "s")
+    kw = dict(DEFAULT_TRAIN_ENV_KWARGS)
+    if args.env_kwargs:
+        try:
+            extra = json.loads(args.env_kwargs)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"--env-kwargs is not valid JSON: {exc}") from None
+        if not isinstance(extra, dict):
+            raise ValueError("--env-kwargs must be a JSON object")
+        kw.update(extra)
+    kw["mass_dist"] = _mass_dist(args.mass_dist)
+    # validate the env arguments before any work
+    from busuq.envs.bus_env import EnvSettings
+
+    EnvSettings.from_kwargs(**{**kw, "action_mode": args.action_mode})
+    quiet = args.json
+    config = train(algo=args.algo, action_mode=args.action_mode, timesteps=args.timesteps,
+                   out=args.out, seed=args.seed, n_envs=args.n_envs, env_kwargs=kw,
+                   max_wall_s=args.max_wall_s, checkpoint_every=args.checkpoint_every,
+                   progress_bar=not (args.no_progress or quiet),
+                   log=None if quiet else print)
+    if args.json:
+        emit_json(config)
+    else:
+        print(f"saved {args.out}/model.zip ({config['timesteps_done']} steps, "
+              f"{config['wall_s']:.0f} s)")
+    return 0

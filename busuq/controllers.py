@@ -1,0 +1,290 @@
+"""Suspension controllers behind one SB3-like interface: ``predict(obs) -> (action, None)``.
+
+Every controller maps observations of ``BusAirSuspension-v0`` (one ``(dim,)`` or a batch
+``(n, dim)``, SI units as documented by the env) to normalised actions in [-1, 1], so the
+baselines and trained Stable-Baselines3 policies are interchangeable:
+
+- :class:`Passive`: the nominal damper, c = 11,085 N s/m (semi-active), or zero force
+  (active).
+- :class:`Skyhook`: ``F = -c_sky v_body`` where realisable: ``c = c_sky v_b / d'`` if
+  ``v_b d' > 0`` else ``c_min`` (continuous skyhook, Karnopp 1974).
+- :class:`Groundhook`: ``F_wheel = -c_gnd v_wheel``: ``c = -c_gnd v_w / d'`` if
+  ``v_w d' < 0`` else ``c_min``.
+- :class:`Hybrid`: ``c = alpha c_skyhook + (1 - alpha) c_groundhook``.
+- :class:`LQR`: full-state feedback ``F = -K x`` for the active mode, designed on the
+  linear model (:func:`busuq.envs.linear.system_matrices`) at the nominal mass.
+- :class:`SB3Policy`: a saved SB3 model plus its fixed observation scaling.
+
+Semi-active coefficients are clipped to the env's damping range and mapped to actions with
+``a = 2 (c - c_min) / (c_max - c_min) - 1``. Controllers read the env's observation layout
+(``env.unwrapped.obs_slices``) and settings, so they work for the single and vector envs.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["BASELINES", "Controller", "Groundhook", "Hybrid", "LQR", "Passive", "SB3Policy",
+           "Skyhook", "make_controller"]
+
+
+def _settings(env: Any) -> Any:
+    u = getattr(env, "unwrapped", env)
+    if not hasattr(u, "settings") or not hasattr(u, "obs_slices"):
+        raise ValueError(f"env={env!r} is not a BusAirSuspension-v0 env (single or vector)")
+    return u
+
+
+class Controller:
+    """Base class: ``predict(obs, state=None, episode_start=None, deterministic=True)``.
+
+    Args:
+        env: a ``BusAirSuspension-v0`` env (single or vector; wrappers allowed).
+    """
+
+    action_mode = "semi_active"
+
+    def __init__(self, env: Any) -> None:
+        u = _settings(env)
+        s = u.settings
+        if s.action_mode != self.action_mode and self.action_mode != "any":
+            raise ValueError(f"{type(self).__name__} needs action_mode={self.action_mode!r}, "
+                             f"the env has action_mode={s.action_mode!r}")
+        self.settings = s
+        self.slices = dict(u.obs_slices)
+        self.c_min, self.c_max = s.damping_range_n_s_per_m
+
+    def coefficients(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Damper coefficients ``(n, 4)`` N s/m for observations ``(n, dim)``."""
+        raise NotImplementedError
+
+    def actions(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
+        c = np.clip(self.coefficients(obs), self.c_min, self.c_max)
+        return np.clip(2.0 * (c - self.c_min) / (self.c_max - self.c_min) - 1.0, -1.0, 1.0)
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[NDArray[np.float32], None]:
+        """Actions for one observation ``(dim,)`` or a batch ``(n, dim)``; SB3's signature."""
+        o = np.asarray(observation, dtype=np.float64)
+        single = o.ndim == 1
+        a = self.actions(o[None] if single else o).astype(np.float32)
+        return (a[0] if single else a), None
+
+    def _v(self, obs: NDArray, name: str) -> NDArray:
+        return obs[:, self.slices[name]]
+
+
+class Passive(Controller):
+    """The nominal passive damper (semi-active: c = 11,085 N s/m; active: zero force)."""
+
+    action_mode = "any"
+
+    def __init__(self, env: Any, damping_n_s_per_m: float = 11_085.0) -> None:
+        super().__init__(env)
+        self.damping_n_s_per_m = float(damping_n_s_per_m)
+        if not self.c_min <= self.damping_n_s_per_m <= self.c_max:
+            raise ValueError(f"damping_n_s_per_m={damping_n_s_per_m!r} N s/m is outside the "
+                             f"env's range [{self.c_min:g}, {self.c_max:g}] N s/m")
+
+    def coefficients(self, obs: NDArray) -> NDArray:
+        return np.full((obs.shape[0], 4), self.damping_n_s_per_m)
+
+    def actions(self, obs: NDArray) -> NDArray:
+        if self.settings.action_mode == "active":
+            return np.zeros((obs.shape[0], 4))
+        return super().actions(obs)
+
+
+def _ratio(num: NDArray, den: NDArray) -> NDArray:
+    """num / den where the sign allows it (num / den > 0), else 0; den = 0 gives 0."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = np.where(np.abs(den) > 1e-9, num / np.where(den == 0, 1.0, den), 0.0)
+    return np.maximum(r, 0.0)
+
+
+class Skyhook(Controller):
+    """Continuous skyhook: ``c = c_sky v_b / d'`` when ``v_b d' > 0``, else ``c_min``.
+
+    Args:
+        env: the env.
+        c_sky_n_s_per_m: skyhook gain, N s/m (default tuned on the real distribution,
+            see docs/env.md).
+    """
+
+    def __init__(self, env: Any, c_sky_n_s_per_m: float = 30_000.0) -> None:
+        super().__init__(env)
+        self.c_sky = float(c_sky_n_s_per_m)
+
+    def coefficients(self, obs: NDArray) -> NDArray:
+        vb = self._v(obs, "corner_velocity_mps")
+        rate = self._v(obs, "deflection_rate_mps")
+        return np.maximum(self.c_sky * _ratio(vb, rate), self.c_min)
+
+
+class Groundhook(Controller):
+    """Groundhook: ``c = -c_gnd v_w / d'`` when ``v_w d' < 0``, else ``c_min``."""
+
+    def __init__(self, env: Any, c_gnd_n_s_per_m: float = 20_000.0) -> None:
+        super().__init__(env)
+        self.c_gnd = float(c_gnd_n_s_per_m)
+
+    def coefficients(self, obs: NDArray) -> NDArray:
+        vb = self._v(obs, "corner_velocity_mps")
+        rate = self._v(obs, "deflection_rate_mps")
+        vw = vb - rate
+        return np.maximum(self.c_gnd * _ratio(-vw, rate), self.c_min)
+
+
+class Hybrid(Controller):
+    """Hybrid skyhook-groundhook: ``c = alpha c_sky-term + (1 - alpha) c_gnd-term``."""
+
+    def __init__(self, env: Any, alpha: float = 0.7, c_sky_n_s_per_m: float = 30_000.0,
+                 c_gnd_n_s_per_m: float = 20_000.0) -> None:
+        super().__init__(env)
+        if not 0.0 <= alpha <= 1.0:
+            raise ValueError(f"alpha={alpha!r} is outside the allowed range [0, 1]")
+        self.alpha = float(alpha)
+        self.sky = Skyhook(env, c_sky_n_s_per_m)
+        self.gnd = Groundhook(env, c_gnd_n_s_per_m)
+
+    def coefficients(self, obs: NDArray) -> NDArray:
+        return (self.alpha * self.sky.coefficients(obs)
+                + (1.0 - self.alpha) * self.gnd.coefficients(obs))
+
+
+class LQR(Controller):
+    """Full-state LQR for the active mode, designed at one (nominal) mass.
+
+    State ``x = [q (7), q' (7)]`` (body heave/roll/pitch, wheel heights, from the
+    equilibrium), input the four forces ``F`` along the extensions (generalised force
+    ``J^T F``); the road is a disturbance. The cost weights the body accelerations
+    ``x'' = M^-1 (-K q - C q' + J^T F)`` (heave 1, roll and pitch by their gyration radii
+    squared, so that corner accelerations count alike), the deflections (``1/stroke^2``
+    times ``travel_weight``-like factor ``q_defl``), the tyre deflections (``q_tyre``) and
+    the forces (``r_force / F_max^2``). Needs ``observe_full_state=True``.
+
+    Args:
+        env: the env (``action_mode="active"``, ``observe_full_state=True``).
+        mass_kg: design mass, kg (default: the fleet's nominal, 15,742 kg).
+        q_defl, q_tyre, r_force: cost weights (dimensionless, see above).
+    """
+
+    action_mode = "active"
+
+    def __init__(self, env: Any, mass_kg: float = 15_742.0, q_defl: float = 1.0,
+                 q_tyre: float = 1.0, r_force: float = 0.02) -> None:
+        super().__init__(env)
+        if not self.settings.observe_full_state:
+            raise ValueError("LQR needs observe_full_state=True (it feeds back the full state)")
+        from scipy.linalg import solve_continuous_are
+
+        from busuq.envs.linear import system_matrices
+        from busuq.envs.mjcf import corner_geometry, tyre_preload
+
+        params = self.settings.bus_params()
+        M, C, K, _ = system_matrices(params, mass_kg)
+        M, C, K = M[0], C[0], K[0]
+        xs, ys = corner_geometry(params)
+        J = np.zeros((4, 7))
+        J[:, 0], J[:, 1], J[:, 2] = 1.0, ys, xs
+        J[np.arange(4), 3 + np.arange(4)] = -1.0
+        minv = np.linalg.inv(M)
+        A = np.block([[np.zeros((7, 7)), np.eye(7)], [-minv @ K, -minv @ C]])
+        B = np.vstack([np.zeros((7, 4)), minv @ J.T])
+        fmax = self.settings.max_active_force_n
+        stroke = self.settings.stroke_limit_m
+        rx = params.body.roll_gyration_radius_m
+        ry = params.body.pitch_gyration_radius_m
+        # outputs z = Cz x + Dz F: body accelerations, deflections, tyre deflections
+        wa = np.diag([1.0, rx, ry])
+        kt = np.array([params.front.tyre.stiffness_n_per_m] * 2
+                      + [params.rear.tyre.stiffness_n_per_m] * 2)
+        tyre_rel = np.diag(kt / tyre_preload(params, mass_kg))  # z_t -> F_d / F_t0
+        Cz = np.vstack([
+            wa @ A[7:10],
+            np.sqrt(q_defl) / stroke * np.hstack([J, np.zeros((4, 7))]),
+            np.sqrt(q_tyre) * np.hstack([np.zeros((4, 3)), tyre_rel, np.zeros((4, 7))]),
+        ])
+        Dz = np.vstack([wa @ B[7:10], np.zeros((8, 4))])
+        Q = Cz.T @ Cz
+        N_ = Cz.T @ Dz
+        R = Dz.T @ Dz + r_force / fmax**2 * np.eye(4)
+        P = solve_continuous_are(A, B, Q, R, s=N_)
+        self.gain = np.linalg.solve(R, B.T @ P + N_.T)  # F = -gain x
+        self.closed_loop_eigenvalues = np.linalg.eigvals(A - B @ self.gain)
+        self.fmax = fmax
+        self.mass_kg = float(mass_kg)
+
+    def actions(self, obs: NDArray) -> NDArray:
+        x = np.concatenate([self._v(obs, "body_qpos"), self._v(obs, "wheel_qpos_m"),
+                            self._v(obs, "body_qvel"), self._v(obs, "wheel_qvel_mps")], axis=1)
+        return np.clip(-(x @ self.gain.T) / self.fmax, -1.0, 1.0)
+
+
+class SB3Policy:
+    """A Stable-Baselines3 model with the fixed observation scaling it was trained with.
+
+    Args:
+        model: the SB3 model (``predict(obs, deterministic=...)``).
+        obs_scale: ``(dim,)`` divisors applied to SI observations before the model.
+        config: the training configuration (``env_kwargs`` among others).
+    """
+
+    def __init__(self, model: Any, obs_scale: NDArray, config: dict[str, Any]) -> None:
+        self.model = model
+        self.obs_scale = np.asarray(obs_scale, np.float32)
+        self.config = config
+
+    @classmethod
+    def load(cls, path: str | Path) -> SB3Policy:
+        """Load ``DIR/model.zip`` + ``DIR/config.json`` (or a ``.zip`` next to its config).
+
+        Raises:
+            FileNotFoundError: no model or config there.
+        """
+        p = Path(path)
+        zip_path = p / "model.zip" if p.is_dir() else p
+        cfg_path = zip_path.with_name("config.json")
+        if not zip_path.exists():
+            raise FileNotFoundError(f"no SB3 model at {zip_path}")
+        if not cfg_path.exists():
+            raise FileNotFoundError(f"no training config at {cfg_path}")
+        config = json.loads(cfg_path.read_text())
+        algo = config.get("algo", "sac").lower()
+        import stable_baselines3 as sb3
+
+        classes = {"sac": sb3.SAC, "ppo": sb3.PPO, "td3": sb3.TD3}
+        if algo not in classes:
+            raise ValueError(f"{cfg_path}: algo={algo!r} is not one of {sorted(classes)}")
+        model = classes[algo].load(zip_path, device="cpu")
+        return cls(model, np.asarray(config["obs_scale"], np.float32), config)
+
+    @property
+    def env_kwargs(self) -> dict[str, Any]:
+        return dict(self.config.get("env_kwargs", {}))
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[NDArray[np.float32], Any]:
+        o = np.asarray(observation, np.float32) / self.obs_scale
+        a, s = self.model.predict(o, state=state, episode_start=episode_start,
+                                  deterministic=deterministic)
+        return np.clip(a, -1.0, 1.0).astype(np.float32), s
+
+
+#: Baseline controller names for ``make_controller`` / ``busuq evaluate --policy``.
+BASELINES: dict[str, type[Controller]] = {
+    "passive": Passive, "skyhook": Skyhook, "groundhook": Groundhook, "hybrid": Hybrid,
+    "lqr": LQR,
+}
+
+
+def make_controller(name: str, env: Any, **kwargs: Any) -> Controller:
+    """A baseline by name (``passive``, ``skyhook``, ``groundhook``, ``hybrid``, ``lqr``)."""
+    if name not in BASELINES:
+        raise ValueError(f"policy={name!r} is not one of the baselines {sorted(BASELINES)}")
+    return BASELINES[name](env, **kwargs)

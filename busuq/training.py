@@ -1,0 +1,183 @@
+"""Train suspension controllers with Stable-Baselines3 on the native vector env.
+
+:func:`train` builds an SB3 ``VecEnv`` over :class:`~busuq.envs.vector_env.
+BusAirSuspensionVectorEnv` (one batched MuJoCo call per step), trains SAC, PPO or TD3 with
+a fixed observation scaling (:data:`OBS_SCALE`: SI observations divided by typical
+magnitudes, stored with the policy, so no running normaliser has to be pickled), and
+writes ``DIR/model.zip`` (SB3 save format), ``DIR/config.json`` (algorithm,
+hyper-parameters, env keywords, seeds, scaling, time), checkpoints
+``DIR/checkpoints/step_N.zip`` and a CSV progress log. Training seeds are below 2**31;
+evaluation seeds (:data:`busuq.evaluation.EVAL_SEED_BASE`) are above, so evaluation roads
+are disjoint from training roads.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["ALGOS", "DEFAULT_TRAIN_ENV_KWARGS", "OBS_SCALE", "obs_scale_for", "train"]
+
+ALGOS = ("sac", "ppo", "td3")
+
+#: Typical magnitudes of the sensor observations (divisors), by observation entry.
+OBS_SCALE: dict[str, float] = {
+    "corner_accel_mps2": 1.0, "deflection_m": 0.01, "deflection_rate_mps": 0.1,
+    "wheel_accel_mps2": 10.0, "corner_velocity_mps": 0.1, "body_qpos": 0.01,
+    "wheel_qpos_m": 0.005, "body_qvel": 0.1, "wheel_qvel_mps": 0.1, "road_m": 0.01,
+    "mass_estimate_kg": 15_000.0,
+}
+
+#: Reward weights used for training (the env's terms scaled up; metrics do not depend on
+#: them): comfort and road holding weighted alike, travel a tenth.
+DEFAULT_TRAIN_ENV_KWARGS: dict[str, Any] = {
+    "comfort_weight": 30.0, "road_holding_weight": 30.0, "travel_weight": 3.0,
+}
+
+
+def obs_scale_for(layout: dict[str, slice]) -> np.ndarray:
+    """The ``(dim,)`` divisor vector for an observation layout."""
+    dim = max(s.stop for s in layout.values())
+    out = np.ones(dim, np.float32)
+    for name, sl in layout.items():
+        out[sl] = OBS_SCALE[name]
+    return out
+
+
+def _atomic_json(path: Path, obj: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    with os.fdopen(fd, "w") as fh:
+        json.dump(obj, fh, indent=2)
+    os.replace(tmp, path)
+
+
+def _atomic_save(model: Any, path: Path) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".zip")
+    os.close(fd)
+    model.save(tmp)
+    os.replace(tmp, path)
+
+
+def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int = 200_000,
+          out: str | Path, seed: int = 0, n_envs: int = 8,
+          env_kwargs: dict[str, Any] | None = None, max_wall_s: float | None = None,
+          checkpoint_every: int = 50_000, progress_bar: bool = True,
+          hyperparams: dict[str, Any] | None = None,
+          log: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Train a policy and save it in ``out``.
+
+    Args:
+        algo: ``"sac"``, ``"ppo"`` or ``"td3"``.
+        action_mode: the env's action mode.
+        timesteps: total env steps (all buses together), >= 1.
+        out: output folder.
+        seed: training seed in [0, 2**31) (env reset seeds ``seed * 1000 + i``, torch).
+        n_envs: buses in the vector env.
+        env_kwargs: extra env keywords (default :data:`DEFAULT_TRAIN_ENV_KWARGS`).
+        max_wall_s: stop after this wall time (s), whatever the step count.
+        checkpoint_every: env steps between checkpoints.
+        progress_bar: show SB3's progress bar (tqdm/rich).
+        hyperparams: algorithm keyword overrides.
+        log: callback for messages.
+
+    Returns:
+        The saved config (also ``out/config.json``).
+    """
+    if algo not in ALGOS:
+        raise ValueError(f"algo={algo!r} is not one of {list(ALGOS)}")
+    if isinstance(timesteps, bool) or not isinstance(timesteps, int) or timesteps < 1:
+        raise ValueError(f"timesteps={timesteps!r} must be an integer >= 1")
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**31 // 1000:
+        raise ValueError(f"seed={seed!r} must be an integer in [0, {2**31 // 1000})")
+    if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
+        raise ValueError(f"n_envs={n_envs!r} must be an integer >= 1")
+    import torch
+    from stable_baselines3 import PPO, SAC, TD3
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from busuq.envs.bus_env import EnvSettings, observation_layout
+    from busuq.envs.vector_env import make_sb3_vec_env
+
+    say = log or (lambda _m: None)
+    torch.set_num_threads(1)
+    out = Path(out)
+    (out / "checkpoints").mkdir(parents=True, exist_ok=True)
+    kw = dict(DEFAULT_TRAIN_ENV_KWARGS if env_kwargs is None else env_kwargs)
+    kw["action_mode"] = action_mode
+    settings = EnvSettings.from_kwargs(**kw)
+    scale = obs_scale_for(observation_layout(settings.observe_full_state,
+                                             settings.observe_mass))
+    venv = make_sb3_vec_env(n_envs, seed=seed * 1000, obs_scale=scale, **kw)
+    hp: dict[str, Any]
+    if algo == "sac":
+        hp = {"learning_rate": 1e-3, "buffer_size": 300_000, "batch_size": 256,
+              "gamma": 0.98, "tau": 0.01, "train_freq": 1, "gradient_steps": 2,
+              "learning_starts": 5_000, "policy_kwargs": {"net_arch": [128, 128]}}
+        cls = SAC
+    elif algo == "td3":
+        hp = {"learning_rate": 1e-3, "buffer_size": 300_000, "batch_size": 256,
+              "gamma": 0.98, "train_freq": 1, "gradient_steps": 2, "learning_starts": 5_000,
+              "policy_kwargs": {"net_arch": [128, 128]}}
+        cls = TD3
+    else:
+        hp = {"learning_rate": 3e-4, "n_steps": 256, "batch_size": 2048, "n_epochs": 5,
+              "gamma": 0.98, "gae_lambda": 0.95, "clip_range": 0.2, "ent_coef": 0.0,
+              "policy_kwargs": {"net_arch": [128, 128], "log_std_init": -1.0}}
+        cls = PPO
+    hp.update(hyperparams or {})
+    if algo == "ppo":  # mini-batches that divide the rollout
+        hp["batch_size"] = min(hp["batch_size"], hp["n_steps"] * n_envs)
+    model = cls("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **hp)
+    log_path = out / "progress.csv"
+    t0 = time.time()
+
+    class _Cb(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.next_ckpt = checkpoint_every
+            self.rows: list[tuple] = []
+            self.recent: list[float] = []
+
+        def _on_step(self) -> bool:
+            for info in self.locals.get("infos", []):
+                if "episode" in info:
+                    self.recent.append(info["episode"]["r"])
+            if self.num_timesteps >= self.next_ckpt:
+                self.next_ckpt += checkpoint_every
+                _atomic_save(self.model, out / "checkpoints" / f"step_{self.num_timesteps}.zip")
+                r = float(np.mean(self.recent[-50:])) if self.recent else float("nan")
+                self.rows.append((self.num_timesteps, round(time.time() - t0, 1), r))
+                with open(log_path, "w", newline="") as fh:
+                    w = csv.writer(fh)
+                    w.writerow(["timesteps", "wall_s", "mean_return_last50"])
+                    w.writerows(self.rows)
+                say(f"step {self.num_timesteps}: mean return {r:.2f} "
+                    f"({time.time() - t0:.0f} s)")
+            return max_wall_s is None or time.time() - t0 < max_wall_s
+
+    cb = _Cb()
+    model.learn(total_timesteps=timesteps, callback=cb, progress_bar=progress_bar)
+    wall = time.time() - t0
+    _atomic_save(model, out / "model.zip")
+    hp_json = json.loads(json.dumps(hp, default=str))
+    config = {
+        "format": "busuq.policy", "version": 1, "algo": algo, "action_mode": action_mode,
+        "env_id": "BusAirSuspension-v0", "env_kwargs": settings.to_kwargs(),
+        "n_envs": n_envs, "seed": seed, "reset_seed_base": seed * 1000,
+        "timesteps_requested": timesteps, "timesteps_done": int(model.num_timesteps),
+        "wall_s": round(wall, 1), "max_wall_s": max_wall_s, "hyperparams": hp_json,
+        "obs_scale": scale.tolist(), "torch_threads": 1,
+        "sb3_version": __import__("stable_baselines3").__version__,
+    }
+    _atomic_json(out / "config.json", config)
+    venv.close()
+    return config

@@ -1,0 +1,90 @@
+"""``busuq train`` and ``busuq evaluate``: outputs, JSON schema, seeds, errors (exit 2)."""
+
+from __future__ import annotations
+
+import json
+import zipfile
+
+import numpy as np
+import pytest
+
+from busuq.cli import main
+from busuq.evaluation import EVAL_SEED_BASE
+
+
+def _json(capsys, argv):
+    assert main(argv) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_evaluate_baseline_json_schema_and_disjoint_seeds(capsys):
+    out = _json(capsys, ["evaluate", "--policy", "passive", "--episodes", "2", "--seed", "1",
+                         "--duration-s", "1", "--json"])
+    assert out["policy"] == "passive" and out["episodes"] == 2
+    assert set(out["metrics"]) == {"wk_accel_rms_mps2", "wheel_load_rms_n",
+                                   "deflection_rms_m", "return"}
+    assert all(np.isfinite(v) for v in out["metrics"].values())
+    assert out["metrics"]["wk_accel_rms_mps2"] > 0
+    assert out["eval_seeds"][0] >= EVAL_SEED_BASE > 2**31  # training seeds are < 2**31
+    again = _json(capsys, ["evaluate", "--policy", "passive", "--episodes", "2", "--seed", "1",
+                           "--duration-s", "1", "--json"])
+    assert again["metrics"] == out["metrics"]
+
+
+def test_evaluate_fixed_mass(capsys):
+    out = _json(capsys, ["evaluate", "--policy", "skyhook", "--episodes", "2",
+                         "--mass-kg", "18000", "--duration-s", "1", "--json"])
+    assert out["mean_mass_kg"] == 18_000.0
+
+
+def test_train_then_evaluate_path(tmp_path, capsys):
+    d = tmp_path / "ppo"
+    cfg = _json(capsys, ["train", "--algo", "ppo", "--timesteps", "512", "--n-envs", "2",
+                         "--out", str(d), "--seed", "3", "--checkpoint-every", "256",
+                         "--env-kwargs", '{"episode_duration_s": 1.0}', "--json"])
+    assert cfg["algo"] == "ppo" and cfg["timesteps_done"] >= 512 and cfg["seed"] == 3
+    assert (d / "model.zip").exists() and zipfile.is_zipfile(d / "model.zip")
+    assert list((d / "checkpoints").glob("step_*.zip"))
+    saved = json.loads((d / "config.json").read_text())
+    assert saved["env_kwargs"]["episode_duration_s"] == 1.0
+    assert len(saved["obs_scale"]) == 20
+    out = _json(capsys, ["evaluate", "--policy", str(d), "--episodes", "2", "--json"])
+    assert out["episodes"] == 2 and np.isfinite(out["metrics"]["return"])
+
+
+@pytest.mark.parametrize("argv", [
+    ["evaluate", "--policy", "passive", "--episodes", "0"],
+    ["evaluate", "--policy", "passive", "--mass-kg", "-5"],
+    ["evaluate", "--policy", "/no/such/policy"],
+    ["evaluate", "--policy", "bangbang"],
+    ["evaluate", "--study", "robustness"],
+    ["train", "--timesteps", "0", "--out", "x"],
+    ["train", "--env-kwargs", "{bad", "--out", "x"],
+    ["train", "--env-kwargs", '{"stroke_limit_m": -1}', "--out", "x"],
+    ["train", "--mass-dist", "-100", "--out", "x"],
+])
+def test_bad_arguments_exit_2(argv, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "error" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "x").exists()
+
+
+def test_argparse_rejects_unknown_algo(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--algo", "dqn", "--out", "x"])
+    assert exc.value.code == 2
+
+
+def test_robustness_study_small(tmp_path, capsys):
+    out = _json(capsys, ["evaluate", "--study", "robustness", "--out", str(tmp_path),
+                         "--per-decile", "1", "--episodes-per-dist", "2", "--duration-s", "1",
+                         "--policies", "passive,skyhook", "--json"])
+    for name in ("robustness.md", "robustness.json", "deciles.png", "distributions.png"):
+        assert (tmp_path / name).stat().st_size > 0
+    dec = out["deciles"]["skyhook"]["wk_improvement_vs_passive"]
+    assert len(dec) == 10 and all(np.isfinite(dec))
+    assert out["deciles"]["passive"]["wk_improvement_vs_passive"] == [0.0] * 10
+    md = (tmp_path / "robustness.md").read_text()
+    assert "| skyhook |" in md and "ass2" in md

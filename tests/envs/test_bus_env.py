@@ -1,0 +1,291 @@
+"""BusAirSuspension-v0: registration, checkers, seeding, reward terms, physics, errors."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import warnings
+
+import mujoco
+import numpy as np
+import pytest
+
+import busuq.envs  # noqa: F401
+from busuq.envs.bus_env import REWARD_TERMS, BusAirSuspensionEnv, _wk_state_space
+from busuq.envs.iso2631 import WkFilter, wk_filter
+from busuq.envs.model import SimulationDiverged
+from busuq.envs.simulate import simulate
+
+
+def _fresh_python(code: str, **env: str) -> str:
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, env={**os.environ, **env})
+    assert out.returncode == 0, out.stderr
+    return out.stdout
+
+
+def test_registered_in_fresh_interpreter_and_import_is_light():
+    code = (
+        "import sys, gymnasium as gym\n"
+        "import busuq.envs\n"
+        "heavy = [m for m in ('busuq.envs.bus_env', 'torch', 'stable_baselines3') "
+        "if m in sys.modules]\n"
+        "print('heavy', heavy)\n"
+        "spec = gym.spec('BusAirSuspension-v0')\n"
+        "print(spec.entry_point, spec.vector_entry_point)\n"
+        "env = gym.make('busuq.envs:BusAirSuspension-v0')\n"
+        "print(type(env.unwrapped).__name__)\n"
+    )
+    out = _fresh_python(code)
+    assert "heavy []" in out
+    assert "busuq.envs.bus_env:BusAirSuspensionEnv" in out
+    assert "busuq.envs.vector_env:BusAirSuspensionVectorEnv" in out
+    assert "BusAirSuspensionEnv" in out.splitlines()[-1]
+
+
+@pytest.mark.parametrize("mode", ["semi_active", "active"])
+def test_gymnasium_and_sb3_checkers_zero_warnings(mode):
+    from gymnasium.utils.env_checker import check_env as gym_check
+    from stable_baselines3.common.env_checker import check_env as sb3_check
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        gym_check(BusAirSuspensionEnv(action_mode=mode), skip_render_check=True)
+        sb3_check(BusAirSuspensionEnv(action_mode=mode), warn=True)
+    assert [str(w.message) for w in caught] == []
+
+
+def test_reset_seed_reproducible_and_seeds_differ():
+    env = BusAirSuspensionEnv()
+    runs = []
+    for _ in range(2):
+        obs, info = env.reset(seed=123)
+        traj = [obs]
+        for k in range(30):
+            obs, r, *_ = env.step(np.full(4, np.sin(k), np.float32))
+            traj.append(obs)
+        runs.append((np.array(traj), info))
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
+    assert runs[0][1] == runs[1][1]
+    _, info2 = env.reset(seed=124)
+    assert info2["mass_kg"] != runs[0][1]["mass_kg"]
+
+
+def test_reward_is_exact_sum_of_terms_and_info_fields():
+    env = BusAirSuspensionEnv(action_mode="active")
+    env.reset(seed=5)
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        _, r, term, trunc, info = env.step(rng.uniform(-1, 1, 4).astype(np.float32))
+        assert r == sum(info[f"reward_{t}"] for t in REWARD_TERMS)
+        assert all(info[f"reward_{t}"] <= 0 for t in REWARD_TERMS)
+        assert info["reward_energy"] < 0
+        assert {"mass_kg", "road_class", "speed_mps"} <= set(info)
+
+
+def test_mass_drawn_per_episode_and_model_reparameterised():
+    env = BusAirSuspensionEnv(mass_dist="ass1")
+    env.reset(seed=0)
+    masses = []
+    for _ in range(150):
+        _, info = env.reset()
+        masses.append(info["mass_kg"])
+        body = env.bus.index.body
+        assert env.model.body_mass[body] == info["mass_kg"]
+        # the model rests in the static equilibrium of that mass
+        assert np.abs(env.data.qacc).max() < 1e-6
+        assert 8.0 <= info["speed_mps"] <= 20.0 and info["road_class"] in ("A", "B", "C")
+    m = np.array(masses)
+    # Ass1 = N(15,100, 1,510^2): the sample mean lies within 4 standard errors
+    assert abs(m.mean() - 15_100) < 4 * 1510 / np.sqrt(m.size)
+    assert 0.75 * 1510 < m.std() < 1.25 * 1510
+    fixed = BusAirSuspensionEnv(mass_dist=20_000.0)
+    assert fixed.reset(seed=1)[1]["mass_kg"] == 20_000.0
+    opt = env.reset(seed=3, options={"mass_kg": 18_000.0, "road_class": "D"})[1]
+    assert opt["mass_kg"] == 18_000.0 and opt["road_class"] == "D"
+
+
+def test_wk_state_space_equals_streaming_filter():
+    at, b, c, d = _wk_state_space(100.0)
+    x = np.random.default_rng(1).standard_normal(500)
+    f = WkFilter(100.0)
+    z = np.zeros(at.shape[0])
+    ys, yr = [], []
+    for xi in x:
+        ys.append(z @ c + d * xi)
+        z = z @ at + xi * b
+        yr.append(float(f.step(xi)))
+    np.testing.assert_allclose(ys, yr, rtol=1e-10, atol=1e-12)
+
+
+class _TableRoad:
+    """The env's road table as a road for simulate(): linear between control instants."""
+
+    def __init__(self, table, dt):
+        self.table, self.dt = table, dt
+
+    def heights(self, t):
+        t = np.asarray(t, float)
+        grid = np.arange(self.table.shape[0]) * self.dt
+        return np.stack([np.interp(t, grid, self.table[:, i]) for i in range(4)], axis=-1)
+
+
+def test_passive_episode_matches_simulate_and_offline_wk():
+    """Independent reference: the batched open-loop simulator over the same road."""
+    env = BusAirSuspensionEnv(episode_duration_s=3.0)
+    obs, info = env.reset(seed=11, options={"road_class": "C", "speed_mps": 15.0})
+    c0, c1 = env.settings.damping_range_n_s_per_m
+    a = np.full(4, 2 * (11_085.0 - c0) / (c1 - c0) - 1, np.float32)
+    defl, wk, vz = [obs[4:8]], [], [0.0]
+    for _ in range(env.core.horizon):
+        obs, r, term, trunc, info = env.step(a)
+        defl.append(obs[4:8])
+        wk.append(info["wk_accel_mps2"])
+        vz.append(env.data.qvel[0])
+        assert not term
+    assert trunc
+    c = env.data.ctrl[env.bus.index.damper].copy()
+    np.testing.assert_allclose(c, 11_085.0, rtol=1e-8)  # float32 action
+    dt, fs = env.dt, env.frame_skip
+    res = simulate([info["mass_kg"]], _TableRoad(env.core.road[0], dt), 3.0,
+                   params=env.settings.bus_params(), channels=["deflection_m"],
+                   damping_n_s_per_m=c)
+    ref = res["deflection_m"][0, ::fs]
+    assert np.abs(ref).max() > 1e-3  # a real excitation
+    np.testing.assert_allclose(np.array(defl), ref, atol=1e-7)
+    # comfort: the env's streaming W_k equals the offline filter of the mean accelerations
+    acc = np.diff(vz) / dt
+    np.testing.assert_allclose(wk, wk_filter(acc, 1.0 / dt), rtol=1e-9, atol=1e-12)
+
+
+def test_semi_active_maps_actions_to_damping_and_active_to_force():
+    env = BusAirSuspensionEnv()
+    env.reset(seed=0)
+    env.step(np.array([-1, 1, 0, 0.5], np.float32))
+    np.testing.assert_allclose(env.data.ctrl[env.bus.index.damper],
+                               [1000, 30000, 15500, 22750], rtol=1e-12)
+    act = BusAirSuspensionEnv(action_mode="active", max_active_force_n=4000.0)
+    act.reset(seed=0)
+    act.step(np.array([-1, 1, 0, 0.5], np.float32))
+    np.testing.assert_allclose(act.data.ctrl[act.bus.index.active], [-4000, 4000, 0, 2000])
+    np.testing.assert_allclose(act.data.ctrl[act.bus.index.damper], 11_085.0)
+
+
+def test_truncation_and_step_after_end():
+    env = BusAirSuspensionEnv(episode_duration_s=0.05)
+    env.reset(seed=0)
+    flags = [env.step(np.zeros(4, np.float32))[3] for _ in range(5)]
+    assert flags == [False] * 4 + [True]
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(4, np.float32))
+
+
+def test_termination_on_stroke_and_lift_off_before_divergence():
+    env = BusAirSuspensionEnv(stroke_limit_m=0.001, termination_penalty=7.0)
+    env.reset(seed=0, options={"road_class": "E"})
+    for _ in range(1000):
+        _, r, term, trunc, info = env.step(np.full(4, -1.0, np.float32))
+        if term:
+            break
+    assert term and info["reward_termination"] == -7.0
+    assert np.abs(env.core.deflection_m).max() >= 0.001
+    lift = BusAirSuspensionEnv(stroke_limit_m=0.3)
+    lift.reset(seed=0)
+    lift.data.qpos[lift.bus.index.wheel_dofs[0]] = 0.08  # tyre unloaded by k_t 0.08 > F_t0
+    _, _, term, _, _ = lift.step(np.zeros(4, np.float32))
+    assert term
+    assert lift.core.wheel_load_n[0, 0] >= lift.core.check_thr[0, 8]
+
+
+def test_divergence_raises_named_error():
+    env = BusAirSuspensionEnv(stroke_limit_m=0.3)
+    env.reset(seed=0)
+    env.data.qpos[env.bus.index.body_dofs[0]] = -0.6  # crushes the springs
+    with pytest.raises(SimulationDiverged, match="crushed"):
+        env.step(np.zeros(4, np.float32))
+    env.reset(seed=0)
+    env.data.qvel[0] = np.nan
+    with pytest.raises(SimulationDiverged):
+        env.step(np.zeros(4, np.float32))
+
+
+@pytest.mark.parametrize("bad", [np.array([0, 0, 0, 1.01]), np.array([0, np.nan, 0, 0]),
+                                 np.zeros(3), np.array([-2.0, 0, 0, 0])])
+def test_bad_actions_raise(bad):
+    env = BusAirSuspensionEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action"):
+        env.step(bad.astype(np.float32))
+
+
+@pytest.mark.parametrize("kwargs, word", [
+    ({"action_mode": "fully_active"}, "action_mode"),
+    ({"mass_dist": -3.0}, "mass_dist"),
+    ({"mass_dist": ""}, "mass_dist"),
+    ({"mass_dist": 50_000}, "mass_dist"),
+    ({"road_classes": []}, "road_classes"),
+    ({"speed_range_mps": (20, 5)}, "speed_range_mps"),
+    ({"control_period_s": 0.011}, "control_period_s"),
+    ({"stroke_limit_m": -1}, "stroke_limit_m"),
+    ({"comfort_weight": float("nan")}, "comfort_weight"),
+    ({"no_such_argument": 1}, "no_such_argument"),
+])
+def test_bad_arguments_name_the_argument(kwargs, word):
+    with pytest.raises(ValueError, match=word):
+        BusAirSuspensionEnv(**kwargs)
+
+
+def test_bad_reset_options_and_missing_file():
+    env = BusAirSuspensionEnv()
+    with pytest.raises(ValueError, match="mass_kg"):
+        env.reset(seed=0, options={"mass_kg": -1.0})
+    with pytest.raises(ValueError, match="unknown reset option"):
+        env.reset(seed=0, options={"mass": 1.0})
+    with pytest.raises(FileNotFoundError):
+        BusAirSuspensionEnv(mass_dist="/nonexistent/dist.json")
+
+
+def test_observation_options_and_dt():
+    env = BusAirSuspensionEnv(observe_full_state=True, observe_mass=True,
+                              mass_noise_std_kg=500.0)
+    obs, info = env.reset(seed=2)
+    assert obs.shape == (39,) and obs.dtype == np.float32
+    assert abs(obs[-1] - info["mass_kg"]) < 5 * 500
+    assert env.dt == pytest.approx(0.01) and env.frame_skip == 5
+    for _ in range(20):
+        obs, *_ = env.step(np.zeros(4, np.float32))
+    np.testing.assert_allclose(obs[20:27], env.data.qpos, rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(obs[27:34], env.data.qvel, rtol=1e-6, atol=1e-8)
+
+
+def test_render_rgb_array_headless():
+    code = (
+        "import numpy as np\n"
+        "from busuq.envs.bus_env import BusAirSuspensionEnv\n"
+        "env = BusAirSuspensionEnv(render_mode='rgb_array', width=160, height=90)\n"
+        "env.reset(seed=0)\n"
+        "img = env.render()\n"
+        "print(img.shape, img.dtype, int(img.std() > 1))\n"
+        "env.close()\n"
+    )
+    out = _fresh_python(code, MUJOCO_GL="egl")
+    assert "(90, 160, 3) uint8 1" in out
+
+
+def test_constraint_stage_off_changes_nothing():
+    """The env disables MuJoCo's constraint stage: same trajectory as the plain model."""
+    from busuq.envs.model import BusModel
+
+    env = BusAirSuspensionEnv()
+    _, info = env.reset(seed=4)
+    ref = BusModel(env.settings.bus_params())
+    ref.set_mass(info["mass_kg"])
+    assert not ref.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    d1, d2 = env.data, ref.make_data()
+    for d in (d1, d2):
+        d.ctrl[12:16] = [0.02, -0.01, 0.015, 0.0]
+    mujoco.mj_step(env.model, d1, nstep=50)
+    mujoco.mj_step(ref.model, d2, nstep=50)
+    assert np.abs(d1.qpos).max() > 1e-4
+    np.testing.assert_array_equal(d1.qpos, d2.qpos)

@@ -1,0 +1,86 @@
+"""Baseline controllers: realisability logic, mappings, LQR design, closed-loop effect."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from busuq.controllers import LQR, Groundhook, Hybrid, Passive, Skyhook, make_controller
+from busuq.envs.bus_env import BusAirSuspensionEnv
+from busuq.evaluation import evaluate_policy, improvement
+
+
+@pytest.fixture(scope="module")
+def env():
+    return BusAirSuspensionEnv()
+
+
+def _obs(env, vb, rate):
+    o = np.zeros((len(vb), 20))
+    o[:, env.obs_slices["corner_velocity_mps"]] = np.asarray(vb)[:, None]
+    o[:, env.obs_slices["deflection_rate_mps"]] = np.asarray(rate)[:, None]
+    return o
+
+
+def test_passive_maps_to_nominal_damping(env):
+    a, state = Passive(env).predict(np.zeros(20, np.float32))
+    assert state is None and a.shape == (4,) and a.dtype == np.float32
+    c0, c1 = env.settings.damping_range_n_s_per_m
+    np.testing.assert_allclose(c0 + (a + 1) / 2 * (c1 - c0), 11_085.0, rtol=1e-6)
+    active = BusAirSuspensionEnv(action_mode="active")
+    np.testing.assert_array_equal(Passive(active).predict(np.zeros((3, 20)))[0], 0.0)
+
+
+def test_skyhook_realisable_force_only(env):
+    sky = Skyhook(env, c_sky_n_s_per_m=20_000.0)
+    # v_b d' > 0: c = c_sky v_b / d' (clipped to the range); else c_min
+    c = sky.coefficients(_obs(env, [0.1, 0.1, -0.1, 0.1, 0.5], [0.2, -0.2, -0.4, 0.0, 0.1]))
+    np.testing.assert_allclose(c[:, 0], [10_000.0, 1_000.0, 5_000.0, 1_000.0, 100_000.0])
+    a = sky.actions(_obs(env, [0.5], [0.1]))
+    np.testing.assert_allclose(a, 1.0)  # clipped at c_max
+
+
+def test_groundhook_and_hybrid_limits(env):
+    # wheel velocity v_w = v_b - d'; groundhook c = -c_gnd v_w / d' when v_w d' < 0
+    gnd = Groundhook(env, c_gnd_n_s_per_m=10_000.0)
+    o = _obs(env, [0.0, 0.3], [0.2, 0.2])  # v_w = -0.2 -> c = 10,000; v_w = 0.1 -> c_min
+    np.testing.assert_allclose(gnd.coefficients(o)[:, 0], [10_000.0, 1_000.0])
+    o = _obs(env, np.linspace(-0.2, 0.2, 7), np.linspace(0.3, -0.1, 7))
+    sky = Skyhook(env)
+    np.testing.assert_allclose(Hybrid(env, alpha=1.0).coefficients(o), sky.coefficients(o))
+    np.testing.assert_allclose(Hybrid(env, alpha=0.0).coefficients(o),
+                               Groundhook(env).coefficients(o))
+    with pytest.raises(ValueError, match="alpha"):
+        Hybrid(env, alpha=1.5)
+
+
+def test_mode_and_name_errors(env):
+    with pytest.raises(ValueError, match="action_mode"):
+        Skyhook(BusAirSuspensionEnv(action_mode="active"))
+    with pytest.raises(ValueError, match="observe_full_state"):
+        LQR(BusAirSuspensionEnv(action_mode="active"))
+    with pytest.raises(ValueError, match="baselines"):
+        make_controller("bangbang", env)
+    with pytest.raises(ValueError, match="damping_n_s_per_m"):
+        Passive(env, damping_n_s_per_m=50_000.0)
+
+
+def test_lqr_closed_loop_stable_and_better_than_passive():
+    kw = {"action_mode": "active", "observe_full_state": True, "episode_duration_s": 4.0}
+    env = BusAirSuspensionEnv(**kw)
+    lqr = LQR(env)
+    assert np.all(lqr.closed_loop_eigenvalues.real < 0)
+    res_l = evaluate_policy(LQR, episodes=6, seed=3, env_kwargs=kw)
+    res_p = evaluate_policy("passive", episodes=6, seed=3, env_kwargs=kw)
+    gain = improvement(res_l["per_episode"]["wk_accel_rms_mps2"],
+                       res_p["per_episode"]["wk_accel_rms_mps2"])
+    assert gain > 0.1
+
+
+def test_skyhook_improves_comfort_over_passive_on_paired_roads():
+    kw = {"episode_duration_s": 4.0}
+    sky = evaluate_policy(lambda e: Skyhook(e, 60_000.0), episodes=6, seed=2, env_kwargs=kw)
+    pas = evaluate_policy("passive", episodes=6, seed=2, env_kwargs=kw)
+    np.testing.assert_array_equal(sky["mass_kg"], pas["mass_kg"])  # paired episodes
+    assert improvement(sky["per_episode"]["wk_accel_rms_mps2"],
+                       pas["per_episode"]["wk_accel_rms_mps2"]) > 0.05
