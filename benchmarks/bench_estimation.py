@@ -28,8 +28,10 @@ from busuq.estimation.physics import M_REF_KG
 
 METHODS = ("paper-dnn", "dnn", "ls", "rls")
 GOALS = {  # issue 3 goals: (mean, max) in %
-    "nominal road": (0.3, 0.9), "varying road": (1.8, 4.5),
-    "calibrated road": (0.6, 1.5), "calibrated telematics": (1.2, None),
+    "nominal road": (0.3, 0.9),
+    "varying road": (1.8, 4.5),
+    "calibrated road": (0.6, 1.5),
+    "calibrated telematics": (1.2, None),
 }
 
 
@@ -39,8 +41,10 @@ def _fmt(s: dict) -> str:
 
 def evaluate(model, preps, methods=METHODS) -> dict:
     truth = np.array([p.label_kg for p in preps])
-    return {m: error_stats(np.array([model.predict(p, m).mass_kg for p in preps]), truth)
-            for m in methods}
+    return {
+        m: error_stats(np.array([model.predict(p, m).mass_kg for p in preps]), truth)
+        for m in methods
+    }
 
 
 def ablation(model, preps) -> dict:
@@ -53,7 +57,9 @@ def ablation(model, preps) -> dict:
         "2-param LS (offset, sign-pooled slope)": error_stats(m_ls * np.exp(f[:, 5]), truth),
         "4-param LS (offset + slope per torque sign)": error_stats(m_ls, truth),
         "DNN, 1 member": error_stats(single.predict_features(f, m_ls)[0], truth),
-        f"DNN, {model.dnn.n_members}-member ensemble": error_stats(model.dnn.predict_features(f, m_ls)[0], truth),
+        f"DNN, {model.dnn.n_members}-member ensemble": error_stats(
+            model.dnn.predict_features(f, m_ls)[0], truth
+        ),
     }
 
 
@@ -69,7 +75,9 @@ def main(argv=None) -> int:
     t0 = time.time()
     model = load_model(None)
     results: dict = {"methods": METHODS}
-    print(f"# mass identification benchmark (pretrained: {model.report.get('n_logs')} training logs)")
+    print(
+        f"# mass identification benchmark (pretrained: {model.report.get('n_logs')} training logs)"
+    )
     print("errors are mean / max |relative error| in %\n")
     scen = {
         "nominal road": simulate_fleet(5000, n(30), mode="road", vary=False),
@@ -84,42 +92,68 @@ def main(argv=None) -> int:
         r = evaluate(model, preps)
         results[name] = r
         goal = GOALS.get(name)
-        print(f"| {name} ({len(logs)}) | " + " | ".join(_fmt(r[m]) for m in METHODS) +
-              f" | {goal[0]} / {goal[1]} |" if goal else " | - |")
+        print(
+            f"| {name} ({len(logs)}) | "
+            + " | ".join(_fmt(r[m]) for m in METHODS)
+            + (f" | {goal[0]} / {goal[1]} |" if goal else " | - |")
+        )
         if name != "nominal road":
             abl[name] = ablation(model, preps)
+            # the torque gain is unobservable without labels: what is left once it is known
+            gains = np.array([lg.meta["variation"].torque_gain for lg in logs])
+            truth = np.array([p.label_kg for p in preps])
+            m_dnn = np.array([model.predict(p, "dnn").mass_kg for p in preps])
+            results[name]["dnn / true torque gain (oracle)"] = error_stats(m_dnn / gains, truth)
+            results[name]["torque-gain floor |gain - 1|"] = error_stats(gains, np.ones_like(gains))
     # calibrated buses
-    cal_rows = {"calibrated road": {m: [] for m in METHODS},
-                "calibrated telematics": {m: [] for m in METHODS + ("dnn+segments",)}}
+    cal_rows = {
+        "calibrated road": {m: [] for m in METHODS},
+        "calibrated telematics": {m: [] for m in METHODS + ("dnn+segments",)},
+    }
     truth_acc = {"calibrated road": [], "calibrated telematics": []}
     cal_seconds = []
     for b in range(args.buses):
         rng = np.random.default_rng(6000 + b)
         bus = BusVariation.sample(rng)
-        train = simulate_fleet(6100 + b, 15, mode="road", variation=bus,
-                               masses_kg=np.linspace(12_000.0, 20_000.0, 15))
+        train = simulate_fleet(
+            6100 + b, 15, mode="road", variation=bus, masses_kg=np.linspace(12_000.0, 20_000.0, 15)
+        )
         tc = time.time()
         cal = calibrate(model, train, seed=b)
         cal_seconds.append(time.time() - tc)
-        test_road = [preprocess(lg) for lg in simulate_fleet(6200 + b, n(15), mode="road", variation=bus)]
+        test_road = [
+            preprocess(lg) for lg in simulate_fleet(6200 + b, n(15), mode="road", variation=bus)
+        ]
         test_tel = simulate_fleet(6300 + b, n(30), mode="telematics", variation=bus)
         tel_preps = [preprocess(lg) for lg in test_tel]
         truth_acc["calibrated road"].extend(p.label_kg for p in test_road)
         truth_acc["calibrated telematics"].extend(p.label_kg for p in tel_preps)
         for m in METHODS:
             cal_rows["calibrated road"][m].extend(cal.predict(p, m).mass_kg for p in test_road)
-            cal_rows["calibrated telematics"][m].extend(cal.predict(p, m).mass_kg for p in tel_preps)
+            cal_rows["calibrated telematics"][m].extend(
+                cal.predict(p, m).mass_kg for p in tel_preps
+            )
         cal_rows["calibrated telematics"]["dnn+segments"].extend(
-            trip_estimate(cal, p, "dnn")["time_weighted_kg"] for p in tel_preps)
-        print(f"\nbus {b}: {bus}, calibrated in {cal_seconds[-1]:.0f} s, dnn offset "
-              f"{cal.dnn.offset_:+.4f}, rls scale {cal.rls.scale_:.4f}", file=sys.stderr)
+            trip_estimate(cal, p, "dnn")["time_weighted_kg"] for p in tel_preps
+        )
+        print(
+            f"\nbus {b}: {bus}, calibrated in {cal_seconds[-1]:.0f} s, dnn offset "
+            f"{cal.dnn.offset_:+.4f}, rls scale {cal.rls.scale_:.4f}",
+            file=sys.stderr,
+        )
     for name, rows in cal_rows.items():
         truth = np.array(truth_acc[name])
         r = {m: error_stats(np.array(v), truth) for m, v in rows.items()}
         results[name] = r
         goal = GOALS[name]
-        print(f"| {name} ({args.buses} buses, {truth.size}) | " +
-              " | ".join(_fmt(r[m]) for m in METHODS) + f" | {goal[0]} / {goal[1] or '-'} |")
+        print(
+            f"| {name} ({args.buses} buses, {truth.size}) | "
+            + " | ".join(_fmt(r[m]) for m in METHODS)
+            + f" | {goal[0]} / {goal[1] or '-'} |"
+        )
+    for name in ("varying road", "varying telematics"):
+        for k in ("dnn / true torque gain (oracle)", "torque-gain floor |gain - 1|"):
+            print(f"{name}, {k}: {_fmt(results[name][k])}")
     seg = results["calibrated telematics"]["dnn+segments"]
     print(f"\ncalibrated telematics, dnn + time-weighted stop segments: {_fmt(seg)}")
     print(f"calibration time per bus (15 logs, 1 thread): {np.mean(cal_seconds):.0f} s")

@@ -72,6 +72,8 @@ def labels_of(logs: list[Log | Prepared], masses_kg: np.ndarray | None) -> np.nd
     for lg in logs:
         mm = lg.label_kg if isinstance(lg, Prepared) else lg.true_mean_mass_kg()
         if mm is None:
-            raise ValueError(f"{lg.source}: column mass_kg missing: calibration needs labelled logs")
+            raise ValueError(
+                f"{lg.source}: column mass_kg missing: calibration needs labelled logs"
+            )
         out.append(mm)
     return np.asarray(out)

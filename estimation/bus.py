@@ -25,7 +25,9 @@ KMH_PER_MPS = 3.6
 
 def _check_range(name: str, value: float, lo: float, hi: float, unit: str) -> None:
     if not (np.isfinite(value) and lo <= value <= hi):
-        raise ValueError(f"{name}={value!r} {unit} is outside the allowed range [{lo}, {hi}] {unit}")
+        raise ValueError(
+            f"{name}={value!r} {unit} is outside the allowed range [{lo}, {hi}] {unit}"
+        )
 
 
 @dataclass(frozen=True)
@@ -126,7 +128,9 @@ def tractive_force_n(
 
 
 def torque_for_force_nm(
-    force_n: np.ndarray | float, spec: BusSpec = NOMINAL, efficiency: float | np.ndarray | None = None
+    force_n: np.ndarray | float,
+    spec: BusSpec = NOMINAL,
+    efficiency: float | np.ndarray | None = None,
 ) -> np.ndarray:
     """Inverse of :func:`tractive_force_n`: the motor torque in N m giving ``force_n`` N."""
     eta = spec.driveline_efficiency if efficiency is None else efficiency

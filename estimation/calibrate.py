@@ -6,7 +6,8 @@ adapts every estimator to the bus:
 * ``dnn``: learns the bus's log-mass offset (mostly its torque gain) and fine-tunes the
   ensemble with an L2 pull towards the pretrained weights, on the logs and random crops;
 * ``rls`` and ``ls``: one least-squares scale factor each;
-* ``paper-dnn``: two epochs of fine-tuning on the bus's samples.
+* ``paper-dnn``: five epochs of fine-tuning on the bus's samples (the paper trains on the
+  bus's own loadings).
 """
 
 from __future__ import annotations
@@ -46,11 +47,15 @@ def calibrate(
         ValueError: fewer than 3 logs, or a log without ``mass_kg``.
     """
     if len(logs) < MIN_CALIBRATION_LOGS:
-        raise ValueError(f"--logs: {len(logs)} labelled logs, at least {MIN_CALIBRATION_LOGS} "
-                         "required (the protocol uses about 15 loadings)")
+        raise ValueError(
+            f"--logs: {len(logs)} labelled logs, at least {MIN_CALIBRATION_LOGS} "
+            "required (the protocol uses about 15 loadings)"
+        )
     for lg in logs:
         if lg.mass_kg is None and lg.mass_timeline_kg is None:
-            raise ValueError(f"{lg.source}: column mass_kg missing: calibration needs labelled logs")
+            raise ValueError(
+                f"{lg.source}: column mass_kg missing: calibration needs labelled logs"
+            )
     t0 = time.time()
     new = copy.deepcopy(model)
     crops = random_crops(logs, seed, per_log=crops_per_log, min_s=480.0, max_s=1500.0)
@@ -66,17 +71,25 @@ def calibrate(
     new.dnn.calibrate_features(f, m_ls, labels, epochs=fine_tune_epochs, progress=progress)
     new.rls.fit(preps[full])
     new.ls.fit(preps[full])
-    new.paper.epochs = 2
-    new.paper.lr = 2e-4
+    new.paper.epochs = 5
+    new.paper.lr = 5e-4
     new.paper.fit(preps[full], progress=progress, init=False)
-    in_sample = {m: error_stats(np.array([new.predict(p, m).mass_kg for p in preps[full]]),
-                                labels[full]) for m in METHODS}
+    in_sample = {
+        m: error_stats(np.array([new.predict(p, m).mass_kg for p in preps[full]]), labels[full])
+        for m in METHODS
+    }
     new.report = {
-        "kind": "calibrated", "base": model.report.get("kind", "?"), "n_logs": len(logs),
-        "n_crops_used": len(preps) - len(logs), "seed": seed,
+        "kind": "calibrated",
+        "base": model.report.get("kind", "?"),
+        "n_logs": len(logs),
+        "n_crops_used": len(preps) - len(logs),
+        "seed": seed,
         "sources": [lg.source for lg in logs],
         "labels_kg": labels[full].tolist(),
-        "dnn_offset": new.dnn.offset_, "rls_scale": new.rls.scale_, "ls_scale": new.ls.scale_,
-        "in_sample": in_sample, "seconds": time.time() - t0,
+        "dnn_offset": new.dnn.offset_,
+        "rls_scale": new.rls.scale_,
+        "ls_scale": new.ls.scale_,
+        "in_sample": in_sample,
+        "seconds": time.time() - t0,
     }
     return new

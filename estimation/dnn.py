@@ -79,8 +79,15 @@ class PaperDNN:
 
     name = "paper-dnn"
 
-    def __init__(self, epochs: int = 6, max_samples: int = 200_000, weight_decay: float = 1e-5,
-                 lr: float = 1e-3, seed: int = 0, spec: BusSpec = NOMINAL) -> None:
+    def __init__(
+        self,
+        epochs: int = 6,
+        max_samples: int = 200_000,
+        weight_decay: float = 1e-5,
+        lr: float = 1e-3,
+        seed: int = 0,
+        spec: BusSpec = NOMINAL,
+    ) -> None:
         self.epochs = epochs
         self.max_samples = max_samples
         self.weight_decay = weight_decay
@@ -94,8 +101,13 @@ class PaperDNN:
         """Per-sample inputs ``[v, dv/dt, T, a_sensor]``, shape (k, 4)."""
         return np.column_stack([prep.speed_mps, prep.dvdt_mps2, prep.torque_nm, prep.accel_mps2])
 
-    def fit(self, logs: list[Log | Prepared], masses_kg: np.ndarray | None = None,
-            progress: bool = False, init: bool = True) -> PaperDNN:
+    def fit(
+        self,
+        logs: list[Log | Prepared],
+        masses_kg: np.ndarray | None = None,
+        progress: bool = False,
+        init: bool = True,
+    ) -> PaperDNN:
         """Train on all valid samples of labelled logs (``init=False`` fine-tunes)."""
         from busuq.estimation.base import labels_of
 
@@ -104,7 +116,9 @@ class PaperDNN:
         xs, ys = [], []
         for p, m in zip(preps, labels, strict=True):
             xs.append(self.inputs(p))
-            ys.append(p.mass_timeline_kg if p.mass_timeline_kg is not None else np.full(len(p.time_s), m))
+            ys.append(
+                p.mass_timeline_kg if p.mass_timeline_kg is not None else np.full(len(p.time_s), m)
+            )
         x, y = np.vstack(xs), np.concatenate(ys)
         rng = np.random.default_rng(self.seed)
         if x.shape[0] > self.max_samples:
@@ -128,7 +142,7 @@ class PaperDNN:
         for _ in range(self.epochs):
             perm = torch.randperm(n, generator=gen)
             for i in range(0, n, bs):
-                idx = perm[i:i + bs]
+                idx = perm[i : i + bs]
                 loss = nn.functional.mse_loss(self.net_(xt[idx]), yt[idx])
                 opt.zero_grad()
                 loss.backward()
@@ -151,23 +165,44 @@ class PaperDNN:
             out = self.net_(torch.tensor(x, dtype=torch.float32)).numpy()[:, 0]
         per = out * self.y_std_ + self.y_mean_
         unc = float(np.std(per))
-        return Estimate(float(np.mean(per)), self.name, prep.valid_s, unc, prep.removed,
-                        prep.n_total, prep.source)
+        return Estimate(
+            float(np.mean(per)),
+            self.name,
+            prep.valid_s,
+            unc,
+            prep.removed,
+            prep.n_total,
+            prep.source,
+        )
 
     def get_config(self) -> dict:
         """Hyperparameters and normaliser (JSON-ready)."""
         return {
-            "layers": list(PAPER_LAYERS), "epochs": self.epochs, "max_samples": self.max_samples,
-            "weight_decay": self.weight_decay, "lr": self.lr, "seed": self.seed,
-            "normaliser": {"x_mean": self.x_mean_.tolist(), "x_std": self.x_std_.tolist(),
-                           "y_mean": self.y_mean_, "y_std": self.y_std_},
+            "layers": list(PAPER_LAYERS),
+            "epochs": self.epochs,
+            "max_samples": self.max_samples,
+            "weight_decay": self.weight_decay,
+            "lr": self.lr,
+            "seed": self.seed,
+            "normaliser": {
+                "x_mean": self.x_mean_.tolist(),
+                "x_std": self.x_std_.tolist(),
+                "y_mean": self.y_mean_,
+                "y_std": self.y_std_,
+            },
         }
 
     @classmethod
     def from_config(cls, cfg: dict, state: dict, spec: BusSpec = NOMINAL) -> PaperDNN:
         """Rebuild from :meth:`get_config` and a state_dict."""
-        est = cls(int(cfg["epochs"]), int(cfg["max_samples"]), float(cfg["weight_decay"]),
-                  float(cfg["lr"]), int(cfg["seed"]), spec)
+        est = cls(
+            int(cfg["epochs"]),
+            int(cfg["max_samples"]),
+            float(cfg["weight_decay"]),
+            float(cfg["lr"]),
+            int(cfg["seed"]),
+            spec,
+        )
         nm = cfg["normaliser"]
         est.x_mean_, est.x_std_ = np.array(nm["x_mean"]), np.array(nm["x_std"])
         est.y_mean_, est.y_std_ = float(nm["y_mean"]), float(nm["y_std"])
@@ -192,9 +227,16 @@ class PhysicsDNN:
 
     name = "dnn"
 
-    def __init__(self, n_members: int = 5, hidden: tuple[int, ...] = (32, 32), epochs: int = 150,
-                 lr: float = 2e-3, weight_decay: float = 1e-3, seed: int = 0,
-                 spec: BusSpec = NOMINAL) -> None:
+    def __init__(
+        self,
+        n_members: int = 5,
+        hidden: tuple[int, ...] = (32, 32),
+        epochs: int = 150,
+        lr: float = 2e-3,
+        weight_decay: float = 1e-3,
+        seed: int = 0,
+        spec: BusSpec = NOMINAL,
+    ) -> None:
         self.n_members = n_members
         self.hidden = tuple(hidden)
         self.epochs = epochs
@@ -212,9 +254,16 @@ class PhysicsDNN:
         feats = np.array([log_features(as_prepared(lg, self.spec)) for lg in logs])
         return feats, M_REF_KG * np.exp(feats[:, 0])
 
-    def _train(self, f: np.ndarray, target: np.ndarray, epochs: int, lr: float,
-               anchor: list[dict] | None = None, anchor_weight: float = 0.0,
-               progress: bool = False) -> None:
+    def _train(
+        self,
+        f: np.ndarray,
+        target: np.ndarray,
+        epochs: int,
+        lr: float,
+        anchor: list[dict] | None = None,
+        anchor_weight: float = 0.0,
+        progress: bool = False,
+    ) -> None:
         x = torch.tensor((f - self.mean_) / self.std_, dtype=torch.float32)
         t = torch.tensor(target, dtype=torch.float32)
         n = x.shape[0]
@@ -232,7 +281,7 @@ class PhysicsDNN:
             for _ in range(epochs):
                 perm = torch.randperm(n, generator=gen)
                 for j in range(0, n, bs):
-                    idx = perm[j:j + bs]
+                    idx = perm[j : j + bs]
                     out = net(x[idx])
                     mu, logs = out[:, 0], out[:, 1].clamp(-8.0, 2.0)
                     loss = torch.mean(0.5 * ((t[idx] - mu) / torch.exp(logs)) ** 2 + logs)
@@ -249,8 +298,14 @@ class PhysicsDNN:
         if bar is not None:
             bar.close()
 
-    def fit_features(self, f: np.ndarray, m_ls: np.ndarray, labels: np.ndarray,
-                     progress: bool = False, extra_var: float = 0.0) -> PhysicsDNN:
+    def fit_features(
+        self,
+        f: np.ndarray,
+        m_ls: np.ndarray,
+        labels: np.ndarray,
+        progress: bool = False,
+        extra_var: float = 0.0,
+    ) -> PhysicsDNN:
         """Train from precomputed features (n, F), LS masses (n,) and labels (n,) in kg.
 
         ``extra_var`` is a log-mass variance added to every prediction for what the labels
@@ -272,17 +327,29 @@ class PhysicsDNN:
         self._train(f, np.log(labels / m_ls), self.epochs, self.lr, progress=progress)
         return self
 
-    def fit(self, logs: list[Log | Prepared], masses_kg: np.ndarray | None = None,
-            progress: bool = False) -> PhysicsDNN:
+    def fit(
+        self,
+        logs: list[Log | Prepared],
+        masses_kg: np.ndarray | None = None,
+        progress: bool = False,
+    ) -> PhysicsDNN:
         """Train the ensemble on labelled logs (labels: ``mass_kg`` or the true mean mass)."""
         from busuq.estimation.base import labels_of
 
         f, m_ls = self.features(logs)
         return self.fit_features(f, m_ls, labels_of(logs, masses_kg), progress)
 
-    def calibrate_features(self, f: np.ndarray, m_ls: np.ndarray, labels: np.ndarray, *,
-                           epochs: int = 60, lr: float = 3e-4, anchor_weight: float = 1e-3,
-                           progress: bool = False) -> PhysicsDNN:
+    def calibrate_features(
+        self,
+        f: np.ndarray,
+        m_ls: np.ndarray,
+        labels: np.ndarray,
+        *,
+        epochs: int = 60,
+        lr: float = 3e-4,
+        anchor_weight: float = 1e-3,
+        progress: bool = False,
+    ) -> PhysicsDNN:
         """Adapt to one bus: learn ``offset_``, then fine-tune with an L2-SP pull."""
         if self.members_ is None:
             raise ValueError("PhysicsDNN is not fitted: call fit() or load a model directory")
@@ -318,29 +385,53 @@ class PhysicsDNN:
         f = log_features(prep)
         m_ls = fit_ls(prep.x_s, prep.y_s).mass_kg
         m, s = self.predict_features(f[None], np.array([m_ls]))
-        return Estimate(float(m[0]), self.name, prep.valid_s, float(s[0]), prep.removed,
-                        prep.n_total, prep.source)
+        return Estimate(
+            float(m[0]),
+            self.name,
+            prep.valid_s,
+            float(s[0]),
+            prep.removed,
+            prep.n_total,
+            prep.source,
+        )
 
     def get_config(self) -> dict:
         """Hyperparameters, normaliser and calibration offset (JSON-ready)."""
         return {
-            "n_members": self.n_members, "hidden": list(self.hidden), "epochs": self.epochs,
-            "lr": self.lr, "weight_decay": self.weight_decay, "seed": self.seed,
-            "offset": self.offset_, "extra_var": self.extra_var_, "feature_names": list(FEATURE_NAMES),
+            "n_members": self.n_members,
+            "hidden": list(self.hidden),
+            "epochs": self.epochs,
+            "lr": self.lr,
+            "weight_decay": self.weight_decay,
+            "seed": self.seed,
+            "offset": self.offset_,
+            "extra_var": self.extra_var_,
+            "feature_names": list(FEATURE_NAMES),
             "normaliser": {"mean": self.mean_.tolist(), "std": self.std_.tolist()},
         }
 
     def state_dict(self) -> dict[str, torch.Tensor]:
         """All members' weights, keys ``"<i>.<param>"``."""
-        return {f"{i}.{k}": v for i, net in enumerate(self.members_) for k, v in net.state_dict().items()}
+        return {
+            f"{i}.{k}": v
+            for i, net in enumerate(self.members_)
+            for k, v in net.state_dict().items()
+        }
 
     @classmethod
     def from_config(cls, cfg: dict, state: dict, spec: BusSpec = NOMINAL) -> PhysicsDNN:
         """Rebuild from :meth:`get_config` and :meth:`state_dict`."""
         if list(cfg["feature_names"]) != list(FEATURE_NAMES):
             raise ValueError("model feature_names do not match this busuq version's features")
-        est = cls(int(cfg["n_members"]), tuple(cfg["hidden"]), int(cfg["epochs"]),
-                  float(cfg["lr"]), float(cfg["weight_decay"]), int(cfg["seed"]), spec)
+        est = cls(
+            int(cfg["n_members"]),
+            tuple(cfg["hidden"]),
+            int(cfg["epochs"]),
+            float(cfg["lr"]),
+            float(cfg["weight_decay"]),
+            int(cfg["seed"]),
+            spec,
+        )
         est.offset_ = float(cfg["offset"])
         est.extra_var_ = float(cfg.get("extra_var", 0.0))
         est.mean_ = np.array(cfg["normaliser"]["mean"])
@@ -348,7 +439,9 @@ class PhysicsDNN:
         est.members_ = []
         for i in range(est.n_members):
             net = member_network(len(FEATURE_NAMES), est.hidden)
-            net.load_state_dict({k.split(".", 1)[1]: v for k, v in state.items() if k.split(".", 1)[0] == str(i)})
+            net.load_state_dict(
+                {k.split(".", 1)[1]: v for k, v in state.items() if k.split(".", 1)[0] == str(i)}
+            )
             net.eval()
             est.members_.append(net)
         return est

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from busuq.estimation.bus import BusVariation, TripConditions
+from busuq.estimation.bus import BusVariation
 from busuq.estimation.logs import Log, crop, preprocess
 from busuq.estimation.simulate import random_fleet, simulate_batch
 
@@ -46,16 +46,29 @@ def simulate_fleet(
         m = np.clip(m - 1500.0, 12_200.0, 20_000.0) if masses_kg is None else m
     out: list[Log] = []
     for s in range(0, n, batch):
-        res = simulate_batch(m[s:s + batch], rng, duration_s=duration_s, rate_hz=rate_hz,
-                             mode=mode, variations=var[s:s + batch], conditions=cond[s:s + batch])
+        res = simulate_batch(
+            m[s : s + batch],
+            rng,
+            duration_s=duration_s,
+            rate_hz=rate_hz,
+            mode=mode,
+            variations=var[s : s + batch],
+            conditions=cond[s : s + batch],
+        )
         for i, lg in enumerate(res.logs):
             lg.source = f"{mode}-seed{seed}-{s + i:04d}"
         out.extend(res.logs)
     return out
 
 
-def random_crops(logs: list[Log], rng: np.random.Generator | int, *, per_log: int = 2,
-                 min_s: float = 480.0, max_s: float = 1500.0) -> list[Log]:
+def random_crops(
+    logs: list[Log],
+    rng: np.random.Generator | int,
+    *,
+    per_log: int = 2,
+    min_s: float = 480.0,
+    max_s: float = 1500.0,
+) -> list[Log]:
     """Random contiguous crops of each log (length uniform in [min_s, max_s] s)."""
     rng = np.random.default_rng(rng)
     out = []
@@ -74,16 +87,23 @@ def random_crops(logs: list[Log], rng: np.random.Generator | int, *, per_log: in
 def error_stats(est_kg: np.ndarray, true_kg: np.ndarray) -> dict[str, float]:
     """``mean_abs_pct``, ``max_abs_pct``, ``bias_pct``, ``rms_pct`` of the relative errors."""
     e = 100.0 * (np.asarray(est_kg, float) / np.asarray(true_kg, float) - 1.0)
-    return {"mean_abs_pct": float(np.mean(np.abs(e))), "max_abs_pct": float(np.max(np.abs(e))),
-            "bias_pct": float(np.mean(e)), "rms_pct": float(np.sqrt(np.mean(e**2))), "n": int(e.size)}
+    return {
+        "mean_abs_pct": float(np.mean(np.abs(e))),
+        "max_abs_pct": float(np.max(np.abs(e))),
+        "bias_pct": float(np.mean(e)),
+        "rms_pct": float(np.sqrt(np.mean(e**2))),
+        "n": int(e.size),
+    }
 
 
 def evaluate_methods(model, logs: list[Log], methods=("dnn", "rls")) -> dict[str, dict]:
     """Error statistics of each method on labelled logs (truth: the time-weighted mean)."""
     preps = [preprocess(lg, model.spec) for lg in logs]
     truth = np.array([p.label_kg for p in preps])
-    return {m: error_stats(np.array([model.predict(p, m).mass_kg for p in preps]), truth)
-            for m in methods}
+    return {
+        m: error_stats(np.array([model.predict(p, m).mass_kg for p in preps]), truth)
+        for m in methods
+    }
 
 
 def table2(model, logs: list[Log], methods=("dnn", "rls")) -> dict:
@@ -112,15 +132,28 @@ def table2(model, logs: list[Log], methods=("dnn", "rls")) -> dict:
 def table2_markdown(tab: dict) -> str:
     """Render :func:`table2` output as a Markdown table."""
     methods = list(tab["summary"])
-    head = "| log | true mass (kg) | " + " | ".join(f"{m} (kg)" for m in methods) + " | " + \
-        " | ".join(f"{m} error" for m in methods) + " |"
+    head = (
+        "| log | true mass (kg) | "
+        + " | ".join(f"{m} (kg)" for m in methods)
+        + " | "
+        + " | ".join(f"{m} error" for m in methods)
+        + " |"
+    )
     sep = "|" + "---|" * (2 + 2 * len(methods))
     lines = [head, sep]
     for r in tab["rows"]:
-        lines.append(f"| {r['source']} | {r['true_mass_kg']:,.0f} | " +
-                     " | ".join(f"{r[f'{m}_kg']:,.0f}" for m in methods) + " | " +
-                     " | ".join(f"{r[f'{m}_error_pct']:+.2f} %" for m in methods) + " |")
+        lines.append(
+            f"| {r['source']} | {r['true_mass_kg']:,.0f} | "
+            + " | ".join(f"{r[f'{m}_kg']:,.0f}" for m in methods)
+            + " | "
+            + " | ".join(f"{r[f'{m}_error_pct']:+.2f} %" for m in methods)
+            + " |"
+        )
     for stat in ("mean_abs_pct", "max_abs_pct"):
-        lines.append(f"| **{stat}** | | " + " | " * len(methods) +
-                     " | ".join(f"{tab['summary'][m][stat]:.2f} %" for m in methods) + " |")
+        lines.append(
+            f"| **{stat}** | | "
+            + " | " * len(methods)
+            + " | ".join(f"{tab['summary'][m][stat]:.2f} %" for m in methods)
+            + " |"
+        )
     return "\n".join(lines)

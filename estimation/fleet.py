@@ -51,12 +51,20 @@ def segment_masses(prep: Prepared, prior_std_kg: float = 1500.0) -> dict:
     start = np.array([prep.time_s[inv == j].min() for j in range(J)])
     end = np.array([prep.time_s[inv == j].max() for j in range(J)]) + prep.sample_period_s
     valid = np.bincount(inv, minlength=J) * prep.sample_period_s
-    return {"segment_ids": seg_ids, "mass_kg": sol[:J], "start_s": start, "end_s": end,
-            "valid_s": valid, "pooled_mass_kg": m0, "weights": w}
+    return {
+        "segment_ids": seg_ids,
+        "mass_kg": sol[:J],
+        "start_s": start,
+        "end_s": end,
+        "valid_s": valid,
+        "pooled_mass_kg": m0,
+        "weights": w,
+    }
 
 
-def trip_estimate(model, log: Log | Prepared, method: str | None = None,
-                  min_segment_valid_s: float = 10.0) -> dict:
+def trip_estimate(
+    model, log: Log | Prepared, method: str | None = None, min_segment_valid_s: float = 10.0
+) -> dict:
     """Trip estimate, segment estimates and the time-weighted mean of one trip.
 
     Args:
@@ -82,9 +90,20 @@ def trip_estimate(model, log: Log | Prepared, method: str | None = None,
     nxt = np.r_[seg["start_s"][1:], seg["end_s"][-1]]
     dur = np.maximum(nxt - seg["start_s"], seg["end_s"] - seg["start_s"])
     tw = float(np.sum(dur * masses) / np.sum(dur))
-    segments = [{"start_s": float(a), "end_s": float(b), "valid_s": float(v), "mass_kg": float(m)}
-                for a, b, v, m, k in zip(seg["start_s"], seg["end_s"], seg["valid_s"], masses, keep,
-                                         strict=True) if k]
-    return {"source": prep.source, "mass_kg": est.mass_kg, "uncertainty_kg": est.uncertainty_kg,
-            "method": est.method, "valid_s": est.valid_s, "time_weighted_kg": tw,
-            "removed": est.removed, "segments": segments}
+    segments = [
+        {"start_s": float(a), "end_s": float(b), "valid_s": float(v), "mass_kg": float(m)}
+        for a, b, v, m, k in zip(
+            seg["start_s"], seg["end_s"], seg["valid_s"], masses, keep, strict=True
+        )
+        if k
+    ]
+    return {
+        "source": prep.source,
+        "mass_kg": est.mass_kg,
+        "uncertainty_kg": est.uncertainty_kg,
+        "method": est.method,
+        "valid_s": est.valid_s,
+        "time_weighted_kg": tw,
+        "removed": est.removed,
+        "segments": segments,
+    }

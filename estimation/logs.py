@@ -34,7 +34,13 @@ from pathlib import Path
 
 import numpy as np
 
-from busuq.estimation.bus import NOMINAL, BusSpec, aero_force_n, rolling_coefficient, tractive_force_n
+from busuq.estimation.bus import (
+    NOMINAL,
+    BusSpec,
+    aero_force_n,
+    rolling_coefficient,
+    tractive_force_n,
+)
 
 HEADER = ("time_s", "speed_mps", "motor_torque_nm", "brake", "accel_mps2")
 MASS_COLUMN = "mass_kg"
@@ -104,7 +110,9 @@ def read_log(path: str | os.PathLike) -> Log:
         try:
             header = next(reader)
         except StopIteration:
-            raise _err(src, 1, "<header>", "", "empty file, expected header " + ",".join(HEADER)) from None
+            raise _err(
+                src, 1, "<header>", "", "empty file, expected header " + ",".join(HEADER)
+            ) from None
         header = [h.strip() for h in header]
         has_mass = tuple(header) == (*HEADER, MASS_COLUMN)
         if tuple(header) != HEADER and not has_mass:
@@ -112,8 +120,13 @@ def read_log(path: str | os.PathLike) -> Log:
                 expected = (*HEADER, MASS_COLUMN)[i] if i < len(HEADER) + 1 else "<none>"
                 if i >= len(HEADER) + 1 or name != expected:
                     raise _err(src, 1, f"#{i + 1}", name, f"header mismatch, expected {expected!r}")
-            raise _err(src, 1, "<header>", ",".join(header),
-                       "header mismatch, expected " + ",".join(HEADER) + "[,mass_kg]")
+            raise _err(
+                src,
+                1,
+                "<header>",
+                ",".join(header),
+                "header mismatch, expected " + ",".join(HEADER) + "[,mass_kg]",
+            )
         columns = list(header)
         ncol = len(columns)
         rows: list[list[float]] = []
@@ -121,7 +134,9 @@ def read_log(path: str | os.PathLike) -> Log:
             if not row or all(not c.strip() for c in row):
                 continue
             if len(row) != ncol:
-                raise _err(src, lineno, "<row>", ",".join(row), f"expected {ncol} cells, got {len(row)}")
+                raise _err(
+                    src, lineno, "<row>", ",".join(row), f"expected {ncol} cells, got {len(row)}"
+                )
             vals = []
             for name, cell in zip(columns, row, strict=True):
                 try:
@@ -133,7 +148,9 @@ def read_log(path: str | os.PathLike) -> Log:
                 vals.append(x)
             rows.append(vals)
     if len(rows) < 3:
-        raise _err(src, len(rows) + 1, "<rows>", len(rows), "too few data rows, at least 3 required")
+        raise _err(
+            src, len(rows) + 1, "<rows>", len(rows), "too few data rows, at least 3 required"
+        )
     data = np.asarray(rows, dtype=float)
     rownum = np.arange(2, data.shape[0] + 2)  # approximate when blank lines were skipped
     t, v, tq, br, acc = (data[:, i] for i in range(5))
@@ -141,13 +158,17 @@ def read_log(path: str | os.PathLike) -> Log:
     bad = np.flatnonzero(dt <= 0)
     if bad.size:
         i = bad[0] + 1
-        raise _err(src, rownum[i], "time_s", t[i], f"time not strictly increasing (previous {t[i - 1]!r})")
+        raise _err(
+            src, rownum[i], "time_s", t[i], f"time not strictly increasing (previous {t[i - 1]!r})"
+        )
     bad = np.flatnonzero(v < 0)
     if bad.size:
         raise _err(src, rownum[bad[0]], "speed_mps", v[bad[0]], "speed must be >= 0 m/s")
     bad = np.flatnonzero(np.abs(tq - np.round(tq)) > 1e-9)
     if bad.size:
-        raise _err(src, rownum[bad[0]], "motor_torque_nm", tq[bad[0]], "torque must be an integer N m")
+        raise _err(
+            src, rownum[bad[0]], "motor_torque_nm", tq[bad[0]], "torque must be an integer N m"
+        )
     bad = np.flatnonzero((br != 0) & (br != 1))
     if bad.size:
         raise _err(src, rownum[bad[0]], "brake", br[bad[0]], "brake must be 0 or 1")
@@ -156,10 +177,22 @@ def read_log(path: str | os.PathLike) -> Log:
         m = data[:, 5]
         bad = np.flatnonzero(m != m[0])
         if bad.size:
-            raise _err(src, rownum[bad[0]], MASS_COLUMN, m[bad[0]], f"mass_kg must be constant per log (first {m[0]!r})")
+            raise _err(
+                src,
+                rownum[bad[0]],
+                MASS_COLUMN,
+                m[bad[0]],
+                f"mass_kg must be constant per log (first {m[0]!r})",
+            )
         lo, hi = MASS_RANGE_KG
         if not lo <= m[0] <= hi:
-            raise _err(src, rownum[0], MASS_COLUMN, m[0], f"mass_kg outside the allowed range [{lo}, {hi}] kg")
+            raise _err(
+                src,
+                rownum[0],
+                MASS_COLUMN,
+                m[0],
+                f"mass_kg outside the allowed range [{lo}, {hi}] kg",
+            )
         mass = float(m[0])
     return Log(t, v, tq, br.astype(np.int8), acc, mass, src)
 
@@ -364,10 +397,23 @@ def preprocess(
     y_s = moving_average_runs(y, run, width)
     mt = None if log.mass_timeline_kg is None else np.asarray(log.mass_timeline_kg, float)[vi]
     return Prepared(
-        time_s=t[vi], speed_mps=vv, torque_nm=tt, accel_mps2=aa, dvdt_mps2=dd,
-        phi_mps2=phi, y_n=y, x_s=x_s, y_s=y_s, run_id=run, segment_id=segment,
-        sample_period_s=period, removed=removed, n_total=n, mass_timeline_kg=mt,
-        source=log.source, label_kg=log.true_mean_mass_kg(),
+        time_s=t[vi],
+        speed_mps=vv,
+        torque_nm=tt,
+        accel_mps2=aa,
+        dvdt_mps2=dd,
+        phi_mps2=phi,
+        y_n=y,
+        x_s=x_s,
+        y_s=y_s,
+        run_id=run,
+        segment_id=segment,
+        sample_period_s=period,
+        removed=removed,
+        n_total=n,
+        mass_timeline_kg=mt,
+        source=log.source,
+        label_kg=log.true_mean_mass_kg(),
     )
 
 
@@ -375,6 +421,14 @@ def crop(log: Log, start: int, stop: int) -> Log:
     """Rows ``start:stop`` of a log as a new log (time shifted to start at 0)."""
     sl = slice(start, stop)
     mt = None if log.mass_timeline_kg is None else log.mass_timeline_kg[sl]
-    return Log(log.time_s[sl] - log.time_s[start], log.speed_mps[sl], log.motor_torque_nm[sl],
-               log.brake[sl], log.accel_mps2[sl], log.mass_kg, f"{log.source}[{start}:{stop}]", mt,
-               log.meta)
+    return Log(
+        log.time_s[sl] - log.time_s[start],
+        log.speed_mps[sl],
+        log.motor_torque_nm[sl],
+        log.brake[sl],
+        log.accel_mps2[sl],
+        log.mass_kg,
+        f"{log.source}[{start}:{stop}]",
+        mt,
+        log.meta,
+    )

@@ -37,8 +37,16 @@ METHODS = ("dnn", "rls", "ls", "paper-dnn")
 class MassModel:
     """All estimators of one bus (or of the pretrained fleet model) and the default method."""
 
-    def __init__(self, dnn: PhysicsDNN, paper: PaperDNN, rls: RLSEstimator, ls: LSEstimator,
-                 default_method: str = "dnn", spec: BusSpec = NOMINAL, report: dict | None = None):
+    def __init__(
+        self,
+        dnn: PhysicsDNN,
+        paper: PaperDNN,
+        rls: RLSEstimator,
+        ls: LSEstimator,
+        default_method: str = "dnn",
+        spec: BusSpec = NOMINAL,
+        report: dict | None = None,
+    ):
         if default_method not in METHODS:
             raise ValueError(f"default_method={default_method!r} is not one of {METHODS}")
         self.dnn, self.paper, self.rls, self.ls = dnn, paper, rls, ls
@@ -90,8 +98,11 @@ def save_model(model: MassModel, out: str | os.PathLike) -> Path:
 
     dcfg, pcfg = model.dnn.get_config(), model.paper.get_config()
     config = {
-        "format": FORMAT, "version": VERSION, "default_method": model.default_method,
-        "spec": model.spec.to_dict(), "rls": model.rls.get_config(),
+        "format": FORMAT,
+        "version": VERSION,
+        "default_method": model.default_method,
+        "spec": model.spec.to_dict(),
+        "rls": model.rls.get_config(),
         "ls": {"scale": model.ls.scale_},
         "dnn": {k: v for k, v in dcfg.items() if k != "normaliser"},
         "paper_dnn": {k: v for k, v in pcfg.items() if k != "normaliser"},
@@ -123,16 +134,26 @@ def load_model(path: str | os.PathLike | None = None) -> MassModel:
             raise FileNotFoundError(f"model directory {d}: missing {name}")
     cfg = json.loads((d / "config.json").read_text())
     if cfg.get("format") != FORMAT:
-        raise ValueError(f"{d / 'config.json'}: key format={cfg.get('format')!r}, expected {FORMAT!r}")
+        raise ValueError(
+            f"{d / 'config.json'}: key format={cfg.get('format')!r}, expected {FORMAT!r}"
+        )
     if cfg.get("version") != VERSION:
-        raise ValueError(f"{d / 'config.json'}: key version={cfg.get('version')!r}, expected {VERSION}")
+        raise ValueError(
+            f"{d / 'config.json'}: key version={cfg.get('version')!r}, expected {VERSION}"
+        )
     norm = json.loads((d / "normaliser.json").read_text())
     state = torch.load(d / "weights.pt", weights_only=True)
     spec = BusSpec.from_dict(cfg["spec"])
-    dnn = PhysicsDNN.from_config({**cfg["dnn"], "normaliser": norm["dnn"]},
-                                 {k[4:]: v for k, v in state.items() if k.startswith("dnn.")}, spec)
-    paper = PaperDNN.from_config({**cfg["paper_dnn"], "normaliser": norm["paper_dnn"]},
-                                 {k[6:]: v for k, v in state.items() if k.startswith("paper.")}, spec)
+    dnn = PhysicsDNN.from_config(
+        {**cfg["dnn"], "normaliser": norm["dnn"]},
+        {k[4:]: v for k, v in state.items() if k.startswith("dnn.")},
+        spec,
+    )
+    paper = PaperDNN.from_config(
+        {**cfg["paper_dnn"], "normaliser": norm["paper_dnn"]},
+        {k[6:]: v for k, v in state.items() if k.startswith("paper.")},
+        spec,
+    )
     rls = RLSEstimator.from_config(cfg["rls"], spec)
     ls = LSEstimator(spec)
     ls.scale_ = float(cfg["ls"]["scale"])

@@ -26,9 +26,22 @@ from busuq.estimation.logs import Prepared
 M_REF_KG = 15_000.0
 #: Names of :func:`log_features` outputs, in order.
 FEATURE_NAMES = (
-    "log_m_ls", "half_log_slope_ratio", "offset_tr_mps2", "offset_rg_mps2", "log_m1_over_ls",
-    "log_m2_over_ls", "win_median", "win_iqr", "log_valid_s", "log_period_s", "mean_speed",
-    "rms_phi", "mean_phi_tr", "frac_tr", "res_std_mps2", "rel_se",
+    "log_m_ls",
+    "half_log_slope_ratio",
+    "offset_tr_mps2",
+    "offset_rg_mps2",
+    "log_m1_over_ls",
+    "log_m2_over_ls",
+    "win_median",
+    "win_iqr",
+    "log_valid_s",
+    "log_period_s",
+    "mean_speed",
+    "rms_phi",
+    "mean_phi_tr",
+    "frac_tr",
+    "res_std_mps2",
+    "rel_se",
 )
 
 
@@ -107,16 +120,14 @@ def pooled_rows(x: np.ndarray, y: np.ndarray, fit: LSFit) -> tuple[np.ndarray, n
     return x[:, 0] + x[:, 2], y * scale
 
 
-def window_masses(
-    prep: Prepared, fit: LSFit, window_s: float = 120.0
-) -> np.ndarray:
+def window_masses(prep: Prepared, fit: LSFit, window_s: float = 120.0) -> np.ndarray:
     """Masses in kg from a 2-parameter fit on consecutive windows of ``window_s`` valid seconds."""
     phi, yp = pooled_rows(prep.x_s, prep.y_s, fit)
     n = phi.shape[0]
     w = max(10, int(round(window_s / prep.sample_period_s)))
     out = []
     for s in range(0, n - w // 2, w):
-        p, q = phi[s:s + w], yp[s:s + w]
+        p, q = phi[s : s + w], yp[s : s + w]
         if p.size < 10:
             continue
         pc = p - p.mean()
@@ -140,24 +151,26 @@ def log_features(prep: Prepared) -> np.ndarray:
     wl = np.log(np.clip(wm, 1000.0, 1e5) / m) if wm.size else np.zeros(1)
     tr = prep.traction
     rho = 0.5 * np.log(max(fit.theta[0], 1.0) / max(fit.theta[2], 1.0))
-    return np.array([
-        np.log(m / M_REF_KG),
-        rho,
-        fit.theta[1] / m,
-        fit.theta[3] / m,
-        np.log(m1 / m),
-        np.log(m2 / m),
-        float(np.median(wl)),
-        float(np.subtract(*np.percentile(wl, [75, 25]))),
-        np.log(prep.valid_s / 600.0),
-        np.log(prep.sample_period_s),
-        float(np.mean(prep.speed_mps)) / 10.0,
-        float(np.sqrt(np.mean(phi**2))),
-        float(np.mean(phi[tr])) if tr.any() else 0.0,
-        float(np.mean(tr)),
-        fit.res_std_n / m,
-        fit.se_kg / m,
-    ])
+    return np.array(
+        [
+            np.log(m / M_REF_KG),
+            rho,
+            fit.theta[1] / m,
+            fit.theta[3] / m,
+            np.log(m1 / m),
+            np.log(m2 / m),
+            float(np.median(wl)),
+            float(np.subtract(*np.percentile(wl, [75, 25]))),
+            np.log(prep.valid_s / 600.0),
+            np.log(prep.sample_period_s),
+            float(np.mean(prep.speed_mps)) / 10.0,
+            float(np.sqrt(np.mean(phi**2))),
+            float(np.mean(phi[tr])) if tr.any() else 0.0,
+            float(np.mean(tr)),
+            fit.res_std_n / m,
+            fit.se_kg / m,
+        ]
+    )
 
 
 class LSEstimator:
@@ -180,7 +193,9 @@ class LSEstimator:
         from busuq.estimation.base import as_prepared, labels_of
 
         labels = labels_of(logs, masses_kg)
-        raw = np.array([fit_ls(p.x_s, p.y_s).mass_kg for p in (as_prepared(lg, self.spec) for lg in logs)])
+        raw = np.array(
+            [fit_ls(p.x_s, p.y_s).mass_kg for p in (as_prepared(lg, self.spec) for lg in logs)]
+        )
         self.scale_ = float(labels @ raw / (raw @ raw))
         return self
 
@@ -190,5 +205,12 @@ class LSEstimator:
 
         prep = as_prepared(log, self.spec)
         f = fit_ls(prep.x_s, prep.y_s)
-        return Estimate(self.scale_ * f.mass_kg, self.name, prep.valid_s, self.scale_ * f.se_kg,
-                        prep.removed, prep.n_total, prep.source)
+        return Estimate(
+            self.scale_ * f.mass_kg,
+            self.name,
+            prep.valid_s,
+            self.scale_ * f.se_kg,
+            prep.removed,
+            prep.n_total,
+            prep.source,
+        )

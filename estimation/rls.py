@@ -22,7 +22,11 @@ from busuq.estimation.logs import Log, Prepared
 
 
 def rls_trajectory(
-    phi: np.ndarray, y: np.ndarray, *, forgetting: float = 0.9995, m0_kg: float = 15_000.0,
+    phi: np.ndarray,
+    y: np.ndarray,
+    *,
+    forgetting: float = 0.9995,
+    m0_kg: float = 15_000.0,
     p0: float = 1e8,
 ) -> np.ndarray:
     """Scalar RLS with forgetting: the estimate after each sample, shape (k,), in kg."""
@@ -50,8 +54,9 @@ class RLSEstimator:
 
     name = "rls"
 
-    def __init__(self, forgetting: float = 0.9995, burn_in_s: float = 300.0,
-                 spec: BusSpec = NOMINAL) -> None:
+    def __init__(
+        self, forgetting: float = 0.9995, burn_in_s: float = 300.0, spec: BusSpec = NOMINAL
+    ) -> None:
         self.forgetting = forgetting
         self.burn_in_s = burn_in_s
         self.spec = spec
@@ -79,8 +84,15 @@ class RLSEstimator:
     def predict(self, log: Log | Prepared) -> Estimate:
         """Estimate the mass of one log."""
         m, s, prep = self.raw(log)
-        return Estimate(self.scale_ * m, self.name, prep.valid_s, self.scale_ * s, prep.removed,
-                        prep.n_total, prep.source)
+        return Estimate(
+            self.scale_ * m,
+            self.name,
+            prep.valid_s,
+            self.scale_ * s,
+            prep.removed,
+            prep.n_total,
+            prep.source,
+        )
 
     def get_config(self) -> dict:
         """Hyperparameters and fitted constants as JSON-ready dict."""

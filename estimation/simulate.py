@@ -13,7 +13,8 @@ sum of sinusoids in distance, up to about +-5 %), and its own driver:
 * in telematics mode passengers board and alight during each dwell (68 kg each).
 
 Sensors: speed with noise and quantisation that reads exactly 0 below 1 km/h, integer
-logged torque = gain x true torque, brake flag, accelerometer = dv/dt + g sin(alpha) + bias +
+logged torque = gain x true torque (the controller's torque limits apply to the logged
+value, so saturation does not reveal the gain), brake flag, accelerometer = dv/dt + g sin(alpha) + bias +
 drift + noise. Road tests log at 10 Hz; telematics at 1 Hz with gaps (rows missing in
 chunks of 5-120 s, about 2 % of rows). The unmodelled force F_e is an Ornstein-Uhlenbeck
 process (about 60 N rms, 2 s correlation time).
@@ -114,7 +115,11 @@ def simulate_batch(
     cond = conditions or [TripConditions() for _ in range(B)]
     if len(var) != B or len(cond) != B:
         raise ValueError(f"variations/conditions must have {B} entries, got {len(var)}/{len(cond)}")
-    gain, eta, dscale = _field(var, "torque_gain"), _field(var, "efficiency"), _field(var, "drag_scale")
+    gain, eta, dscale = (
+        _field(var, "torque_gain"),
+        _field(var, "efficiency"),
+        _field(var, "drag_scale"),
+    )
     jscale, bias = _field(var, "rotational_scale"), _field(var, "accel_bias_mps2")
     rscale, wind = _field(cond, "rolling_scale"), _field(cond, "wind_mps")
     drift = _field(cond, "bias_drift_mps2_per_h") / 3600.0
@@ -151,8 +156,19 @@ def simulate_batch(
     fe = rng.normal(0.0, fe_rms_n, B)
     steps = int(round(duration_s * SIM_RATE_HZ))
     n_out = steps // dec
-    rec = {k: np.zeros((n_out, B)) for k in
-           ("speed_mps", "accel_mps2", "torque_nm", "grade_rad", "brake_force_n", "fe_n", "mass_kg", "brake")}
+    rec = {
+        k: np.zeros((n_out, B))
+        for k in (
+            "speed_mps",
+            "accel_mps2",
+            "torque_nm",
+            "grade_rad",
+            "brake_force_n",
+            "fe_n",
+            "mass_kg",
+            "brake",
+        )
+    }
     tau_fe, tau_pedal, tau_motor = 2.0, 1.5, 0.15
     a_fe = np.exp(-dt / tau_fe)
     a_pd = np.exp(-dt / tau_pedal)
@@ -178,8 +194,9 @@ def simulate_batch(
         f_req = (m + J) * a_des + fa + fr + fg + np.where(acc_m | cr_m, pedal, 0.0)
         t_cmd = torque_for_force_nm(f_req, spec, eta)
         omega = np.maximum(v, 0.5) * spec.final_drive_ratio / spec.wheel_radius_m
-        t_hi = np.minimum(spec.max_torque_nm, spec.max_power_w / omega)
-        t_lo = spec.min_torque_nm * np.clip((v - 1.0) / 2.0, 0.0, 1.0)
+        # the motor controller limits its own (logged) torque: true limits are limit / gain
+        t_hi = np.minimum(spec.max_torque_nm, spec.max_power_w / omega) / gain
+        t_lo = spec.min_torque_nm * np.clip((v - 1.0) / 2.0, 0.0, 1.0) / gain
         t_cmd = np.clip(t_cmd, t_lo, t_hi)
         t_cmd = np.where(phase == _DWELL, 0.0, t_cmd)
         torque = torque + (t_cmd - torque) * (dt / (tau_motor + dt))
@@ -226,12 +243,15 @@ def simulate_batch(
             if telem:
                 board = rng.poisson(rng.uniform(0.0, 12.0, k))
                 alight = rng.poisson(rng.uniform(0.0, 12.0, k))
-                m[to_dwell] = np.clip(m[to_dwell] + PASSENGER_KG * (board - alight), min_mass, max_mass)
+                m[to_dwell] = np.clip(
+                    m[to_dwell] + PASSENGER_KG * (board - alight), min_mass, max_mass
+                )
         if to_launch.any():
             phase = np.where(to_launch, _ACCEL, phase)
             new_trip(to_launch)
-    return _sensors(rec, rng, dec, rate_hz, telem, gain, bias, drift, gap_fraction, sensor_noise,
-                    var, cond)
+    return _sensors(
+        rec, rng, dec, rate_hz, telem, gain, bias, drift, gap_fraction, sensor_noise, var, cond
+    )
 
 
 def _sensors(rec, rng, dec, rate_hz, telem, gain, bias, drift, gap_fraction, noise, var, cond):
@@ -261,14 +281,19 @@ def _sensors(rec, rng, dec, rate_hz, telem, gain, bias, drift, gap_fraction, noi
             while removed < target:
                 length = int(rng.uniform(5.0, 120.0) * rate_hz)
                 start = int(rng.integers(1, max(2, n_out - length - 1)))
-                keep[start:start + length] = False
+                keep[start : start + length] = False
                 removed = int((~keep).sum())
         mass = rec["mass_kg"][:, b]
         sel = np.flatnonzero(keep)
         log = Log(
-            time_s=t[sel], speed_mps=vm[sel], motor_torque_nm=tq[sel], brake=br[sel],
-            accel_mps2=acc[sel], mass_kg=None if telem else float(mass[0]),
-            source=f"sim[{b}]", mass_timeline_kg=mass[sel] if telem else None,
+            time_s=t[sel],
+            speed_mps=vm[sel],
+            motor_torque_nm=tq[sel],
+            brake=br[sel],
+            accel_mps2=acc[sel],
+            mass_kg=None if telem else float(mass[0]),
+            source=f"sim[{b}]",
+            mass_timeline_kg=mass[sel] if telem else None,
             meta={"variation": var[b], "conditions": cond[b]},
         )
         logs.append(log)
@@ -300,5 +325,8 @@ def random_fleet(
     masses = rng.uniform(*mass_range_kg, n)
     if not vary:
         return masses, [BusVariation() for _ in range(n)], [TripConditions() for _ in range(n)]
-    return (masses, [BusVariation.sample(rng) for _ in range(n)],
-            [TripConditions.sample(rng) for _ in range(n)])
+    return (
+        masses,
+        [BusVariation.sample(rng) for _ in range(n)],
+        [TripConditions.sample(rng) for _ in range(n)],
+    )

@@ -56,13 +56,20 @@ def _load(args):
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("estimate", help="bus mass from CAN/telematics logs", description=__doc__,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser(
+        "estimate",
+        help="bus mass from CAN/telematics logs",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     es = p.add_subparsers(dest="estimate_command", required=True, parser_class=type(p))
 
     def common(q, logs_required: bool = True):
-        q.add_argument("--model", default=None,
-                       help="model directory (default: the pretrained model in assets/)")
+        q.add_argument(
+            "--model",
+            default=None,
+            help="model directory (default: the pretrained model in assets/)",
+        )
         q.add_argument("--threads", type=int, default=1, help="torch CPU threads, 1-2 (default 1)")
         if logs_required:
             q.add_argument("--logs", required=True, help="folder of *.csv logs")
@@ -82,10 +89,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     src = pr.add_mutually_exclusive_group(required=True)
     src.add_argument("--csv", help="one log file")
     src.add_argument("--logs", help="folder of logs: one row per log")
-    pr.add_argument("--method", choices=METHOD_CHOICES, default=None,
-                    help="estimator (default: the model's default method)")
-    pr.add_argument("--timeline", action="store_true",
-                    help="also give the estimate per stop-to-stop segment")
+    pr.add_argument(
+        "--method",
+        choices=METHOD_CHOICES,
+        default=None,
+        help="estimator (default: the model's default method)",
+    )
+    pr.add_argument(
+        "--timeline", action="store_true", help="also give the estimate per stop-to-stop segment"
+    )
     pr.add_argument("--out", default=None, help="batch mode: write the table (.csv or .json)")
     pr.add_argument("--json", action="store_true", help="print one JSON object")
     pr.set_defaults(func=run_predict)
@@ -94,17 +106,27 @@ def register(sub: argparse._SubParsersAction) -> None:
     common(fl)
     fl.add_argument("--out", required=True, help="distribution JSON file (busuq.uq format)")
     fl.add_argument("--method", choices=METHOD_CHOICES, default=None, help="trip estimator")
-    fl.add_argument("--samples", choices=("segment", "trip"), default="segment",
-                    help="fit the distribution to stop-segment (default) or trip masses")
-    fl.add_argument("--main", choices=("skewnorm", "normal", "kde"), default="skewnorm",
-                    help="main distribution of the file (default skewnorm)")
+    fl.add_argument(
+        "--samples",
+        choices=("segment", "trip"),
+        default="segment",
+        help="fit the distribution to stop-segment (default) or trip masses",
+    )
+    fl.add_argument(
+        "--main",
+        choices=("skewnorm", "normal", "kde"),
+        default="skewnorm",
+        help="main distribution of the file (default skewnorm)",
+    )
     fl.add_argument("--plot", default=None, help="write a Figure-9-style PNG")
     fl.add_argument("--json", action="store_true", help="print a JSON summary")
     fl.set_defaults(func=run_fleet)
 
     tb = es.add_parser("table", help="Table-2 analogue for labelled logs")
     common(tb)
-    tb.add_argument("--methods", default="dnn,rls", help="comma-separated methods (default dnn,rls)")
+    tb.add_argument(
+        "--methods", default="dnn,rls", help="comma-separated methods (default dnn,rls)"
+    )
     tb.add_argument("--out", default=None, help="write the Markdown table to this file")
     tb.add_argument("--json", action="store_true", help="print the table as JSON")
     tb.set_defaults(func=run_table)
@@ -119,15 +141,23 @@ def run_train(args: argparse.Namespace) -> int:
     if args.crops < 0 or args.epochs < 0:
         raise ValueError(f"--crops={args.crops} and --epochs={args.epochs} must be >= 0")
     model = _load(args)
-    new = calibrate(model, logs, crops_per_log=args.crops, seed=args.seed,
-                    progress=not args.no_progress, fine_tune_epochs=args.epochs)
+    new = calibrate(
+        model,
+        logs,
+        crops_per_log=args.crops,
+        seed=args.seed,
+        progress=not args.no_progress,
+        fine_tune_epochs=args.epochs,
+    )
     save_model(new, args.out)
     if args.json:
         print(json.dumps({"out": str(args.out), "report": new.report}, default=float))
     else:
         ins = new.report["in_sample"]
-        print(f"wrote {args.out} ({len(logs)} logs, {new.report['seconds']:.0f} s); in-sample mean "
-              "|error|: " + ", ".join(f"{m} {v['mean_abs_pct']:.2f} %" for m, v in ins.items()))
+        print(
+            f"wrote {args.out} ({len(logs)} logs, {new.report['seconds']:.0f} s); in-sample mean "
+            "|error|: " + ", ".join(f"{m} {v['mean_abs_pct']:.2f} %" for m, v in ins.items())
+        )
     return 0
 
 
@@ -162,8 +192,10 @@ def run_predict(args: argparse.Namespace) -> int:
         if args.json:
             print(json.dumps(row))
         else:
-            print(f"{row['source']}: {row['mass_kg']:,.0f} kg +- {row['uncertainty_kg']:,.0f} kg "
-                  f"({row['method']}, {row['valid_s']:.0f} s valid)")
+            print(
+                f"{row['source']}: {row['mass_kg']:,.0f} kg +- {row['uncertainty_kg']:,.0f} kg "
+                f"({row['method']}, {row['valid_s']:.0f} s valid)"
+            )
         return 0
     if args.out:
         out = Path(args.out)
@@ -195,8 +227,9 @@ def run_table(args: argparse.Namespace) -> int:
     logs = [read_log(f) for f in _csv_files(args.logs)]
     for lg in logs:
         if lg.mass_kg is None:
-            raise ValueError(f"{lg.source}: row 1, column mass_kg, value missing: "
-                             "the table needs labelled logs")
+            raise ValueError(
+                f"{lg.source}: row 1, column mass_kg, value missing: the table needs labelled logs"
+            )
     model = _load(args)
     tab = table2(model, logs, methods)
     md = table2_markdown(tab)
@@ -228,8 +261,10 @@ def run_fleet(args: argparse.Namespace) -> int:
     trip_m = np.array([t["time_weighted_kg"] for t in trips])
     samples = np.array(seg_m) if args.samples == "segment" else trip_m
     if samples.size < 5:
-        raise ValueError(f"--logs {args.logs}: only {samples.size} {args.samples} estimates, "
-                         "at least 5 needed to fit a distribution")
+        raise ValueError(
+            f"--logs {args.logs}: only {samples.size} {args.samples} estimates, "
+            "at least 5 needed to fit a distribution"
+        )
     fits, gof = {}, {}
     for kind in ("normal", "skewnorm", "kde", "histogram"):
         fits[kind] = uq.fit_distribution(samples, kind)
@@ -237,25 +272,41 @@ def run_fleet(args: argparse.Namespace) -> int:
     main = fits[args.main]
     alternatives = {k: v for k, v in fits.items() if k != args.main}
     extra = {
-        "source": "busuq estimate fleet", "logs": str(args.logs), "n_trips": len(trips),
-        "n_segments": len(seg_m), "samples": args.samples, "method": trips[0]["method"],
-        "model": str(args.model or "pretrained"), "goodness_of_fit": gof,
+        "source": "busuq estimate fleet",
+        "logs": str(args.logs),
+        "n_trips": len(trips),
+        "n_segments": len(seg_m),
+        "samples": args.samples,
+        "method": trips[0]["method"],
+        "model": str(args.model or "pretrained"),
+        "goodness_of_fit": gof,
         "trip_masses_kg": trip_m.tolist(),
     }
-    main.provenance = (f"busuq estimate fleet: {args.samples} masses of {len(trips)} telematics "
-                       f"trips in {args.logs}, {trips[0]['method']} estimator")
-    out = uq.save_distribution(main, args.out, alternatives=alternatives, extra=extra,
-                               goodness_of_fit=gof[args.main])
+    main.provenance = (
+        f"busuq estimate fleet: {args.samples} masses of {len(trips)} telematics "
+        f"trips in {args.logs}, {trips[0]['method']} estimator"
+    )
+    out = uq.save_distribution(
+        main, args.out, alternatives=alternatives, extra=extra, goodness_of_fit=gof[args.main]
+    )
     if args.plot:
         _plot(samples, fits, Path(args.plot))
-    summary = {"out": str(out), "n_trips": len(trips), "n_segments": len(seg_m),
-               "mean_kg": float(samples.mean()), "std_kg": float(samples.std(ddof=1)),
-               "goodness_of_fit": gof}
+    summary = {
+        "out": str(out),
+        "n_trips": len(trips),
+        "n_segments": len(seg_m),
+        "mean_kg": float(samples.mean()),
+        "std_kg": float(samples.std(ddof=1)),
+        "goodness_of_fit": gof,
+    }
     if args.json:
         print(json.dumps(summary, default=float))
     else:
-        print(f"wrote {out}: {samples.size} {args.samples} masses, mean {samples.mean():,.0f} kg, "
-              f"std {samples.std(ddof=1):,.0f} kg", file=sys.stdout)
+        print(
+            f"wrote {out}: {samples.size} {args.samples} masses, mean {samples.mean():,.0f} kg, "
+            f"std {samples.std(ddof=1):,.0f} kg",
+            file=sys.stdout,
+        )
     return 0
 
 

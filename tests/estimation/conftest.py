@@ -17,14 +17,20 @@ def road_sim():
 @pytest.fixture(scope="session")
 def exact_sim():
     """Two 10-minute 10 Hz road tests: nominal bus, F_e = 0, exact sensors."""
-    return simulate_batch([13_000.0, 18_000.0], 3, duration_s=600.0, fe_rms_n=0.0,
-                          sensor_noise=False)
+    return simulate_batch(
+        [13_000.0, 18_000.0], 3, duration_s=600.0, fe_rms_n=0.0, sensor_noise=False
+    )
 
 
 @pytest.fixture(scope="session")
 def telem_sim():
     """Two 20-minute 1 Hz telematics trips of varying buses (passengers, gaps)."""
-    return simulate_batch([13_000.0, 15_000.0], 11, duration_s=1200.0, rate_hz=1.0,
-                          mode="telematics",
-                          variations=[BusVariation(1.02, 0.88, 1.05, 1.1, 0.03)] * 2,
-                          conditions=[TripConditions(1.1, 2.0, 0.005)] * 2)
+    return simulate_batch(
+        [13_000.0, 15_000.0],
+        11,
+        duration_s=1200.0,
+        rate_hz=1.0,
+        mode="telematics",
+        variations=[BusVariation(1.02, 0.88, 1.05, 1.1, 0.03)] * 2,
+        conditions=[TripConditions(1.1, 2.0, 0.005)] * 2,
+    )

@@ -17,8 +17,10 @@ def test_tractive_force_closed_form():
     k = 6.2 / 0.478
     np.testing.assert_allclose(tractive_force_n(1000.0), 1000.0 * k * 0.9)
     np.testing.assert_allclose(tractive_force_n(-1000.0), -1000.0 * k / 0.9)
-    np.testing.assert_allclose(tractive_force_n([-500.0, 0.0, 500.0], efficiency=0.85),
-                               [-500 * k / 0.85, 0.0, 500 * k * 0.85])
+    np.testing.assert_allclose(
+        tractive_force_n([-500.0, 0.0, 500.0], efficiency=0.85),
+        [-500 * k / 0.85, 0.0, 500 * k * 0.85],
+    )
 
 
 def test_torque_for_force_inverts():

@@ -1,7 +1,15 @@
 import numpy as np
 import pytest
 
-from busuq.estimation.logs import HEADER, Log, crop, moving_average_runs, preprocess, read_log, write_log
+from busuq.estimation.logs import (
+    HEADER,
+    Log,
+    crop,
+    moving_average_runs,
+    preprocess,
+    read_log,
+    write_log,
+)
 
 GOOD = ",".join(HEADER)
 
@@ -31,19 +39,62 @@ def test_round_trip(tmp_path, road_sim):
 @pytest.mark.parametrize(
     ("text", "row", "column", "rule"),
     [
-        ("time_s,speed,motor_torque_nm,brake,accel_mps2\n" + _rows(), "row 1", "#2", "header mismatch"),
+        (
+            "time_s,speed,motor_torque_nm,brake,accel_mps2\n" + _rows(),
+            "row 1",
+            "#2",
+            "header mismatch",
+        ),
         (GOOD + ",extra\n" + _rows(), "row 1", "#6", "header mismatch"),
-        (GOOD + "\n0.0,5.0,100,0,0.1\n0.1,fast,100,0,0.1\n0.2,5,1,0,0", "row 3", "speed_mps", "non-numeric"),
-        (GOOD + "\n0.0,5.0,100,0,0.1\n0.1,5.0,100,0,nan\n0.2,5,1,0,0", "row 3", "accel_mps2", "NaN"),
-        (GOOD + "\n0.0,5.0,100,0,0.1\n0.1,5.0,100,0,0.1\n0.1,5,1,0,0", "row 4", "time_s", "not strictly increasing"),
-        (GOOD + "\n0.0,5.0,100,0,0.1\n0.1,-5.0,100,0,0.1\n0.2,5,1,0,0", "row 3", "speed_mps", ">= 0"),
-        (GOOD + "\n0.0,5.0,100.5,0,0.1\n0.1,5.0,100,0,0.1\n0.2,5,1,0,0", "row 2", "motor_torque_nm", "integer"),
+        (
+            GOOD + "\n0.0,5.0,100,0,0.1\n0.1,fast,100,0,0.1\n0.2,5,1,0,0",
+            "row 3",
+            "speed_mps",
+            "non-numeric",
+        ),
+        (
+            GOOD + "\n0.0,5.0,100,0,0.1\n0.1,5.0,100,0,nan\n0.2,5,1,0,0",
+            "row 3",
+            "accel_mps2",
+            "NaN",
+        ),
+        (
+            GOOD + "\n0.0,5.0,100,0,0.1\n0.1,5.0,100,0,0.1\n0.1,5,1,0,0",
+            "row 4",
+            "time_s",
+            "not strictly increasing",
+        ),
+        (
+            GOOD + "\n0.0,5.0,100,0,0.1\n0.1,-5.0,100,0,0.1\n0.2,5,1,0,0",
+            "row 3",
+            "speed_mps",
+            ">= 0",
+        ),
+        (
+            GOOD + "\n0.0,5.0,100.5,0,0.1\n0.1,5.0,100,0,0.1\n0.2,5,1,0,0",
+            "row 2",
+            "motor_torque_nm",
+            "integer",
+        ),
         (GOOD + "\n0.0,5.0,100,0,0.1\n0.1,5.0,100,2,0.1\n0.2,5,1,0,0", "row 3", "brake", "0 or 1"),
-        (GOOD + ",mass_kg\n0.0,5.0,100,0,0.1,15000\n0.1,5.0,100,0,0.1,15001\n0.2,5,1,0,0,15000",
-         "row 3", "mass_kg", "constant"),
-        (GOOD + ",mass_kg\n0.0,5.0,100,0,0.1,150\n0.1,5.0,100,0,0.1,150\n0.2,5,1,0,0,150",
-         "row 2", "mass_kg", "allowed range"),
-        (GOOD + "\n0.0,5.0,100,0,0.1\n0.1,5.0,100,0\n0.2,5,1,0,0", "row 3", "<row>", "expected 5 cells"),
+        (
+            GOOD + ",mass_kg\n0.0,5.0,100,0,0.1,15000\n0.1,5.0,100,0,0.1,15001\n0.2,5,1,0,0,15000",
+            "row 3",
+            "mass_kg",
+            "constant",
+        ),
+        (
+            GOOD + ",mass_kg\n0.0,5.0,100,0,0.1,150\n0.1,5.0,100,0,0.1,150\n0.2,5,1,0,0,150",
+            "row 2",
+            "mass_kg",
+            "allowed range",
+        ),
+        (
+            GOOD + "\n0.0,5.0,100,0,0.1\n0.1,5.0,100,0\n0.2,5,1,0,0",
+            "row 3",
+            "<row>",
+            "expected 5 cells",
+        ),
         ("", "row 1", "<header>", "empty file"),
     ],
 )
@@ -62,7 +113,9 @@ def test_too_little_valid_driving(tmp_path):
     v = np.where(t < 60, 0.0, 8.0)
     br = (t > 100).astype(int)
     log = Log(t, v, np.full(n, 200.0), br, np.zeros(n), source="short.csv")
-    with pytest.raises(ValueError, match=r"short.csv: row -, column speed_mps/brake.*min_valid_driving"):
+    with pytest.raises(
+        ValueError, match=r"short.csv: row -, column speed_mps/brake.*min_valid_driving"
+    ):
         preprocess(log)
 
 

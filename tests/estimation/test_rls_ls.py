@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from busuq.estimation.logs import preprocess
-from busuq.estimation.physics import LSEstimator, fit_ls, log_features, FEATURE_NAMES
+from busuq.estimation.physics import FEATURE_NAMES, LSEstimator, fit_ls, log_features
 from busuq.estimation.rls import RLSEstimator, rls_trajectory
 
 

@@ -9,10 +9,18 @@ def _residual(tr):
     v = tr["variation"]
     c = tr["conditions"]
     return eq14_residual_n(
-        mass_kg=tr["mass_kg"], accel_mps2=tr["accel_mps2"], speed_mps=tr["speed_mps"],
-        torque_nm=tr["torque_nm"], grade_rad=tr["grade_rad"], brake_force_n=tr["brake_force_n"],
-        wind_mps=c.wind_mps, efficiency=v.efficiency, drag_scale=v.drag_scale,
-        rotational_scale=v.rotational_scale, rolling_scale=c.rolling_scale)
+        mass_kg=tr["mass_kg"],
+        accel_mps2=tr["accel_mps2"],
+        speed_mps=tr["speed_mps"],
+        torque_nm=tr["torque_nm"],
+        grade_rad=tr["grade_rad"],
+        brake_force_n=tr["brake_force_n"],
+        wind_mps=c.wind_mps,
+        efficiency=v.efficiency,
+        drag_scale=v.drag_scale,
+        rotational_scale=v.rotational_scale,
+        rolling_scale=c.rolling_scale,
+    )
 
 
 def test_residual_of_eq14_is_fe_at_50hz():
