@@ -112,6 +112,8 @@ def main(argv=None) -> int:
     }
     truth_acc = {"calibrated road": [], "calibrated telematics": []}
     cal_seconds = []
+    seg_est: list[float] = []
+    seg_true: list[float] = []
     for b in range(args.buses):
         rng = np.random.default_rng(6000 + b)
         bus = BusVariation.sample(rng)
@@ -133,9 +135,13 @@ def main(argv=None) -> int:
             cal_rows["calibrated telematics"][m].extend(
                 cal.predict(p, m).mass_kg for p in tel_preps
             )
-        cal_rows["calibrated telematics"]["dnn+segments"].extend(
-            trip_estimate(cal, p, "dnn")["time_weighted_kg"] for p in tel_preps
-        )
+        for p in tel_preps:
+            tr = trip_estimate(cal, p, "dnn")
+            cal_rows["calibrated telematics"]["dnn+segments"].append(tr["time_weighted_kg"])
+            for sg in tr["segments"]:
+                sel = (p.time_s >= sg["start_s"]) & (p.time_s < sg["end_s"])
+                seg_est.append(sg["mass_kg"])
+                seg_true.append(float(p.mass_timeline_kg[sel].mean()))
         print(
             f"\nbus {b}: {bus}, calibrated in {cal_seconds[-1]:.0f} s, dnn offset "
             f"{cal.dnn.offset_:+.4f}, rls scale {cal.rls.scale_:.4f}",
@@ -154,6 +160,12 @@ def main(argv=None) -> int:
     for name in ("varying road", "varying telematics"):
         for k in ("dnn / true torque gain (oracle)", "torque-gain floor |gain - 1|"):
             print(f"{name}, {k}: {_fmt(results[name][k])}")
+    segs = error_stats(np.array(seg_est), np.array(seg_true))
+    results["calibrated telematics stop segments"] = segs
+    print(
+        f"calibrated telematics, per stop segment ({segs['n']} segments, true mean mass of "
+        f"the segment): {_fmt(segs)}"
+    )
     seg = results["calibrated telematics"]["dnn+segments"]
     print(f"\ncalibrated telematics, dnn + time-weighted stop segments: {_fmt(seg)}")
     print(f"calibration time per bus (15 logs, 1 thread): {np.mean(cal_seconds):.0f} s")

@@ -6,6 +6,7 @@
 * ``fleet --logs DIR --out FILE``: telematics trips -> fleet mass distribution (busuq.uq
   JSON format, usable as ``--dist FILE``).
 * ``table --logs DIR``: Table-2 analogue (true mass, DNN, RLS, errors) for labelled logs.
+* ``simulate --out DIR``: simulated logs in the same CSV format (for trying the above).
 """
 
 from __future__ import annotations
@@ -121,6 +122,36 @@ def register(sub: argparse._SubParsersAction) -> None:
     fl.add_argument("--plot", default=None, help="write a Figure-9-style PNG")
     fl.add_argument("--json", action="store_true", help="print a JSON summary")
     fl.set_defaults(func=run_fleet)
+
+    sm = es.add_parser("simulate", help="write simulated CAN/telematics logs (CSV) to a folder")
+    sm.add_argument("--out", required=True, help="folder to write the logs to")
+    sm.add_argument(
+        "--kind",
+        choices=("road", "telematics"),
+        default="road",
+        help="10 Hz labelled road tests or 1 Hz telematics trips (default road)",
+    )
+    sm.add_argument("--n", type=int, default=15, help="number of logs (default 15)")
+    sm.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    sm.add_argument(
+        "--bus-seed",
+        type=int,
+        default=None,
+        help="one fixed real bus drawn with this seed (default: a new bus per log)",
+    )
+    sm.add_argument("--nominal", action="store_true", help="nominal-spec buses and conditions")
+    sm.add_argument(
+        "--duration-s",
+        type=float,
+        default=None,
+        help="log length, s (default 1800 road, 2700 telematics)",
+    )
+    sm.add_argument(
+        "--loadings",
+        action="store_true",
+        help="road: masses evenly from 12,000 to 20,000 kg (the paper's protocol)",
+    )
+    sm.set_defaults(func=run_simulate)
 
     tb = es.add_parser("table", help="Table-2 analogue for labelled logs")
     common(tb)
@@ -332,3 +363,32 @@ def _plot(samples, fits, path: Path) -> None:
     fig.savefig(tmp, dpi=120)
     plt.close(fig)
     os.replace(tmp, path)
+
+
+def run_simulate(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from busuq.estimation.bus import BusVariation
+    from busuq.estimation.evaluate import simulate_fleet
+    from busuq.estimation.logs import write_log
+
+    if not 1 <= args.n <= 10_000:
+        raise ValueError(f"--n={args.n} is outside the allowed range [1, 10000]")
+    bus = None
+    if args.bus_seed is not None:
+        bus = BusVariation.sample(np.random.default_rng(args.bus_seed))
+    masses = np.linspace(12_000.0, 20_000.0, args.n) if args.loadings else None
+    logs = simulate_fleet(
+        args.seed,
+        args.n,
+        mode=args.kind,
+        vary=not args.nominal,
+        duration_s=args.duration_s,
+        variation=bus,
+        masses_kg=masses,
+    )
+    out = Path(args.out)
+    for i, lg in enumerate(logs):
+        write_log(lg, out / f"{args.kind}-{args.seed}-{i:04d}.csv", with_mass=args.kind == "road")
+    print(f"wrote {len(logs)} {args.kind} logs to {out}" + (f" (bus {bus})" if bus else ""))
+    return 0

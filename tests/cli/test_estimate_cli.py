@@ -196,3 +196,31 @@ def test_other_input_errors_exit_2(tmp_path, road_dir, capsys):
     )
     assert not (tmp_path / "m").exists()
     np.testing.assert_equal(len(list(tmp_path.glob("*.json"))), 0)
+
+
+def test_simulate_writes_readable_logs(tmp_path, capsys):
+    from busuq.estimation.logs import read_log
+
+    out = tmp_path / "sim"
+    assert (
+        main(
+            [
+                "estimate",
+                "simulate",
+                "--out",
+                str(out),
+                "--n",
+                "2",
+                "--duration-s",
+                "200",
+                "--loadings",
+                "--bus-seed",
+                "3",
+            ]
+        )
+        == 0
+    )
+    files = sorted(out.glob("*.csv"))
+    assert len(files) == 2
+    assert [read_log(f).mass_kg for f in files] == [12_000.0, 20_000.0]
+    assert main(["estimate", "simulate", "--out", str(out), "--n", "0"]) == 2

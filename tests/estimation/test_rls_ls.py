@@ -55,3 +55,14 @@ def test_features_shape_and_finite(road_sim, telem_sim):
     for lg in road_sim.logs + telem_sim.logs:
         f = log_features(preprocess(lg))
         assert f.shape == (len(FEATURE_NAMES),) and np.all(np.isfinite(f))
+
+
+def test_ls_falls_back_without_regeneration():
+    """Only traction rows: a 2-parameter fit (slope + offset) still recovers the mass."""
+    rng = np.random.default_rng(2)
+    phi = rng.uniform(0.05, 1.2, 2000)
+    m, c = 17_250.0, -300.0
+    x = np.column_stack([phi, np.ones_like(phi), np.zeros_like(phi), np.zeros_like(phi)])
+    fit = fit_ls(x, m * phi + c)
+    assert not fit.both_signs
+    assert fit.mass_kg == pytest.approx(m, rel=1e-9)
