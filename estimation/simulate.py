@@ -12,11 +12,11 @@ sum of sinusoids in distance, up to about +-5 %), and its own driver:
   regeneration cannot deliver, stop, dwell with the brake held;
 * in telematics mode passengers board and alight during each dwell (68 kg each).
 
-Sensors: speed with noise and quantisation that reads exactly 0 below 1 km/h, integer
-logged torque = gain x true torque (the controller's torque limits apply to the logged
-value, so saturation does not reveal the gain), brake flag, accelerometer = dv/dt +
-g sin(alpha) + bias + drift + noise. Road tests log at 10 Hz; telematics at 1 Hz with
-gaps (rows missing in chunks of 5-120 s, about 2 % of rows). The unmodelled force F_e is an Ornstein-Uhlenbeck
+Sensors: speed with noise and quantisation that reads exactly 0 below 1 km/h, integer logged
+torque = gain x true torque (the controller's torque limits apply to the logged value, so
+saturation does not reveal the gain), brake flag, accelerometer = dv/dt + g sin(alpha) +
+bias + drift + noise. Road tests log at 10 Hz; telematics at 1 Hz with gaps (rows missing in
+chunks of 5-120 s, about 2 % of rows). The unmodelled force F_e is an Ornstein-Uhlenbeck
 process (about 60 N rms, 2 s correlation time).
 
 Everything is deterministic per seed.
