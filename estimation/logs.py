@@ -91,6 +91,10 @@ class Log:
 
 
 def _err(source: str, row: int | str, column: str, value: object, rule: str) -> ValueError:
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(row, np.generic):
+        row = row.item()
     return ValueError(f"{source}: row {row}, column {column}, value {value!r}: {rule}")
 
 
@@ -130,6 +134,7 @@ def read_log(path: str | os.PathLike) -> Log:
         columns = list(header)
         ncol = len(columns)
         rows: list[list[float]] = []
+        linenos: list[int] = []
         for lineno, row in enumerate(reader, start=2):
             if not row or all(not c.strip() for c in row):
                 continue
@@ -147,19 +152,24 @@ def read_log(path: str | os.PathLike) -> Log:
                     raise _err(src, lineno, name, cell, "NaN or infinite value")
                 vals.append(x)
             rows.append(vals)
+            linenos.append(lineno)
     if len(rows) < 3:
         raise _err(
             src, len(rows) + 1, "<rows>", len(rows), "too few data rows, at least 3 required"
         )
     data = np.asarray(rows, dtype=float)
-    rownum = np.arange(2, data.shape[0] + 2)  # approximate when blank lines were skipped
+    rownum = np.asarray(linenos)  # line numbers in the file (blank lines are skipped)
     t, v, tq, br, acc = (data[:, i] for i in range(5))
     dt = np.diff(t)
     bad = np.flatnonzero(dt <= 0)
     if bad.size:
         i = bad[0] + 1
         raise _err(
-            src, rownum[i], "time_s", t[i], f"time not strictly increasing (previous {t[i - 1]!r})"
+            src,
+            rownum[i],
+            "time_s",
+            t[i],
+            f"time not strictly increasing (previous {float(t[i - 1])!r})",
         )
     bad = np.flatnonzero(v < 0)
     if bad.size:
@@ -182,7 +192,7 @@ def read_log(path: str | os.PathLike) -> Log:
                 rownum[bad[0]],
                 MASS_COLUMN,
                 m[bad[0]],
-                f"mass_kg must be constant per log (first {m[0]!r})",
+                f"mass_kg must be constant per log (first {float(m[0])!r})",
             )
         lo, hi = MASS_RANGE_KG
         if not lo <= m[0] <= hi:

@@ -155,3 +155,9 @@ def test_crop_keeps_labels(telem_sim):
     c = crop(lg, 10, 400)
     assert len(c) == 390 and c.time_s[0] == 0.0
     assert c.true_mean_mass_kg() == pytest.approx(np.mean(lg.mass_timeline_kg[10:400]))
+
+
+def test_row_numbers_count_blank_lines(tmp_path):
+    p = _write(tmp_path, GOOD + "\n0.0,5.0,100,0,0.1\n\n0.1,5.0,100,0,0.1\n0.05,5,1,0,0\n")
+    with pytest.raises(ValueError, match=r"row 5, column time_s, value 0.05"):
+        read_log(p)
