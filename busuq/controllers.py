@@ -112,11 +112,12 @@ class Skyhook(Controller):
 
     Args:
         env: the env.
-        c_sky_n_s_per_m: skyhook gain, N s/m (default tuned on the real distribution,
-            see docs/env.md).
+        c_sky_n_s_per_m: skyhook gain, N s/m (default 60,000: the best W_k RMS of the
+            sweep 40k/60k/100k/200k on tuning seeds 100-131 of the default env, see
+            docs/env.md).
     """
 
-    def __init__(self, env: Any, c_sky_n_s_per_m: float = 30_000.0) -> None:
+    def __init__(self, env: Any, c_sky_n_s_per_m: float = 60_000.0) -> None:
         super().__init__(env)
         self.c_sky = float(c_sky_n_s_per_m)
 
@@ -141,9 +142,13 @@ class Groundhook(Controller):
 
 
 class Hybrid(Controller):
-    """Hybrid skyhook-groundhook: ``c = alpha c_sky-term + (1 - alpha) c_gnd-term``."""
+    """Hybrid skyhook-groundhook: ``c = alpha c_sky-term + (1 - alpha) c_gnd-term``.
 
-    def __init__(self, env: Any, alpha: float = 0.7, c_sky_n_s_per_m: float = 30_000.0,
+    Defaults (alpha 0.9, 60,000 / 20,000 N s/m) from the same sweep as :class:`Skyhook`
+    (alpha 0.5 / 0.8 / 0.9).
+    """
+
+    def __init__(self, env: Any, alpha: float = 0.9, c_sky_n_s_per_m: float = 60_000.0,
                  c_gnd_n_s_per_m: float = 20_000.0) -> None:
         super().__init__(env)
         if not 0.0 <= alpha <= 1.0:
@@ -160,24 +165,29 @@ class Hybrid(Controller):
 class LQR(Controller):
     """Full-state LQR for the active mode, designed at one (nominal) mass.
 
-    State ``x = [q (7), q' (7)]`` (body heave/roll/pitch, wheel heights, from the
-    equilibrium), input the four forces ``F`` along the extensions (generalised force
-    ``J^T F``); the road is a disturbance. The cost weights the body accelerations
-    ``x'' = M^-1 (-K q - C q' + J^T F)`` (heave 1, roll and pitch by their gyration radii
-    squared, so that corner accelerations count alike), the deflections (``1/stroke^2``
-    times ``travel_weight``-like factor ``q_defl``), the tyre deflections (``q_tyre``) and
-    the forces (``r_force / F_max^2``). Needs ``observe_full_state=True``.
+    State ``x = [q (7), q' (7), r (4)]``: body heave/roll/pitch and wheel heights from the
+    equilibrium, their rates, and the road heights under the wheels, modelled as a slowly
+    leaking integrated white noise ``r' = -a r + w`` (``a`` = 1 rad/s, so that the road
+    modes are stable and the Riccati equation is solvable). Input: the four forces ``F``
+    along the extensions (generalised force ``J^T F``). The cost weights the body
+    accelerations ``M^-1 (-K q - C q' + B r + J^T F)`` (heave, and roll and pitch times
+    their gyration radii, so that corner accelerations count alike), the relative
+    deflections ``q_defl (d / stroke)^2``, the relative dynamic wheel loads
+    ``q_tyre (k_t (z_t - r) / F_t0)^2`` and the forces ``r_force (F / F_max)^2``.
+    Needs ``observe_full_state=True``.
 
     Args:
         env: the env (``action_mode="active"``, ``observe_full_state=True``).
         mass_kg: design mass, kg (default: the fleet's nominal, 15,742 kg).
-        q_defl, q_tyre, r_force: cost weights (dimensionless, see above).
+        q_defl, q_tyre, r_force: cost weights (dimensionless, see above); the defaults
+            are the best W_k RMS with a wheel load no worse than passive in a sweep on
+            tuning seeds 100-115 (see docs/env.md).
     """
 
     action_mode = "active"
 
-    def __init__(self, env: Any, mass_kg: float = 15_742.0, q_defl: float = 1.0,
-                 q_tyre: float = 1.0, r_force: float = 0.02) -> None:
+    def __init__(self, env: Any, mass_kg: float = 15_742.0, q_defl: float = 0.3,
+                 q_tyre: float = 1.5, r_force: float = 0.002) -> None:
         super().__init__(env)
         if not self.settings.observe_full_state:
             raise ValueError("LQR needs observe_full_state=True (it feeds back the full state)")
@@ -187,29 +197,36 @@ class LQR(Controller):
         from busuq.envs.mjcf import corner_geometry, tyre_preload
 
         params = self.settings.bus_params()
-        M, C, K, _ = system_matrices(params, mass_kg)
+        M, C, K, Br = system_matrices(params, mass_kg)
         M, C, K = M[0], C[0], K[0]
         xs, ys = corner_geometry(params)
         J = np.zeros((4, 7))
         J[:, 0], J[:, 1], J[:, 2] = 1.0, ys, xs
         J[np.arange(4), 3 + np.arange(4)] = -1.0
         minv = np.linalg.inv(M)
-        A = np.block([[np.zeros((7, 7)), np.eye(7)], [-minv @ K, -minv @ C]])
-        B = np.vstack([np.zeros((7, 4)), minv @ J.T])
+        leak = 1.0
+        A = np.zeros((18, 18))
+        A[0:7, 7:14] = np.eye(7)
+        A[7:14, 0:7] = -minv @ K
+        A[7:14, 7:14] = -minv @ C
+        A[7:14, 14:18] = minv @ Br
+        A[14:18, 14:18] = -leak * np.eye(4)
+        B = np.zeros((18, 4))
+        B[7:14] = minv @ J.T
         fmax = self.settings.max_active_force_n
         stroke = self.settings.stroke_limit_m
         rx = params.body.roll_gyration_radius_m
         ry = params.body.pitch_gyration_radius_m
-        # outputs z = Cz x + Dz F: body accelerations, deflections, tyre deflections
         wa = np.diag([1.0, rx, ry])
         kt = np.array([params.front.tyre.stiffness_n_per_m] * 2
                       + [params.rear.tyre.stiffness_n_per_m] * 2)
-        tyre_rel = np.diag(kt / tyre_preload(params, mass_kg))  # z_t -> F_d / F_t0
-        Cz = np.vstack([
-            wa @ A[7:10],
-            np.sqrt(q_defl) / stroke * np.hstack([J, np.zeros((4, 7))]),
-            np.sqrt(q_tyre) * np.hstack([np.zeros((4, 3)), tyre_rel, np.zeros((4, 7))]),
-        ])
+        rel = kt / tyre_preload(params, mass_kg)  # (z_t - r) -> F_d / F_t0
+        tyre = np.zeros((4, 18))
+        tyre[np.arange(4), 3 + np.arange(4)] = rel
+        tyre[np.arange(4), 14 + np.arange(4)] = -rel
+        defl = np.zeros((4, 18))
+        defl[:, :7] = J / stroke
+        Cz = np.vstack([wa @ A[7:10], np.sqrt(q_defl) * defl, np.sqrt(q_tyre) * tyre])
         Dz = np.vstack([wa @ B[7:10], np.zeros((8, 4))])
         Q = Cz.T @ Cz
         N_ = Cz.T @ Dz
@@ -222,7 +239,8 @@ class LQR(Controller):
 
     def actions(self, obs: NDArray) -> NDArray:
         x = np.concatenate([self._v(obs, "body_qpos"), self._v(obs, "wheel_qpos_m"),
-                            self._v(obs, "body_qvel"), self._v(obs, "wheel_qvel_mps")], axis=1)
+                            self._v(obs, "body_qvel"), self._v(obs, "wheel_qvel_mps"),
+                            self._v(obs, "road_m")], axis=1)
         return np.clip(-(x @ self.gain.T) / self.fmax, -1.0, 1.0)
 
 

@@ -21,7 +21,6 @@ over the Ass1 / Ass2 / Real distributions, writes plots and a Markdown table.
 from __future__ import annotations
 
 import json
-import math
 import os
 import tempfile
 from collections.abc import Callable, Sequence
@@ -57,16 +56,6 @@ def load_policy(name: str, env: Any) -> Any:
         raise FileNotFoundError(f"policy={name!r} is neither a baseline "
                                 f"{sorted(BASELINES)}, 'default', nor an existing path")
     return SB3Policy.load(p)
-
-
-def policy_env_kwargs(name: str) -> dict[str, Any]:
-    """The env keywords a policy was trained with ({} for baselines)."""
-    from busuq.controllers import BASELINES
-
-    if name in BASELINES:
-        return {}
-    pol = load_policy(name, None) if name == "default" or Path(name).exists() else None
-    return pol.env_kwargs if pol is not None else {}
 
 
 def _eval_seeds(seed: int, episodes: int) -> list[int]:
@@ -356,9 +345,6 @@ def _env_kwargs_of(p: str) -> dict[str, Any]:
     return _sanitize_env_kwargs(kw)
 
 
-_EVAL_OVERRIDES = ("mass_dist",)
-
-
 def _sanitize_env_kwargs(kw: dict[str, Any]) -> dict[str, Any]:
     out = {}
     for k, v in kw.items():
@@ -396,7 +382,3 @@ def study_markdown(result: dict[str, Any]) -> str:
     lines += ["", "![per decile](deciles.png)", "", "![per distribution](distributions.png)",
               ""]
     return "\n".join(lines)
-
-
-def _finite(x: float) -> float:
-    return x if math.isfinite(x) else float("nan")

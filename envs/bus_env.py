@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
@@ -187,11 +187,10 @@ class EnvSettings:
     observe_mass: bool = False
     mass_noise_std_kg: float = 0.0
     params: BusParams | None = None
-    extra: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
     def from_kwargs(cls, **kw: Any) -> EnvSettings:
-        unknown = set(kw) - {f for f in cls.__dataclass_fields__ if f != "extra"}
+        unknown = set(kw) - set(cls.__dataclass_fields__)
         if unknown:
             raise ValueError(f"unknown argument(s) {sorted(unknown)} of BusAirSuspension-v0")
         s = cls(**kw)
@@ -247,7 +246,7 @@ class EnvSettings:
     def to_kwargs(self) -> dict[str, Any]:
         """JSON-able constructor keywords (``params`` and non-name mass sources excluded)."""
         out = {k: getattr(self, k) for k in self.__dataclass_fields__
-               if k not in ("params", "extra")}
+               if k != "params"}
         for k, v in out.items():
             if isinstance(v, tuple):
                 out[k] = list(v)

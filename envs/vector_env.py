@@ -15,8 +15,9 @@ ignored and which returns its first observation with reward 0 and
 the last observation and info in ``info["final_obs"]`` / ``info["final_info"]``.
 ``metadata["autoreset_mode"]`` declares the mode.
 
-:class:`SB3VecEnv` adapts the same-step mode to Stable-Baselines3's ``VecEnv`` API
-(``terminal_observation``, ``TimeLimit.truncated``, ``episode`` statistics in the infos).
+:func:`make_sb3_vec_env` adapts the same-step mode to Stable-Baselines3's ``VecEnv`` API
+(``terminal_observation``, ``TimeLimit.truncated``, ``episode`` statistics in the infos);
+SB3 is imported only when it is called.
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ from busuq.envs.bus_env import (
 )
 from busuq.envs.model import check_diverged_userdata
 
-__all__ = ["BusAirSuspensionVectorEnv", "SB3VecEnv"]
+__all__ = ["BusAirSuspensionVectorEnv", "make_sb3_vec_env"]
 
 
 class BusAirSuspensionVectorEnv(VectorEnv):
@@ -246,18 +247,6 @@ class BusAirSuspensionVectorEnv(VectorEnv):
 
     def close_extras(self, **kwargs: Any) -> None:
         self.batch = None  # type: ignore[assignment]
-
-
-class SB3VecEnv:
-    """Stable-Baselines3 ``VecEnv`` over :class:`BusAirSuspensionVectorEnv` (same-step reset).
-
-    Built lazily as a subclass of ``stable_baselines3.common.vec_env.VecEnv`` by
-    :func:`make_sb3_vec_env` so that importing this module does not import SB3.
-    """
-
-    def __new__(cls, num_envs: int = 1, *, seed: int | None = None,
-                obs_scale: NDArray | None = None, **kwargs: Any) -> Any:
-        return make_sb3_vec_env(num_envs, seed=seed, obs_scale=obs_scale, **kwargs)
 
 
 def make_sb3_vec_env(num_envs: int = 1, *, seed: int | None = None,

@@ -74,7 +74,12 @@ def test_lqr_closed_loop_stable_and_better_than_passive():
     res_p = evaluate_policy("passive", episodes=6, seed=3, env_kwargs=kw)
     gain = improvement(res_l["per_episode"]["wk_accel_rms_mps2"],
                        res_p["per_episode"]["wk_accel_rms_mps2"])
-    assert gain > 0.1
+    wheel = -improvement(res_l["per_episode"]["wheel_load_rms_n"],
+                         res_p["per_episode"]["wheel_load_rms_n"])
+    assert gain > 0.25 and wheel < 0.1
+    # forces stay within the documented limit
+    obs = np.random.default_rng(0).normal(0, 0.05, (50, 38))
+    assert np.abs(lqr.predict(obs)[0]).max() <= 1.0
 
 
 def test_skyhook_improves_comfort_over_passive_on_paired_roads():
