@@ -17,7 +17,6 @@ Outputs in ``out_dir``: PNG figures, ``results.json`` (every number) and ``repor
 from __future__ import annotations
 
 import os
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -25,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from busuq import uq
+from busuq.atomic import atomic_open, atomic_path
 from busuq.envs.params import BusParams
 from busuq.uq_study import (
     PAPER_INSTANTS_S,
@@ -63,15 +63,11 @@ def _plt():
 
 def _save(fig, path: Path) -> str:
     plt = _plt()
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".png.tmp")
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=110, format="png")
-        os.replace(tmp, path)
+        with atomic_path(path, suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=110, format="png")
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return path.name
 
 
@@ -391,4 +387,5 @@ def _write_report(s: dict[str, Any], path: Path) -> None:
               "the exact linearised FRF at each sampled mass (0.1-30 Hz, 0.1 Hz steps), which "
               "the tests show matches small-amplitude steady-state simulations within 1 %.",
               ""]
-    path.write_text("\n".join(lines))
+    with atomic_open(path) as fh:
+        fh.write("\n".join(lines))

@@ -16,8 +16,7 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -27,6 +26,7 @@ import numpy as np
 from mujoco import batch as mjbatch
 from numpy.typing import ArrayLike, NDArray
 
+from busuq.atomic import atomic_open
 from busuq.envs import names as N
 from busuq.envs.airspring import check_mass
 from busuq.envs.model import BusModel, SimulationDiverged, check_diverged_userdata
@@ -138,7 +138,8 @@ class SimResult:
         try:
             return self.channels[name]
         except KeyError:
-            raise KeyError(f"channel {name!r} was not recorded; have {list(self.channels)}") from None
+            have = list(self.channels)
+            raise KeyError(f"channel {name!r} was not recorded; have {have}") from None
 
     @property
     def n(self) -> int:
@@ -187,22 +188,10 @@ class SimResult:
                     cols.append(a[:, k])
                     header.append(f"{name.rsplit('_', 1)[0]}_{c}_{name.rsplit('_', 1)[1]}")
         table = np.column_stack(cols)
-        return _atomic_write(path, lambda fh: np.savetxt(
-            fh, table, delimiter=",", header=",".join(header), comments="", fmt="%.9g"))
-
-
-def _atomic_write(path: Path, write: Callable[[Any], None], mode: str = "w") -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, mode) as fh:
-            write(fh)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+        with atomic_open(path) as fh:
+            np.savetxt(fh, table, delimiter=",", header=",".join(header), comments="",
+                       fmt="%.9g")
+        return path
 
 
 def _road_heights(road: Road | Sequence[Road], t: NDArray, n: int) -> NDArray[np.float64]:

@@ -28,12 +28,12 @@ from __future__ import annotations
 import csv
 import math
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from busuq.atomic import atomic_open
 from busuq.estimation.bus import (
     NOMINAL,
     BusSpec,
@@ -227,16 +227,8 @@ def write_log(log: Log, path: str | os.PathLike, *, with_mass: bool | None = Non
         fmts.append("%.1f")
         header.append(MASS_COLUMN)
     arr = np.column_stack([np.asarray(c, dtype=float) for c in cols])
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=f".{p.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            np.savetxt(fh, arr, fmt=fmts, delimiter=",", header=",".join(header), comments="")
-        os.replace(tmp, p)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_open(p) as fh:
+        np.savetxt(fh, arr, fmt=fmts, delimiter=",", header=",".join(header), comments="")
     return p
 
 

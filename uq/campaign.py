@@ -41,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from busuq.atomic import atomic_open
 from busuq.uq.io import write_json_atomic
 from busuq.uq.sampling import sample_inputs
 
@@ -91,16 +92,8 @@ def _chunk_path(out_dir: Path, i: int) -> Path:
 
 
 def _write_npz_atomic(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    tmp = path.parent / f".{path.name}.{uuid.uuid4().hex}.tmp"
-    try:
-        with open(tmp, "wb") as f:
-            np.savez(f, **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_open(path, "wb", fsync=True) as f:
+        np.savez(f, **arrays)
 
 
 def _run_chunk(fn: Callable, x: np.ndarray, start: int, path: str) -> tuple[int, str]:

@@ -62,14 +62,12 @@ def run(args: argparse.Namespace) -> int:
 
 def plot_result(res, path) -> None:
     """Four-panel PNG of one run (written atomically)."""
-    import os
-    import tempfile
-
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from busuq.atomic import atomic_path
     from busuq.envs.names import CORNERS
 
     t = res.time_s
@@ -89,12 +87,8 @@ def plot_result(res, path) -> None:
     for ax in axes:
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), suffix=".png")
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, path)
+        with atomic_path(path, suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=110)
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)

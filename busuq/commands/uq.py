@@ -142,9 +142,7 @@ def _print_summary(summary: dict) -> None:
 
 def write_run_outputs(res, out_dir: Path) -> dict[str, str]:
     """Statistics (.npz), summary (.json) and an envelope plot of a :func:`run_uq` result."""
-    import os
-    import tempfile
-
+    from busuq.atomic import atomic_open
     from busuq.uq import write_json_atomic
     from busuq.uq_study import RESPONSES
 
@@ -154,11 +152,8 @@ def write_run_outputs(res, out_dir: Path) -> dict[str, str]:
     if res.outputs is not None:
         q = np.quantile(res.outputs, [0.05, 0.5, 0.95], axis=0)
         arrays["quantiles_05_50_95"] = q
-    fd, tmp = tempfile.mkstemp(dir=out_dir, suffix=".npz.tmp")
-    os.close(fd)
-    with open(tmp, "wb") as fh:
+    with atomic_open(out_dir / "statistics.npz", "wb") as fh:
         np.savez_compressed(fh, **arrays)
-    os.replace(tmp, out_dir / "statistics.npz")
     write_json_atomic(res.summary, out_dir / "summary.json")
     from busuq.paper_study import plot_envelopes
 

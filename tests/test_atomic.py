@@ -1,0 +1,29 @@
+"""busuq.atomic: a failed write leaves neither a partial target nor a temporary file."""
+
+from __future__ import annotations
+
+import pytest
+
+from busuq.atomic import atomic_open, atomic_path
+
+
+def test_success_replaces_and_failure_keeps_the_old_file(tmp_path) -> None:
+    target = tmp_path / "sub" / "a.txt"
+    with atomic_open(target) as fh:
+        fh.write("first")
+    assert target.read_text() == "first"
+    with pytest.raises(RuntimeError), atomic_open(target) as fh:
+        fh.write("half")
+        raise RuntimeError("boom")
+    assert target.read_text() == "first"
+    assert sorted(p.name for p in target.parent.iterdir()) == ["a.txt"]
+
+
+def test_atomic_path_for_writers_that_take_a_name(tmp_path) -> None:
+    target = tmp_path / "b.bin"
+    with atomic_path(target, suffix=".bin") as tmp:
+        assert tmp.parent == tmp_path and tmp.suffix == ".bin" and not target.exists()
+        tmp.write_bytes(b"\x00\x01")
+    assert target.read_bytes() == b"\x00\x01"
+    with pytest.raises(ValueError, match="mode='a'"), atomic_open(target, "a"):
+        pass
