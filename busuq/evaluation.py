@@ -38,7 +38,7 @@ EVAL_SEED_BASE = 2**31 + 7_000_000
 #: Metric names of :func:`evaluate_policy`.
 METRICS = ("wk_accel_rms_mps2", "wheel_load_rms_n", "deflection_rms_m", "return")
 #: The shipped policy's folder in ``busuq.assets``.
-DEFAULT_POLICY = ("policies", "sac_semi_active")
+DEFAULT_POLICY = ("policies", "ppo_semi_active")
 
 
 def load_policy(name: str, env: Any) -> Any:
@@ -216,7 +216,7 @@ def robustness_study(out_dir: str | Path, *, policies: Sequence[str] | None = No
         seed: evaluation seed index.
         ass1_policy: a policy trained on Ass1 (path), evaluated next to the default (does
             assuming Ass1 cost performance on Real?). ``None`` with default ``policies``:
-            the shipped ``policies/sac_semi_active_ass1`` if present.
+            the shipped ``policies/ppo_semi_active_ass1`` if present.
         env_overrides: env keywords for every evaluation (e.g. ``episode_duration_s``).
         progress: callback for progress messages.
 
@@ -239,7 +239,7 @@ def robustness_study(out_dir: str | Path, *, policies: Sequence[str] | None = No
         from busuq.assets import path as asset_path
 
         try:
-            cand = asset_path("policies", "sac_semi_active_ass1")
+            cand = asset_path("policies", "ppo_semi_active_ass1")
             if Path(cand).exists():
                 ass1_policy = str(cand)
         except FileNotFoundError:
@@ -341,8 +341,15 @@ def _env_kwargs_of(p: str) -> dict[str, Any]:
         return {"observe_full_state": True, "action_mode": "active"} if p == "lqr" else {}
     pol = load_policy(p, None)
     kw = pol.env_kwargs
-    kw.pop("mass_dist", None)
+    # evaluate on the real distribution and with the env's default reward weights (so
+    # returns compare across policies); keep what the policy's inputs/outputs depend on
+    for key in ("mass_dist", *_REWARD_KEYS):
+        kw.pop(key, None)
     return _sanitize_env_kwargs(kw)
+
+
+_REWARD_KEYS = ("comfort_weight", "road_holding_weight", "travel_weight", "energy_weight",
+                "termination_penalty")
 
 
 def _sanitize_env_kwargs(kw: dict[str, Any]) -> dict[str, Any]:

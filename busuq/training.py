@@ -71,8 +71,8 @@ def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int
           out: str | Path, seed: int = 0, n_envs: int = 8,
           env_kwargs: dict[str, Any] | None = None, max_wall_s: float | None = None,
           checkpoint_every: int = 50_000, progress_bar: bool = True,
-          hyperparams: dict[str, Any] | None = None,
-          log: Callable[[str], None] | None = None) -> dict[str, Any]:
+          hyperparams: dict[str, Any] | None = None, init_from: str | None = None,
+          init_steps: int = 1000, log: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Train a policy and save it in ``out``.
 
     Args:
@@ -87,6 +87,10 @@ def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int
         checkpoint_every: env steps between checkpoints.
         progress_bar: show SB3's progress bar (tqdm/rich).
         hyperparams: algorithm keyword overrides.
+        init_from: a baseline controller name (e.g. ``"skyhook"``) to imitate before the
+            RL training (behaviour cloning of the actor's mean, and for PPO a value fit on
+            the discounted returns of the baseline's episodes); PPO only.
+        init_steps: vector-env steps of baseline data for ``init_from``.
         log: callback for messages.
 
     Returns:
@@ -134,9 +138,23 @@ def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int
               "policy_kwargs": {"net_arch": [128, 128], "log_std_init": -1.0}}
         cls = PPO
     hp.update(hyperparams or {})
+    pk = dict(hp.get("policy_kwargs", {}))
+    if isinstance(pk.get("activation_fn"), str):  # JSON-able name -> torch class
+        acts = {"relu": torch.nn.ReLU, "tanh": torch.nn.Tanh, "elu": torch.nn.ELU}
+        name = pk["activation_fn"].lower()
+        if name not in acts:
+            raise ValueError(f"policy_kwargs.activation_fn={name!r} is not one of "
+                             f"{sorted(acts)}")
+        pk["activation_fn"] = acts[name]
+        hp["policy_kwargs"] = pk
     if algo == "ppo":  # mini-batches that divide the rollout
         hp["batch_size"] = min(hp["batch_size"], hp["n_steps"] * n_envs)
     model = cls("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **hp)
+    init_report = None
+    if init_from is not None:
+        if algo != "ppo":
+            raise ValueError(f"init_from={init_from!r} is supported for algo='ppo' only")
+        init_report = _imitate(model, venv, init_from, init_steps, hp["gamma"], say)
     log_path = out / "progress.csv"
     t0 = time.time()
 
@@ -176,8 +194,70 @@ def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int
         "timesteps_requested": timesteps, "timesteps_done": int(model.num_timesteps),
         "wall_s": round(wall, 1), "max_wall_s": max_wall_s, "hyperparams": hp_json,
         "obs_scale": scale.tolist(), "torch_threads": 1,
+        "init_from": init_from, "init_steps": init_steps if init_from else 0,
+        "init_report": init_report,
         "sb3_version": __import__("stable_baselines3").__version__,
     }
     _atomic_json(out / "config.json", config)
     venv.close()
     return config
+
+
+def _imitate(model: Any, venv: Any, baseline: str, steps: int, gamma: float,
+             say: Callable[[str], None], epochs: int = 30) -> dict[str, float]:
+    """Fit a PPO policy's action mean to a baseline and its value to the returns.
+
+    Runs the baseline for ``steps`` vector steps in ``venv`` (the SB3 adapter, scaled
+    observations), then minimises the mean squared error of the deterministic action and
+    of the value (discounted returns of the baseline's trajectories) with Adam.
+    """
+    import torch
+
+    from busuq.controllers import make_controller
+
+    native = venv.venv
+    ctrl = make_controller(baseline, native)
+    obs = venv.reset()
+    n = venv.num_envs
+    xs, ys, rs, dones = [], [], [], []
+    for _ in range(steps):
+        act, _ = ctrl.predict(obs * venv.scale)
+        xs.append(obs.copy())
+        ys.append(act.copy())
+        obs, rew, done, _ = venv.step(act)
+        rs.append(rew.copy())
+        dones.append(done.copy())
+    # discounted returns, backwards (an episode end cuts the sum)
+    ret = np.zeros((steps, n), np.float32)
+    g = np.zeros(n, np.float32)
+    for k in range(steps - 1, -1, -1):
+        g = rs[k] + gamma * g * (1.0 - dones[k])
+        ret[k] = g
+    x = torch.as_tensor(np.concatenate(xs), dtype=torch.float32)
+    y = torch.as_tensor(np.concatenate(ys), dtype=torch.float32)
+    v = torch.as_tensor(ret.reshape(-1), dtype=torch.float32)
+    pol = model.policy
+    opt = torch.optim.Adam(pol.parameters(), lr=2e-3)
+    gen = torch.Generator().manual_seed(0)
+    m = x.shape[0]
+    for epoch in range(epochs):
+        perm = torch.randperm(m, generator=gen)
+        tot_a = tot_v = 0.0
+        for i in range(0, m, 1024):
+            idx = perm[i:i + 1024]
+            feats = pol.extract_features(x[idx])
+            lat_pi, lat_vf = pol.mlp_extractor(feats)
+            mean = pol.action_net(lat_pi)
+            value = pol.value_net(lat_vf).squeeze(-1)
+            loss_a = torch.mean((mean - y[idx]) ** 2)
+            loss_v = torch.mean((value - v[idx]) ** 2) / (1.0 + float(v.var()))
+            opt.zero_grad()
+            (loss_a + loss_v).backward()
+            opt.step()
+            tot_a += float(loss_a.detach()) * len(idx)
+            tot_v += float(loss_v.detach()) * len(idx)
+        if epoch % 5 == 4 or epoch == epochs - 1:
+            say(f"imitation of {baseline} epoch {epoch + 1}: action mse {tot_a / m:.4f}, "
+                f"value loss {tot_v / m:.4f}")
+    venv.reset()
+    return {"action_mse": tot_a / m, "value_loss": tot_v / m, "samples": int(m)}

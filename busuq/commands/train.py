@@ -28,6 +28,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="env steps between checkpoints (default 50,000)")
     p.add_argument("--env-kwargs", default=None,
                    help="JSON object of further env keyword arguments")
+    p.add_argument("--init-from", default=None,
+                   help="PPO: imitate this baseline first (e.g. skyhook), then train")
+    p.add_argument("--init-steps", type=int, default=1000,
+                   help="vector steps of baseline data for --init-from (default 1000)")
+    p.add_argument("--hyperparams", default=None,
+                   help="JSON object of algorithm keyword overrides")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the saved config as JSON")
     p.set_defaults(func=run)
@@ -61,6 +67,21 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError("--env-kwargs must be a JSON object")
         kw.update(extra)
     kw["mass_dist"] = _mass_dist(args.mass_dist)
+    hp = None
+    if args.hyperparams:
+        try:
+            hp = json.loads(args.hyperparams)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"--hyperparams is not valid JSON: {exc}") from None
+        if not isinstance(hp, dict):
+            raise ValueError("--hyperparams must be a JSON object")
+    if args.init_from is not None:
+        from busuq.controllers import BASELINES
+
+        if args.init_from not in BASELINES:
+            raise ValueError(f"--init-from={args.init_from!r} is not one of {sorted(BASELINES)}")
+        if args.algo != "ppo":
+            raise ValueError("--init-from needs --algo ppo")
     # validate the env arguments before any work
     from busuq.envs.bus_env import EnvSettings
 
@@ -69,7 +90,8 @@ def run(args: argparse.Namespace) -> int:
     config = train(algo=args.algo, action_mode=args.action_mode, timesteps=args.timesteps,
                    out=args.out, seed=args.seed, n_envs=args.n_envs, env_kwargs=kw,
                    max_wall_s=args.max_wall_s, checkpoint_every=args.checkpoint_every,
-                   progress_bar=not (args.no_progress or quiet),
+                   progress_bar=not (args.no_progress or quiet), hyperparams=hp,
+                   init_from=args.init_from, init_steps=args.init_steps,
                    log=None if quiet else print)
     if args.json:
         emit_json(config)

@@ -52,6 +52,17 @@ def test_train_then_evaluate_path(tmp_path, capsys):
     assert out["episodes"] == 2 and np.isfinite(out["metrics"]["return"])
 
 
+def test_train_with_imitation_init(tmp_path, capsys):
+    d = tmp_path / "bc"
+    cfg = _json(capsys, ["train", "--algo", "ppo", "--timesteps", "256", "--n-envs", "2",
+                         "--out", str(d), "--init-from", "skyhook", "--init-steps", "50",
+                         "--hyperparams", '{"n_steps": 64, "policy_kwargs": '
+                         '{"net_arch": [32, 32], "activation_fn": "relu"}}', "--json"])
+    rep = cfg["init_report"]
+    assert cfg["init_from"] == "skyhook" and rep["samples"] == 100
+    assert 0 <= rep["action_mse"] < 1.0
+
+
 @pytest.mark.parametrize("argv", [
     ["evaluate", "--policy", "passive", "--episodes", "0"],
     ["evaluate", "--policy", "passive", "--mass-kg", "-5"],
@@ -62,6 +73,9 @@ def test_train_then_evaluate_path(tmp_path, capsys):
     ["train", "--env-kwargs", "{bad", "--out", "x"],
     ["train", "--env-kwargs", '{"stroke_limit_m": -1}', "--out", "x"],
     ["train", "--mass-dist", "-100", "--out", "x"],
+    ["train", "--algo", "sac", "--init-from", "skyhook", "--out", "x"],
+    ["train", "--init-from", "bangbang", "--algo", "ppo", "--out", "x"],
+    ["train", "--hyperparams", "[1]", "--out", "x"],
 ])
 def test_bad_arguments_exit_2(argv, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
