@@ -789,7 +789,10 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         # counts a warning; reset_data clears them)
         self._warn_number = self.data.warning.number
         self._tyre_act = self.core.tyre_act_sl
-        self._term_keys = tuple(f"reward_{t}" for t in REWARD_TERMS)
+        self._info_keys = ("mass_kg", "road_class", "speed_mps", "wk_accel_mps2",
+                           *(f"reward_{t}" for t in REWARD_TERMS))
+        self._wk_col = self.core.y_cols["wk"]
+        self._episode_info: list[Any] = []
         self._renderer = None
         self._viewer = None
         self._needs_reset = True
@@ -808,6 +811,8 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.bus.set_mass(core.mass_kg[0])
         self.bus.reset_data(self.data)
         self._needs_reset = False
+        self._episode_info = [float(core.mass_kg[0]), str(core.road_class[0]),
+                              float(core.speed_mps[0])]
         return core.obs_rows()[0], self._info()
 
     def step(self, action: Any) -> tuple[NDArray[np.float32], float, bool, bool, dict]:
@@ -834,10 +839,8 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     def _info(self) -> dict[str, Any]:
         c = self.core
-        info = {"mass_kg": float(c.mass_kg[0]), "road_class": str(c.road_class[0]),
-                "speed_mps": float(c.speed_mps[0]), "wk_accel_mps2": float(c.wk_accel[0])}
-        info.update(zip(self._term_keys, c.terms[0].tolist(), strict=True))
-        return info
+        values = self._episode_info + [c.Y[0, self._wk_col].item()] + c.terms[0].tolist()
+        return dict(zip(self._info_keys, values, strict=True))
 
     # ------------------------------------------------------------------ rendering
     def render(self) -> NDArray[np.uint8] | None:
