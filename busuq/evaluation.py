@@ -21,14 +21,14 @@ over the Ass1 / Ass2 / Real distributions, writes plots and a Markdown table.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
+from busuq.atomic import atomic_open, atomic_path
 
 __all__ = ["EVAL_SEED_BASE", "METRICS", "evaluate_policy", "load_policy", "robustness_study",
            "summarize"]
@@ -154,6 +154,50 @@ def _resolve(policy: Any, venv: Any) -> Any:
     raise ValueError(f"policy={policy!r} has no predict(obs) and is not a name or factory")
 
 
+def record_policy_episodes(policy: Any | str, path: str | Path, *, seeds: Sequence[int],
+                           mass_kg: float | None = None,
+                           env_kwargs: dict[str, Any] | None = None,
+                           label: str = "") -> Path:
+    """Replay evaluation episodes of a controller in a single env and record them to rerun.
+
+    The single env gives the same trajectories as the vector env :func:`evaluate_policy`
+    uses (tested step by step), so the recorded episodes are the evaluated ones with the
+    same ``seeds``. Written atomically; nothing is left behind on error.
+
+    Args:
+        policy: as for :func:`evaluate_policy`.
+        path: the ``.rrd`` file.
+        seeds: reset seeds of the episodes to record (e.g. the first evaluation seeds).
+        mass_kg: fix the mass (as in :func:`evaluate_policy`).
+        env_kwargs: env keyword arguments.
+        label: text added to the episode labels (e.g. the policy name).
+    """
+    from busuq.envs.bus_env import BusAirSuspensionEnv
+    from busuq.envs.recording import RecordEpisodes
+
+    if len(seeds) < 1:
+        raise ValueError("record_policy_episodes: no seeds given (record at least 1 episode)")
+    env = RecordEpisodes(BusAirSuspensionEnv(**dict(env_kwargs or {})), path, label=label)
+    ok = False
+    try:
+        ctrl = _resolve(policy, env)
+        options = None if mass_kg is None else {"mass_kg": float(mass_kg)}
+        for s in seeds:
+            obs, _ = env.reset(seed=int(s), options=options)
+            done = False
+            while not done:
+                act, _ = ctrl.predict(obs, deterministic=True)
+                obs, _, term, trunc, _ = env.step(np.asarray(act, np.float32))
+                done = bool(term or trunc)
+        ok = True
+    finally:
+        if ok:
+            env.close()
+        else:
+            env.discard()
+    return Path(path)
+
+
 def summarize(result: dict[str, Any]) -> dict[str, float]:
     """Mean of each metric over the episodes."""
     return {m: float(np.mean(v)) for m, v in result["per_episode"].items()}
@@ -166,28 +210,13 @@ def improvement(policy: NDArray, passive: NDArray) -> float:
 
 # --------------------------------------------------------------------------- study
 def _atomic_write_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    with atomic_open(path) as fh:
+        fh.write(text)
 
 
 def _atomic_savefig(fig: Any, path: Path) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(fd)
-    try:
+    with atomic_path(path, suffix=path.suffix) as tmp:
         fig.savefig(tmp, dpi=120)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def decile_masses(dist: Any, per_decile: int, rng: np.random.Generator) -> NDArray:

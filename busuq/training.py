@@ -15,14 +15,14 @@ from __future__ import annotations
 
 import csv
 import json
-import os
-import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from busuq.atomic import atomic_open, atomic_path
 
 __all__ = ["ALGOS", "DEFAULT_TRAIN_ENV_KWARGS", "OBS_SCALE", "obs_scale_for", "train"]
 
@@ -53,18 +53,13 @@ def obs_scale_for(layout: dict[str, slice]) -> np.ndarray:
 
 
 def _atomic_json(path: Path, obj: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
+    with atomic_open(path) as fh:
         json.dump(obj, fh, indent=2)
-    os.replace(tmp, path)
 
 
 def _atomic_save(model: Any, path: Path) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".zip")
-    os.close(fd)
-    model.save(tmp)
-    os.replace(tmp, path)
+    with atomic_path(path, suffix=".zip") as tmp:
+        model.save(tmp)
 
 
 def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int = 200_000,

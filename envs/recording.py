@@ -804,6 +804,15 @@ class RecordEpisodes(gym.Wrapper):
         self.entities.append(root)
         self.episode_count += 1
 
+    def discard(self) -> None:
+        """Abandon the recording (after an error): path mode deletes the temporary file and
+        leaves any existing file at the path untouched; then the env is closed."""
+        if not self._closed:
+            self._closed = True
+            if self._path is not None and self._tmp is not None:
+                close_file_stream(self._rec, self._tmp, self._path, ok=False)
+        super().close()
+
     def close(self) -> None:
         """Send the current episode, close the file (path mode: renamed into place; on an
         error the temporary file is deleted) and the env."""

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from busuq.commands._common import emit_json, positive
+from busuq.commands._common import check_writable, emit_json, positive
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -31,6 +31,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration-s", type=float, default=None,
                    help="episode duration, s (default: the env's 10 s)")
     p.add_argument("--out", default=None, help="study output folder")
+    p.add_argument("--rrd", default=None,
+                   help="also record the first --rrd-episodes evaluation episodes to rerun")
+    p.add_argument("--rrd-episodes", type=int, default=4,
+                   help="episodes in the recording (default 4)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -39,6 +43,7 @@ def run(args: argparse.Namespace) -> int:
     from busuq.evaluation import (
         _env_kwargs_of,
         evaluate_policy,
+        record_policy_episodes,
         robustness_study,
         summarize,
     )
@@ -75,6 +80,10 @@ def run(args: argparse.Namespace) -> int:
     kw = {**_env_kwargs_of(args.policy), **overrides}
     if args.mass_dist is not None:
         kw["mass_dist"] = args.mass_dist
+    if args.rrd:
+        if args.rrd_episodes < 1:
+            raise ValueError(f"--rrd-episodes={args.rrd_episodes} must be >= 1")
+        check_writable(args.rrd, "--rrd")
     res = evaluate_policy(args.policy, episodes=args.episodes, seed=args.seed,
                           mass_kg=args.mass_kg, env_kwargs=kw)
     metrics = summarize(res)
@@ -84,6 +93,11 @@ def run(args: argparse.Namespace) -> int:
               "mean_mass_kg": float(res["mass_kg"].mean()),
               "terminated_episodes": int(res["terminated"].sum()),
               "eval_seeds": [int(res["seeds"][0]), int(res["seeds"][-1])]}
+    if args.rrd:
+        k = min(args.rrd_episodes, len(res["seeds"]))
+        record_policy_episodes(args.policy, args.rrd, seeds=list(res["seeds"][:k]),
+                               mass_kg=args.mass_kg, env_kwargs=kw, label=args.policy)
+        report["rrd"] = {"path": str(args.rrd), "episodes": k}
     if args.json:
         emit_json(report)
         return 0

@@ -102,3 +102,33 @@ def test_robustness_study_small(tmp_path, capsys):
     assert out["deciles"]["passive"]["wk_improvement_vs_passive"] == [0.0] * 10
     md = (tmp_path / "robustness.md").read_text()
     assert "| skyhook |" in md and "ass2" in md
+
+
+
+def test_evaluate_rrd_records_the_evaluated_episodes(tmp_path, capsys) -> None:
+    """``--rrd`` replays the first evaluation episodes; their rewards sum to the return."""
+    from rerun.chunk import RrdReader
+
+    rrd = tmp_path / "ev.rrd"
+    assert main(["evaluate", "--policy", "skyhook", "--episodes", "2", "--duration-s", "2",
+                 "--rrd", str(rrd), "--rrd-episodes", "2", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["rrd"] == {"path": str(rrd), "episodes": 2}
+    rewards: dict[str, list[float]] = {}
+    for chunk in RrdReader(rrd).stream().to_chunks():
+        path = chunk.entity_path
+        if chunk.is_static or not path.endswith("/reward/total"):
+            continue
+        col = chunk.to_record_batch().column("Scalars:scalars").to_pylist()
+        rewards.setdefault(path, []).extend(v[0] for v in col)
+    assert len(rewards) == 2 and all("episodes/" in p for p in rewards)
+    mean_return = np.mean([sum(v) for v in rewards.values()])
+    assert mean_return == pytest.approx(report["metrics"]["return"], rel=1e-5)
+
+
+def test_evaluate_rrd_bad_path_is_one_line_exit_2(tmp_path, capsys) -> None:
+    assert main(["evaluate", "--policy", "passive", "--episodes", "1", "--rrd",
+                 str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--rrd" in err and "\n" not in err
+    assert list(tmp_path.iterdir()) == []
