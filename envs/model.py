@@ -16,6 +16,7 @@ Example:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -172,21 +173,65 @@ class BusModel:
             ValueError: a mass outside the allowed range.
         """
         m = np.atleast_1d(check_mass(masses_kg))
-        n = m.shape[0]
+        fields = self.params_fields([self.params.with_mass(mk) for mk in m])
+        del fields["actuator_gainprm"]  # does not depend on the mass
+        return fields
+
+    def params_fields(self, params: Sequence[BusParams]) -> dict[str, NDArray[np.float64]]:
+        """Model fields of buses that differ from this model's in any physical parameter.
+
+        Each entry of ``params`` may change the sprung mass, the gyration radii, the unsprung
+        masses, the air springs and the tyre stiffness (the dampers are controls: pass their
+        coefficients to the simulation); the geometry (CG distances, track
+        widths), gravity and the numerical settings must equal the model's, since they are
+        compiled into its structure.
+
+        Returns:
+            the fields of :meth:`mass_fields` and ``"actuator_gainprm": (n, nu, 10)`` (the
+            tyre stiffness), one row per entry of ``params``.
+
+        Raises:
+            ValueError: a geometry, gravity or simulation setting differs from the model's
+                (names the field).
+        """
         ix = self.index
+        n = len(params)
         body_mass = np.broadcast_to(self.model.body_mass, (n, self.model.nbody)).copy()
         body_inertia = np.broadcast_to(self.model.body_inertia, (n, self.model.nbody, 3)).copy()
         biasprm = np.broadcast_to(self.model.actuator_biasprm, (n, self.model.nu, 10)).copy()
-        body_mass[:, ix.body] = m
-        for k in range(n):
-            body_inertia[k, ix.body] = mjcf.body_inertia(self.params, m[k])
+        gainprm = np.broadcast_to(self.model.actuator_gainprm, (n, self.model.nu, 10)).copy()
+        wheel_bodies = [self.model.dof_bodyid[d] for d in ix.wheel_dofs]
+        for k, p in enumerate(params):
+            self._check_compatible(p)
+            m = p.body.sprung_mass_kg
+            body_mass[k, ix.body] = m
+            body_mass[k, wheel_bodies] = [p.front.unsprung_mass_kg] * 2 + \
+                [p.rear.unsprung_mass_kg] * 2
+            body_inertia[k, ix.body] = mjcf.body_inertia(p, m)
             if self.spring_model == "polytropic":
-                biasprm[k, ix.spring] = mjcf.spring_biasprm(self.params, m[k])
+                biasprm[k, ix.spring] = mjcf.spring_biasprm(p, m)
             else:
-                biasprm[k, ix.spring] = mjcf.linear_spring_biasprm(self.params, m[k])
-            biasprm[k, ix.tyre, 0] = mjcf.tyre_preload(self.params, m[k])
+                biasprm[k, ix.spring] = mjcf.linear_spring_biasprm(p, m)
+            kt = np.array([p.front.tyre.stiffness_n_per_m] * 2
+                          + [p.rear.tyre.stiffness_n_per_m] * 2)
+            biasprm[k, ix.tyre, 0] = mjcf.tyre_preload(p, m)
+            biasprm[k, ix.tyre, 1] = -kt
+            gainprm[k, ix.tyre, 0] = kt
         return {"body_mass": body_mass, "body_inertia": body_inertia,
-                "actuator_biasprm": biasprm}
+                "actuator_biasprm": biasprm, "actuator_gainprm": gainprm}
+
+    def _check_compatible(self, p: BusParams) -> None:
+        mine = self.params
+        pairs = [("front.cg_distance_m", p.front.cg_distance_m, mine.front.cg_distance_m),
+                 ("rear.cg_distance_m", p.rear.cg_distance_m, mine.rear.cg_distance_m),
+                 ("front.track_width_m", p.front.track_width_m, mine.front.track_width_m),
+                 ("rear.track_width_m", p.rear.track_width_m, mine.rear.track_width_m),
+                 ("gravity_mps2", p.gravity_mps2, mine.gravity_mps2),
+                 ("sim", p.sim, mine.sim)]
+        for name, a, b in pairs:
+            if a != b:
+                raise ValueError(f"{name}={a!r} differs from the compiled model's {b!r}; "
+                                 "build a BusModel with these parameters instead")
 
     def set_mass(self, mass_kg: float) -> None:
         """Re-parameterise the model for sprung mass ``mass_kg`` in place (no XML rebuild).

@@ -28,7 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from busuq.atomic import atomic_open
 from busuq.envs import names as N
-from busuq.envs.airspring import check_mass
+from busuq.envs.airspring import check_mass, static_state
 from busuq.envs.model import BusModel, SimulationDiverged, check_diverged_userdata
 from busuq.envs.params import BusParams
 
@@ -71,7 +71,8 @@ _DEFAULT_SEGMENT_ELEMENTS = 400_000  # sims x steps per native call (bounds memo
 
 
 def channel_values(bus: BusModel, name: str, qpos: NDArray, qvel: NDArray, qacc: NDArray,
-                   act: NDArray, hm0: NDArray, pm0: NDArray) -> NDArray[np.float64]:
+                   act: NDArray, hm0: NDArray, pm0: NDArray, *, lam: NDArray | None = None,
+                   kt: NDArray | None = None) -> NDArray[np.float64]:
     """Compute one channel from raw states.
 
     Args:
@@ -80,6 +81,8 @@ def channel_values(bus: BusModel, name: str, qpos: NDArray, qvel: NDArray, qacc:
         qpos, qvel, qacc: ``(..., nv)`` arrays.
         act: ``(..., na)`` activations.
         hm0, pm0: static spring heights / pressures, broadcastable to ``(..., 4)``.
+        lam, kt: polytropic indices and tyre stiffnesses broadcastable to ``(..., 4)``
+            (default: the model's).
 
     Returns:
         ``(...)`` for scalar channels, ``(..., 4)`` for per-corner ones.
@@ -107,12 +110,13 @@ def channel_values(bus: BusModel, name: str, qpos: NDArray, qvel: NDArray, qacc:
         h = hm0 + d
         if name == "spring_height_m":
             return h
-        lam = bus.static_state().polytropic_index
+        lam = bus.static_state().polytropic_index if lam is None else lam
         return pm0 * (hm0 / h) ** lam
     if name == "deflection_rate_mps":
         return qvel[..., ix.body_dofs] @ jac.T - qvel[..., ix.wheel_dofs]
     if name == "wheel_load_n":
-        return bus.tyre_stiffness_n_per_m * (qpos[..., ix.wheel_dofs] - act[..., ix.tyre_act])
+        kt = bus.tyre_stiffness_n_per_m if kt is None else kt
+        return kt * (qpos[..., ix.wheel_dofs] - act[..., ix.tyre_act])
     if name == "road_m":
         return act[..., ix.tyre_act]
     raise ValueError(f"unknown channel {name!r}; known: {', '.join(CHANNELS)}")
@@ -212,6 +216,7 @@ def simulate(masses_kg: ArrayLike, road: Road | Sequence[Road], duration_s: floa
              params: BusParams | None = None, bus: BusModel | None = None,
              channels: Sequence[str] | None = None,
              damping_n_s_per_m: ArrayLike | None = None,
+             per_sim_params: Sequence[BusParams] | None = None,
              nthread: int | None = None, segment_steps: int | None = None) -> SimResult:
     """Simulate ``n`` buses (one per mass) over ``road`` from rest in equilibrium.
 
@@ -223,7 +228,11 @@ def simulate(masses_kg: ArrayLike, road: Road | Sequence[Road], duration_s: floa
         bus: an existing :class:`BusModel` to reuse (its current mass is not changed).
         channels: names from :data:`CHANNELS` to record (default: all).
         damping_n_s_per_m: damper coefficients, scalar or ``(4,)`` or ``(n, 4)``
-            (default: the nominal passive c).
+            (default: the nominal passive c of each simulation's parameters).
+        per_sim_params: ``n`` parameter sets, one per simulation (their sprung mass is
+            replaced by ``masses_kg``): air springs, tyres, dampers, unsprung masses and
+            inertias may differ; the geometry must equal the model's
+            (:meth:`BusModel.params_fields`).
         nthread: threads for the batch (default: all cores; results do not depend on it).
         segment_steps: physics steps per native call (default: bounded by memory).
 
@@ -253,15 +262,25 @@ def simulate(masses_kg: ArrayLike, road: Road | Sequence[Road], duration_s: floa
         raise ValueError(f"duration_s={duration_s!r} s is shorter than one step ({dt} s)")
     t = np.arange(nstep + 1) * dt
     q = _road_heights(road, t, n)
-    c = bus.passive_damping_n_s_per_m if damping_n_s_per_m is None else damping_n_s_per_m
-    c = np.broadcast_to(np.asarray(c, float), (n, 4))
+    if per_sim_params is not None:
+        if len(per_sim_params) != n:
+            raise ValueError(f"per_sim_params: got {len(per_sim_params)} parameter sets for "
+                             f"{n} masses")
+        sims = [p.with_mass(mk) for p, mk in zip(per_sim_params, m, strict=True)]
+    else:
+        sims = [bus.params.with_mass(mk) for mk in m]
+    if damping_n_s_per_m is None:
+        c = np.array([[p.front.damper.damping_n_s_per_m] * 2
+                      + [p.rear.damper.damping_n_s_per_m] * 2 for p in sims])
+    else:
+        c = np.broadcast_to(np.asarray(damping_n_s_per_m, float), (n, 4))
     if np.any(~np.isfinite(c)) or np.any(c < 0):
         raise ValueError("damping_n_s_per_m must be finite and >= 0 N s/m")
 
     nthread = (os.cpu_count() or 1) if nthread is None else int(nthread)
     nthread = max(1, min(nthread, n))
     b = mjbatch.Batch(model, n, nthread)
-    for name, value in bus.mass_fields(m).items():
+    for name, value in bus.params_fields(sims).items():
         b.expand(name)[...] = value
     b.set_const()
     b.reset(stage=mujoco.mjtStage.mjSTAGE_NONE.value)
@@ -271,14 +290,19 @@ def simulate(masses_kg: ArrayLike, road: Road | Sequence[Road], duration_s: floa
     b.act[:, bus.index.tyre_act] = q[:, 0]
     b.forward()
 
-    static = bus.static_state(m)
-    hm0, pm0 = static.height_m[:, None, :], static.pressure_pa[:, None, :]
+    statics = [static_state(p, p.body.sprung_mass_kg) for p in sims]
+    hm0 = np.stack([s.height_m for s in statics])[:, None, :]
+    pm0 = np.stack([s.pressure_pa for s in statics])[:, None, :]
+    lam = np.stack([s.polytropic_index for s in statics])[:, None, :]
+    kt = np.array([[p.front.tyre.stiffness_n_per_m] * 2 + [p.rear.tyre.stiffness_n_per_m] * 2
+                   for p in sims])[:, None, :]
     out = {name: np.empty((n, nstep + 1) + ((4,) if CHANNELS[name].per_corner else ()))
            for name in names}
 
     def store(sl: slice, qpos, qvel, qacc, act) -> None:
         for name in names:
-            out[name][:, sl] = channel_values(bus, name, qpos, qvel, qacc, act, hm0, pm0)
+            out[name][:, sl] = channel_values(bus, name, qpos, qvel, qacc, act, hm0, pm0,
+                                              lam=lam, kt=kt)
 
     # state at t_0 (qacc from the forward pass)
     state0 = [np.array(b.qpos)[:, None], np.array(b.qvel)[:, None], np.array(b.qacc)[:, None],

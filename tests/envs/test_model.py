@@ -309,3 +309,30 @@ def test_channels_are_consistent() -> None:
     acc = res["corner_accel_mps2"][0] - res["wheel_accel_mps2"][0]
     np.testing.assert_allclose(np.diff(rate, axis=0), dt * acc[:-1], atol=1e-10)
     assert res["cg_accel_mps2"][0][0] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_per_simulation_parameters_equal_separately_built_models() -> None:
+    """A batch whose buses differ in springs, tyres, dampers and unsprung masses equals the
+    same buses simulated one by one with models built from their own parameters."""
+    base = BusParams()
+    variants = [
+        base,
+        with_overrides(base, {"front.air_spring.free_pressure_pa": 8.2e5,
+                              "rear.tyre.stiffness_n_per_m": 7.1e5}),
+        with_overrides(base, {"front.damper.damping_n_s_per_m": 9000.0,
+                              "rear.unsprung_mass_kg": 470.0,
+                              "body.pitch_gyration_radius_m": 3.3}),
+    ]
+    masses = [12_200.0, 15_742.0, 19_000.0]
+    road = Sine(0.03, 1.7)
+    batch = simulate(masses, road, 1.5, per_sim_params=variants)
+    for i, (p, m) in enumerate(zip(variants, masses, strict=True)):
+        single = simulate([m], road, 1.5, params=p)
+        for name in CHANNELS:
+            np.testing.assert_allclose(batch[name][i], single[name][0], rtol=1e-12,
+                                       atol=1e-9, err_msg=name)
+    with pytest.raises(ValueError, match="front.track_width_m=2.0 differs"):
+        simulate([15_000.0], road, 0.1,
+                 per_sim_params=[with_overrides(base, {"front.track_width_m": 2.0})])
+    with pytest.raises(ValueError, match="2 parameter sets for 3 masses"):
+        simulate(masses, road, 0.1, per_sim_params=variants[:2])
