@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from busuq import uq
-from busuq.envs.params import MASS_RANGE_KG, BusParams
+from busuq.envs.params import MASS_RANGE_KG, BusParams, with_overrides
 
 #: Responses of the study: name -> (simulator channel, corner index or None).
 RESPONSES: dict[str, tuple[str, int | None]] = {
@@ -35,6 +35,14 @@ RESPONSE_UNITS = {"cg_accel_mps2": "m/s^2", "deflection_m": "m", "wheel_load_n":
 RESPONSE_LABELS = {"cg_accel_mps2": "CG vertical acceleration (m/s²)",
                    "deflection_m": "FL suspension deflection (m)",
                    "wheel_load_n": "FL dynamic wheel load (N)"}
+#: Uncertain parameters besides the mass: name -> dotted parameter paths set to its value
+#: (front and rear together).
+EXTRA_INPUTS: dict[str, tuple[str, ...]] = {
+    "damping_n_s_per_m": ("front.damper.damping_n_s_per_m", "rear.damper.damping_n_s_per_m"),
+    "tyre_stiffness_n_per_m": ("front.tyre.stiffness_n_per_m", "rear.tyre.stiffness_n_per_m"),
+    "free_pressure_pa": ("front.air_spring.free_pressure_pa",
+                         "rear.air_spring.free_pressure_pa"),
+}
 #: Paper's Figure 13 instants, s.
 PAPER_INSTANTS_S = (1.4, 2.8, 4.1)
 
@@ -63,13 +71,18 @@ def physical_mass_distribution(dist: uq.Distribution) -> tuple[uq.Distribution, 
 
 @dataclass
 class BusResponseModel:
-    """The UQ model: sprung masses ``(n, 1)`` (kg) -> responses ``(n, T+1, 3)``.
+    """The UQ model: inputs ``(n, d)`` -> responses ``(n, T+1, 3)``.
+
+    Column 0 is the sprung mass (kg); further columns, named by ``extra_inputs``, are
+    parameters of :data:`EXTRA_INPUTS` (each sample becomes its own parameter set in the
+    batch, :func:`busuq.envs.simulate.simulate` ``per_sim_params``).
 
     Args:
         road: the road (shared by every sample).
         duration_s: simulated time, s.
         params: bus parameters (the mass among them is ignored).
-        chunk: masses per native batch call (bounds memory).
+        extra_inputs: names of the inputs after the mass (keys of :data:`EXTRA_INPUTS`).
+        chunk: samples per native batch call (bounds memory).
         nthread: simulation threads (default: all cores; results do not depend on it).
         progress: show a progress bar over chunks.
     """
@@ -77,6 +90,7 @@ class BusResponseModel:
     road: Any
     duration_s: float
     params: BusParams = field(default_factory=BusParams)
+    extra_inputs: tuple[str, ...] = ()
     chunk: int = 500
     nthread: int | None = None
     progress: bool = False
@@ -95,7 +109,17 @@ class BusResponseModel:
         from busuq.envs.simulate import simulate
 
         x = np.asarray(inputs, float)
-        masses = x[:, 0] if x.ndim == 2 else x
+        x = x[:, None] if x.ndim == 1 else x
+        if x.shape[1] != 1 + len(self.extra_inputs):
+            raise ValueError(f"inputs have {x.shape[1]} columns; expected mass plus "
+                             f"{list(self.extra_inputs)}")
+        masses = x[:, 0]
+        per_sim = None
+        if self.extra_inputs:
+            per_sim = [with_overrides(self.params, {path: row[j + 1]
+                                                    for j, name in enumerate(self.extra_inputs)
+                                                    for path in EXTRA_INPUTS[name]})
+                       for row in x]
         out = np.empty((masses.size, self.time_s.size, len(RESPONSES)))
         starts = range(0, masses.size, self.chunk)
         bar = tqdm(starts, desc="simulating", unit="chunk", disable=not self.progress,
@@ -104,6 +128,7 @@ class BusResponseModel:
             sl = slice(s, min(masses.size, s + self.chunk))
             res = simulate(masses[sl], self.road, self.duration_s, bus=self._bus,
                            channels=sorted({c for c, _ in RESPONSES.values()}),
+                           per_sim_params=None if per_sim is None else per_sim[sl],
                            nthread=self.nthread)
             for j, (channel, corner) in enumerate(RESPONSES.values()):
                 arr = res[channel]
@@ -203,6 +228,73 @@ def run_uq(dist_name: str, method: str, samples: int, *, seed: int, road: Any,
     }
     return UQRun(summary=summary, time_s=model.time_s, masses_kg=np.asarray(masses),
                  outputs=y, mean=mean, variance=var, result=result)
+
+
+def run_sobol(dist_name: str, samples: int, *, seed: int, road: Any, duration_s: float,
+              params: BusParams | None = None, cv: dict[str, float] | None = None,
+              degree: int | None = None, nthread: int | None = None,
+              progress: bool = False) -> dict[str, Any]:
+    """Sobol indices of the responses to the mass and three suspension parameters.
+
+    Inputs (independent): the sprung mass from ``dist_name`` and normal variations of the
+    damper coefficient, the tyre stiffness and the air springs' free pressure about their
+    values in ``params`` with coefficients of variation ``cv`` (default 10 %, 5 %, 5 %).
+    A regression PCE (scrambled Sobol points, least squares, degree from ``samples``) gives
+    first-order and total indices per instant; they are reported at the instant of the
+    largest variance and aggregated over time (``sum_t S_i(t) V(t) / sum_t V(t)``).
+
+    Raises:
+        ValueError: a bad count/CV, or too few samples for the degree.
+    """
+    params = params or BusParams()
+    cv = {"damping_n_s_per_m": 0.10, "tyre_stiffness_n_per_m": 0.05,
+          "free_pressure_pa": 0.05, **(cv or {})}
+    nominal = {"damping_n_s_per_m": params.front.damper.damping_n_s_per_m,
+               "tyre_stiffness_n_per_m": params.front.tyre.stiffness_n_per_m,
+               "free_pressure_pa": params.front.air_spring.free_pressure_pa}
+    names = tuple(EXTRA_INPUTS)
+    if unknown := set(cv) - set(names):
+        raise ValueError(f"cv: unknown inputs {sorted(unknown)}; known: {list(names)}")
+    for name in names:
+        if not (0 < cv[name] <= 0.3):
+            raise ValueError(f"cv[{name!r}]={cv[name]!r} must be in (0, 0.3]")
+    if not isinstance(samples, int) or samples < 10:
+        raise ValueError(f"--samples={samples!r} must be an integer >= 10")
+    mass, cut = physical_mass_distribution(uq.load_distribution(dist_name))
+    marginals = [mass] + [uq.Truncated(uq.Normal(nominal[n], cv[n] * nominal[n]),
+                                       0.5 * nominal[n], 1.5 * nominal[n], name=n, unit="")
+                          for n in names]
+    joint = uq.Joint(marginals, names=("mass_kg", *names))
+    model = BusResponseModel(road, duration_s, params, extra_inputs=names, nthread=nthread,
+                             progress=progress)
+    res = uq.pce(model, joint, n=samples, degree=degree, fit="regression",
+                 rng=np.random.default_rng(seed))
+    var = np.maximum(np.asarray(res.variance, float), 0.0)  # (T+1, 3)
+    s1, st = np.asarray(res.sobol_first), np.asarray(res.sobol_total)  # (d, T+1, 3)
+    out: dict[str, Any] = {}
+    for j, resp in enumerate(RESPONSES):
+        k = int(np.argmax(var[:, j]))
+        w = var[:, j] / var[:, j].sum()
+        out[resp] = {
+            "t_max_var_s": float(model.time_s[k]),
+            "first_order_at_max_var": dict(zip(joint.names, map(float, s1[:, k, j]),
+                                               strict=True)),
+            "total_at_max_var": dict(zip(joint.names, map(float, st[:, k, j]), strict=True)),
+            "first_order_aggregated": dict(zip(joint.names, map(float, s1[:, :, j] @ w),
+                                               strict=True)),
+            "total_aggregated": dict(zip(joint.names, map(float, st[:, :, j] @ w),
+                                         strict=True)),
+        }
+    return {"dist": dist_name, "samples": samples, "seed": seed, "degree": int(res.degree),
+            "n_evaluations": int(model.n_calls), "loo_error": dict(zip(RESPONSES,
+                                                                      pooled_loo(res),
+                                                                      strict=True)),
+            "inputs": {"mass_kg": {"dist": dist_name, "mean": mass.mean(), "std": mass.std(),
+                                   "truncated_probability": cut},
+                       **{n: {"mean": nominal[n], "cv": cv[n], "truncated_to": [0.5, 1.5]}
+                          for n in names}},
+            "road": road.describe() if hasattr(road, "describe") else {},
+            "duration_s": float(model.time_s[-1]), "corner": "fl", "responses": out}
 
 
 def pooled_loo(result: Any) -> list[float]:

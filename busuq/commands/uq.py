@@ -62,6 +62,29 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--json", action="store_true", help="print one JSON object")
     r.set_defaults(func=run_cmd)
 
+    sb = uqsub.add_parser("sobol", help="Sobol indices: mass, damping, tyre stiffness, "
+                                        "air-spring pressure")
+    sb.add_argument("--dist", default="real",
+                    help="mass distribution: real | ass1 | ass2 | FILE (default real)")
+    sb.add_argument("--samples", type=int, default=200,
+                    help="model evaluations of the regression PCE (default 200)")
+    sb.add_argument("--degree", type=int, default=None,
+                    help="PCE total degree (default: from --samples)")
+    sb.add_argument("--cv-damping", type=float, default=0.10,
+                    help="coefficient of variation of the damper coefficient (default 0.10)")
+    sb.add_argument("--cv-tyre", type=float, default=0.05,
+                    help="coefficient of variation of the tyre stiffness (default 0.05)")
+    sb.add_argument("--cv-pressure", type=float, default=0.05,
+                    help="coefficient of variation of the air springs' free pressure "
+                         "(default 0.05)")
+    sb.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    sb.add_argument("--duration-s", type=float, default=5.0, help="simulated time, s")
+    add_road_arguments(sb)
+    add_params_arguments(sb)
+    sb.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sb.add_argument("--json", action="store_true", help="print one JSON object")
+    sb.set_defaults(func=sobol_cmd)
+
     pp = uqsub.add_parser("paper", help="the paper's whole study: Real vs Ass1 vs Ass2")
     pp.add_argument("--out", required=True, help="output folder (figures, JSON, report.md)")
     pp.add_argument("--samples", type=int, default=500,
@@ -243,6 +266,34 @@ def _campaign(args: argparse.Namespace, params, road) -> dict:
         "wk_rms_mean_mps2": float(np.mean(camp.outputs["wk_rms_mps2"])),
     }
     return summary
+
+
+def sobol_cmd(args: argparse.Namespace) -> int:
+    from busuq import uq
+    from busuq.uq_study import run_sobol
+
+    positive("--duration-s", args.duration_s, "s")
+    uq.load_distribution(args.dist)
+    params = params_from_args(args)
+    road = road_from_args(args, params)
+    out = run_sobol(args.dist, args.samples, seed=args.seed, road=road,
+                    duration_s=args.duration_s, params=params, degree=args.degree,
+                    cv={"damping_n_s_per_m": args.cv_damping,
+                        "tyre_stiffness_n_per_m": args.cv_tyre,
+                        "free_pressure_pa": args.cv_pressure},
+                    progress=not args.no_progress)
+    if args.json:
+        emit_json(out)
+        return 0
+    print(f"Sobol indices ({out['n_evaluations']} evaluations, PCE degree {out['degree']}), "
+          "aggregated over time (variance-weighted): first-order / total")
+    names = list(out["inputs"])
+    print(f"{'response (FL)':<16}" + "".join(f"{n:>26}" for n in names))
+    for resp, r in out["responses"].items():
+        cells = "".join(f"{r['first_order_aggregated'][n]:>15.3f} / "
+                        f"{r['total_aggregated'][n]:<8.3f}" for n in names)
+        print(f"{resp:<16}{cells}")
+    return 0
 
 
 def paper_cmd(args: argparse.Namespace) -> int:

@@ -121,3 +121,39 @@ def test_uq_paper_writes_every_artifact(capsys, tmp_path) -> None:
                                / t4["wheel_load_n"]["real"]["mvr"])
     report = (tmp_path / "report.md").read_text()
     assert "cannot be reproduced" in report and "Table 4" in report
+
+
+def test_uq_sobol_contract_and_invariants(capsys) -> None:
+    out = run_json(capsys, ["uq", "sobol", "--samples", "40", "--duration-s", "1.0",
+                            "--no-progress", "--json"])
+    names = {"mass_kg", "damping_n_s_per_m", "tyre_stiffness_n_per_m", "free_pressure_pa"}
+    assert set(out["inputs"]) == names and out["n_evaluations"] == 40
+    for r in out["responses"].values():
+        for kind in ("at_max_var", "aggregated"):
+            s1, st = r[f"first_order_{kind}"], r[f"total_{kind}"]
+            assert set(s1) == set(st) == names
+            for n in names:
+                assert -1e-9 <= s1[n] <= st[n] + 1e-9 <= 1 + 1e-9
+            assert sum(s1.values()) <= 1 + 1e-6
+    # with 10 % / 5 % / 5 % parameter scatter the sprung mass still dominates the wheel load
+    assert out["responses"]["wheel_load_n"]["total_aggregated"]["mass_kg"] > 0.5
+
+
+def test_uq_sobol_nearly_fixed_parameters_leave_the_mass_alone(capsys) -> None:
+    """With the other inputs (nearly) fixed, the variance is the mass's alone: a check that
+    the PCE does not leak variance into inputs that have none (needs a fit whose LOO error
+    is small: 80 points, degree 3)."""
+    out = run_json(capsys, ["uq", "sobol", "--samples", "80", "--duration-s", "1.0",
+                            "--cv-damping", "0.001", "--cv-tyre", "0.001", "--cv-pressure",
+                            "0.001", "--no-progress", "--json"])
+    assert max(out["loo_error"].values()) < 0.01
+    for r in out["responses"].values():
+        assert r["total_aggregated"]["mass_kg"] > 0.99
+        assert r["first_order_aggregated"]["damping_n_s_per_m"] < 0.01
+
+
+def test_uq_sobol_errors(capsys) -> None:
+    assert main(["uq", "sobol", "--cv-tyre", "0.5", "--no-progress"]) == 2
+    assert "cv['tyre_stiffness_n_per_m']=0.5 must be in (0, 0.3]" in capsys.readouterr().err
+    assert main(["uq", "sobol", "--samples", "5", "--no-progress"]) == 2
+    assert "--samples=5" in capsys.readouterr().err
