@@ -301,7 +301,31 @@ class Normal(Distribution):
         return {"mean": self.mu, "std": self.sigma}
 
 
-class SkewNormal(Distribution):
+class _FrozenScipy:
+    """Density, CDF, quantiles and tails delegated to ``self.frozen`` (a frozen scipy law)."""
+
+    frozen: Any
+
+    def _pdf(self, x):
+        return self.frozen.pdf(x)
+
+    def logpdf(self, x):
+        return self.frozen.logpdf(np.asarray(x, dtype=float))
+
+    def _cdf(self, x):
+        return self.frozen.cdf(x)
+
+    def _ppf(self, u):
+        return self.frozen.ppf(u)
+
+    def _isf(self, q):
+        return self.frozen.isf(q)
+
+    def _sf(self, x):
+        return self.frozen.sf(x)
+
+
+class SkewNormal(_FrozenScipy, Distribution):
     """Skew-normal distribution (Azzalini), scipy's ``skewnorm(a=shape, loc, scale)``.
 
     pdf(x) = 2/scale * phi(z) * Phi(shape * z), z = (x - loc) / scale.
@@ -320,7 +344,7 @@ class SkewNormal(Distribution):
         self.loc = _finite("loc", loc, self.unit)
         self.scale = _positive("scale", scale, self.unit)
         self.shape = _finite("shape", shape)
-        self._frozen = stats.skewnorm(self.shape, loc=self.loc, scale=self.scale)
+        self.frozen = stats.skewnorm(self.shape, loc=self.loc, scale=self.scale)
 
     @classmethod
     def from_moments(cls, mean: float, std: float, skewness: float, **meta: Any) -> SkewNormal:
@@ -350,24 +374,6 @@ class SkewNormal(Distribution):
         scale = std / math.sqrt(1.0 - 2.0 * delta * delta / math.pi)
         loc = mean - scale * delta * math.sqrt(2.0 / math.pi)
         return cls(loc, scale, shape, **meta)
-
-    def _pdf(self, x):
-        return self._frozen.pdf(x)
-
-    def logpdf(self, x):
-        return self._frozen.logpdf(np.asarray(x, dtype=float))
-
-    def _cdf(self, x):
-        return self._frozen.cdf(x)
-
-    def _ppf(self, u):
-        return self._frozen.ppf(u)
-
-    def _isf(self, q):
-        return self._frozen.isf(q)
-
-    def _sf(self, x):
-        return self._frozen.sf(x)
 
     def _moments(self):
         delta = self.shape / math.sqrt(1.0 + self.shape**2)
@@ -710,7 +716,7 @@ class Empirical(Distribution):
         return self.samples
 
 
-class FromScipy(Distribution):
+class FromScipy(_FrozenScipy, Distribution):
     """Wrap any continuous frozen ``scipy.stats`` distribution, e.g. ``stats.gamma(2.0)``.
 
     Serialised as ``{"name": <scipy name>, "args": [...], "kwds": {...}}``.
@@ -731,24 +737,6 @@ class FromScipy(Distribution):
     def support(self):
         lo, hi = self.frozen.support()
         return (float(lo), float(hi))
-
-    def _pdf(self, x):
-        return self.frozen.pdf(x)
-
-    def logpdf(self, x):
-        return self.frozen.logpdf(np.asarray(x, dtype=float))
-
-    def _cdf(self, x):
-        return self.frozen.cdf(x)
-
-    def _ppf(self, u):
-        return self.frozen.ppf(u)
-
-    def _isf(self, q):
-        return self.frozen.isf(q)
-
-    def _sf(self, x):
-        return self.frozen.sf(x)
 
     def _moments(self):
         m, v, s = self.frozen.stats(moments="mvs")
