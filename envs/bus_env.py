@@ -25,6 +25,7 @@ from busuq.envs.mjcf import tyre_preload
 from busuq.envs.model import BusModel, SimulationDiverged, check_diverged_userdata
 from busuq.envs.params import MASS_RANGE_KG, BusParams, with_overrides
 from busuq.envs.roads import ISO8608_GD_N0_M3, bump_road, iso8608_road
+from busuq.validation import check_number
 
 __all__ = [
     "ACTION_MODES",
@@ -81,20 +82,7 @@ def _obs_bounds(observe_full_state: bool, observe_mass: bool) -> NDArray[np.floa
 
 
 # --------------------------------------------------------------------------- validation
-def _number(name: str, value: Any, unit: str, lo: float, hi: float, *,
-            lo_open: bool = False) -> float:
-    lb = "(" if lo_open else "["
-    allowed = f"{lb}{lo:g}, {hi:g}] {unit}".rstrip()
-    if isinstance(value, bool):
-        raise ValueError(f"{name}={value!r} {unit} is not a number; allowed range {allowed}")
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}={value!r} {unit} is not a number; allowed range {allowed}"
-                         ) from None
-    if not (math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi):
-        raise ValueError(f"{name}={v!r} {unit} is outside the allowed range {allowed}")
-    return v
+_number = check_number
 
 
 def _range(name: str, value: Any, unit: str, lo: float, hi: float) -> tuple[float, float]:

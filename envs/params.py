@@ -20,11 +20,12 @@ Example:
 from __future__ import annotations
 
 import dataclasses
-import math
 import tomllib
 from dataclasses import dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 from typing import Any
+
+from busuq.validation import check_number
 
 #: Allowed sprung-mass range for the model, kg (the CLI and the env enforce it).
 MASS_RANGE_KG: tuple[float, float] = (5_000.0, 40_000.0)
@@ -33,12 +34,7 @@ MASS_RANGE_KG: tuple[float, float] = (5_000.0, 40_000.0)
 def _check_range(name: str, value: float, unit: str, lo: float, hi: float, *,
                  lo_open: bool = False) -> None:
     """Raise ValueError naming the field unless ``lo <(=) value <= hi`` and finite."""
-    ok = math.isfinite(value) and (value > lo if lo_open else value >= lo) and value <= hi
-    if not ok:
-        lb = "(" if lo_open else "["
-        raise ValueError(
-            f"{name}={value!r} {unit} is outside the allowed range {lb}{lo:g}, {hi:g}] {unit}"
-        )
+    check_number(name, value, unit, lo, hi, lo_open=lo_open)
 
 
 @dataclass(frozen=True)

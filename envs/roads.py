@@ -24,7 +24,7 @@ Conventions (see ``docs/roads.md``):
   generated lazily in chunks whose noise depends only on (seed, track, chunk index), so the
   values never depend on the order or the grid of the queries.
 
-Pure numpy/scipy; nothing else from busuq is imported.
+Pure numpy/scipy; from busuq only the shared number validator is imported.
 """
 
 from __future__ import annotations
@@ -40,6 +40,8 @@ from typing import Any
 import numpy as np
 from scipy import fft as sp_fft
 from scipy import signal
+
+from busuq.validation import check_number
 
 __all__ = [
     "CORNERS",
@@ -95,32 +97,7 @@ _MAX_GRID_POINTS = 2**25
 
 
 # --------------------------------------------------------------------------- validation
-def _num(
-    field: str,
-    value: Any,
-    unit: str,
-    lo: float,
-    hi: float,
-    *,
-    lo_open: bool = False,
-    hi_open: bool = False,
-) -> float:
-    """Return ``value`` as a float in the range, else raise ValueError naming everything."""
-    lb = "(" if lo_open else "["
-    rb = ")" if hi_open else "]"
-    rng_txt = f"{lb}{lo:g}, {hi:g}{rb} {unit}".rstrip()
-    if isinstance(value, bool):
-        raise ValueError(f"{field}={value!r} {unit} is not a number; allowed range {rng_txt}")
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(
-            f"{field}={value!r} {unit} is not a number; allowed range {rng_txt}"
-        ) from None
-    ok = math.isfinite(v) and (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
-    if not ok:
-        raise ValueError(f"{field}={v!r} {unit} is outside the allowed range {rng_txt}")
-    return v
+_num = check_number
 
 
 def _choice(field: str, value: Any, allowed: tuple[str, ...]) -> str:
