@@ -214,7 +214,7 @@ def _campaign(args: argparse.Namespace, params, road) -> dict:
     duration = args.duration_s
     road_desc = road.describe()
 
-    def fn(chunk: np.ndarray, start: int | None = None) -> dict:
+    def fn(chunk: np.ndarray) -> dict:
         masses = chunk[:, 0]
         if road_seeds is not None:
             # seeds are a pure function of the sample index (the chunk carries it)
@@ -226,15 +226,11 @@ def _campaign(args: argparse.Namespace, params, road) -> dict:
             rr = road
         res = simulate(masses, rr, duration, params=params,
                        channels=sorted({c for c, _ in RESPONSES.values()}), nthread=1)
-        out = {}
-        series = []
-        for channel, corner in RESPONSES.values():
-            a = res[channel] if corner is None else res[channel][..., corner]
-            series.append(a[:, ::every])
-        out["series"] = np.stack(series, axis=-1).astype(np.float32)
-        out["max_abs"] = np.max(np.abs(np.stack(series, axis=-1)), axis=1)
-        out["wk_rms_mps2"] = res.wk_rms()
-        return out
+        full = np.stack([res[channel] if corner is None else res[channel][..., corner]
+                         for channel, corner in RESPONSES.values()], axis=-1)
+        return {"series": full[:, ::every].astype(np.float32),  # stored every `every` steps
+                "max_abs": np.max(np.abs(full), axis=1),  # peaks at the full 1 ms rate
+                "wk_rms_mps2": res.wk_rms()}
 
     inputs = np.column_stack([x, np.arange(args.samples, dtype=float)])
     settings = {"dist": args.dist, "method": args.method, "duration_s": duration,
@@ -261,8 +257,8 @@ def _campaign(args: argparse.Namespace, params, road) -> dict:
                      "computed": len(camp.computed), "skipped": len(camp.skipped),
                      "record_every_steps": every,
                      "record_dt_s": dt * every},
-        "max_abs_mean": {name: float(np.mean(camp.outputs["max_abs"][:, j]))
-                         for j, name in enumerate(RESPONSES)},
+        "mean_of_max_abs": {name: float(np.mean(camp.outputs["max_abs"][:, j]))
+                            for j, name in enumerate(RESPONSES)},
         "wk_rms_mean_mps2": float(np.mean(camp.outputs["wk_rms_mps2"])),
     }
     return summary

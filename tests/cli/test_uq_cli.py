@@ -93,7 +93,7 @@ def test_campaign_serial_equals_dask_and_resumes(capsys, tmp_path) -> None:
     serial = run_json(capsys, [*base, "--campaign-dir", str(tmp_path / "s")])
     dask = run_json(capsys, [*base, "--campaign-dir", str(tmp_path / "d"), "--workers", "2"])
     assert serial["responses"] == dask["responses"]
-    assert serial["max_abs_mean"] == dask["max_abs_mean"]
+    assert serial["mean_of_max_abs"] == dask["mean_of_max_abs"]
     assert serial["campaign"]["chunks"] == 3
     again = run_json(capsys, [*base, "--campaign-dir", str(tmp_path / "s"), "--resume"])
     assert again["campaign"]["skipped"] == 3 and again["campaign"]["computed"] == 0
