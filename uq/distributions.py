@@ -517,35 +517,26 @@ class KDE(Distribution):
             self.bandwidth_rule = "fixed"
         self.n_params = 1
 
-    def _pdf(self, x):
-        h = self.bandwidth
+    def _over_kernels(self, x: np.ndarray, reduce: Any) -> np.ndarray:
+        """``reduce(z)`` over the samples for every point of ``x``, ``z = (x - s_j) / h``
+        of shape ``(m, n_samples)``, in blocks of ~2e6 entries (bounded memory)."""
         flat = x.reshape(-1)
         out = np.empty(flat.shape)
         step = max(1, 2_000_000 // self.samples.size)
         for i in range(0, flat.size, step):
-            z = (flat[i:i + step, None] - self.samples[None, :]) / h
-            out[i:i + step] = np.exp(-0.5 * z * z).sum(axis=1) / (self.samples.size * h * _SQRT2PI)
+            out[i:i + step] = reduce((flat[i:i + step, None] - self.samples[None, :])
+                                     / self.bandwidth)
         return out.reshape(x.shape)
+
+    def _pdf(self, x):
+        norm = self.samples.size * self.bandwidth * _SQRT2PI
+        return self._over_kernels(x, lambda z: np.exp(-0.5 * z * z).sum(axis=1) / norm)
 
     def _cdf(self, x):
-        h = self.bandwidth
-        flat = x.reshape(-1)
-        out = np.empty(flat.shape)
-        step = max(1, 2_000_000 // self.samples.size)
-        for i in range(0, flat.size, step):
-            out[i:i + step] = special.ndtr(
-                (flat[i:i + step, None] - self.samples[None, :]) / h).mean(axis=1)
-        return out.reshape(x.shape)
+        return self._over_kernels(x, lambda z: special.ndtr(z).mean(axis=1))
 
     def _sf(self, x):
-        h = self.bandwidth
-        flat = x.reshape(-1)
-        out = np.empty(flat.shape)
-        step = max(1, 2_000_000 // self.samples.size)
-        for i in range(0, flat.size, step):
-            out[i:i + step] = special.ndtr(
-                (self.samples[None, :] - flat[i:i + step, None]) / h).mean(axis=1)
-        return out.reshape(x.shape)
+        return self._over_kernels(x, lambda z: special.ndtr(-z).mean(axis=1))
 
     def _bisect(self, target: np.ndarray, upper_tail: bool) -> np.ndarray:
         # Vectorised bisection on a bracket that holds all the mass to double precision;
