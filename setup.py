@@ -23,7 +23,7 @@ setup(
     ext_modules=[
         Extension(
             "busuq.envs._airspring",
-            sources=["envs/_airspring.c"],
+            sources=["envs/_airspring.c", "envs/_episode.c"],
             include_dirs=[_mujoco_include()],
             extra_compile_args=["-O2"],
             libraries=["m"],

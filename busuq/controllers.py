@@ -11,6 +11,8 @@ baselines and trained Stable-Baselines3 policies are interchangeable:
 - :class:`Groundhook`: ``F_wheel = -c_gnd v_wheel``: ``c = -c_gnd v_w / d'`` if
   ``v_w d' < 0`` else ``c_min``.
 - :class:`Hybrid`: ``c = alpha c_skyhook + (1 - alpha) c_groundhook``.
+- :class:`SkyhookADD`: mixed skyhook / acceleration-driven damper (Savaresi & Spelta
+  2007): skyhook where the body motion is slow, ``F = -k_add a_body`` where it is fast.
 - :class:`LQR`: full-state feedback ``F = -K x`` for the active mode, designed on the
   linear model (:func:`busuq.envs.linear.system_matrices`) at the nominal mass.
 - :class:`SB3Policy`: a saved SB3 model plus its fixed observation scaling.
@@ -30,7 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ["BASELINES", "Controller", "Groundhook", "Hybrid", "LQR", "Passive", "SB3Policy",
-           "Skyhook", "make_controller"]
+           "Skyhook", "SkyhookADD", "make_controller"]
 
 
 def _settings(env: Any) -> Any:
@@ -160,6 +162,51 @@ class Hybrid(Controller):
     def coefficients(self, obs: NDArray) -> NDArray:
         return (self.alpha * self.sky.coefficients(obs)
                 + (1.0 - self.alpha) * self.gnd.coefficients(obs))
+
+
+class SkyhookADD(Controller):
+    """Mixed skyhook / acceleration-driven damper (SH-ADD), continuous version.
+
+    Per corner, with body velocity ``v_b``, body acceleration ``a_b`` and extension rate
+    ``d'`` at the mount: where ``a_b^2 <= alpha^2 v_b^2`` (motion below the crossover
+    frequency ``alpha``) the skyhook law ``c = c_sky v_b / d'`` (if ``v_b d' > 0``), else
+    the acceleration-driven law ``c = k_add a_b / d'`` (if ``a_b d' > 0``); ``c_min``
+    otherwise. The skyhook part damps the body resonance, the ADD part (a virtual mass
+    ``k_add`` opposing the body acceleration) the 4-8 Hz band that W_k weights most. The
+    binary (on-off) SH-ADD of Savaresi & Spelta (2007, *Mixed sky-hook and ADD: approaching
+    the filtering limits of a semi-active suspension*, J. Dyn. Syst. Meas. Control 129) is
+    the limit of large gains.
+
+    Args:
+        env: the env (``semi_active``).
+        alpha_rad_per_s: crossover frequency, rad/s (default 2 pi 1.5 Hz).
+        c_sky_n_s_per_m: skyhook gain, N s/m.
+        k_add_kg: ADD gain (a mass), kg.
+
+    The defaults are the best W_k RMS with a wheel load within +5 % of passive in a sweep
+    on tuning seeds 100-163 (crossover 1-3 Hz, c_sky 40,000-80,000 N s/m, k_add
+    3,000-20,000 kg; see docs/env.md).
+    """
+
+    def __init__(self, env: Any, alpha_rad_per_s: float = 2.0 * np.pi * 1.5,
+                 c_sky_n_s_per_m: float = 60_000.0, k_add_kg: float = 6_000.0) -> None:
+        super().__init__(env)
+        for name, value, unit in (("alpha_rad_per_s", alpha_rad_per_s, "rad/s"),
+                                  ("c_sky_n_s_per_m", c_sky_n_s_per_m, "N s/m"),
+                                  ("k_add_kg", k_add_kg, "kg")):
+            if not np.isfinite(value) or value <= 0.0:
+                raise ValueError(f"{name}={value!r} {unit} must be finite and > 0")
+        self.alpha = float(alpha_rad_per_s)
+        self.c_sky = float(c_sky_n_s_per_m)
+        self.k_add = float(k_add_kg)
+
+    def coefficients(self, obs: NDArray) -> NDArray:
+        ab = self._v(obs, "corner_accel_mps2")
+        vb = self._v(obs, "corner_velocity_mps")
+        rate = self._v(obs, "deflection_rate_mps")
+        slow = ab * ab <= (self.alpha * self.alpha) * (vb * vb)
+        c = np.where(slow, self.c_sky * _ratio(vb, rate), self.k_add * _ratio(ab, rate))
+        return np.maximum(c, self.c_min)
 
 
 class LQR(Controller):
@@ -297,12 +344,13 @@ class SB3Policy:
 #: Baseline controller names for ``make_controller`` / ``busuq evaluate --policy``.
 BASELINES: dict[str, type[Controller]] = {
     "passive": Passive, "skyhook": Skyhook, "groundhook": Groundhook, "hybrid": Hybrid,
-    "lqr": LQR,
+    "sh_add": SkyhookADD, "lqr": LQR,
 }
 
 
 def make_controller(name: str, env: Any, **kwargs: Any) -> Controller:
-    """A baseline by name (``passive``, ``skyhook``, ``groundhook``, ``hybrid``, ``lqr``)."""
+    """A baseline by name (``passive``, ``skyhook``, ``groundhook``, ``hybrid``, ``sh_add``,
+    ``lqr``)."""
     if name not in BASELINES:
         raise ValueError(f"policy={name!r} is not one of the baselines {sorted(BASELINES)}")
     return BASELINES[name](env, **kwargs)

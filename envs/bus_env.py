@@ -8,7 +8,6 @@ shared, row for row, by the single env (one row) and the native vector env
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -23,6 +22,7 @@ from busuq.envs import names as N
 from busuq.envs.iso2631 import wk_sos
 from busuq.envs.mjcf import tyre_preload
 from busuq.envs.model import BusModel, SimulationDiverged, check_diverged_userdata
+from busuq.envs.native import NativeCore
 from busuq.envs.params import MASS_RANGE_KG, BusParams, with_overrides
 from busuq.envs.roads import ISO8608_GD_N0_M3, bump_road, iso8608_road
 from busuq.validation import check_number
@@ -410,17 +410,12 @@ class EpisodeCore:
         self.obs_lo32 = (-self.obs_high).astype(np.float32)
         self.obs_hi32 = self.obs_high.astype(np.float32)
         self._rows = np.arange(n)
-        c, yc = self.s_cols, self.y_cols
-        self._s_qp, self._s_qv, self._s_qvp = c["qpos"], c["qvel"], c["qvel_prev"]
-        self._s_rd, self._s_wk = c["road"], c["wk"]
-        self._y_z, self._y_quad, self._y_check = yc["z"], yc["quad"], yc["check"]
-        self._qq = np.zeros((n, 9))
-        self._t3 = np.zeros((n, 3))
-        self._obs64 = np.zeros((n, dim))
         self._energy = -settings.energy_weight / 4.0
         self._penalty = -settings.termination_penalty
-        self._t_energy = REWARD_TERMS.index("energy")
-        self._t_term = REWARD_TERMS.index("termination")
+        #: rows whose state was not finite after the last :meth:`observe`
+        self.nonfinite = 0
+        # the per-step arithmetic in C, on these arrays (never reallocated)
+        self.native = NativeCore(self)
 
     # ------------------------------------------------------------------ outputs
     @property
@@ -508,35 +503,40 @@ class EpisodeCore:
             raise ValueError(f"action has shape {a.shape}; expected {shape} (normalised "
                              "actions in [-1, 1])")
         if not np.abs(a).max() <= 1.0:  # NaN fails the comparison
-            bad = a[~((a >= -1.0) & (a <= 1.0))].flat[0]
-            raise ValueError(f"action={float(bad)!r} is outside the action space [-1, 1] "
-                             "(or NaN); actions are not clipped")
+            raise_bad_action(a.reshape(-1)[~((a >= -1.0) & (a <= 1.0)).reshape(-1)][0])
         return a
 
     def controls(self, a: NDArray[np.float64], ctrl: NDArray[np.float64],
                  rows: NDArray[np.int_] | None = None) -> NDArray[np.float64]:
         """Write dampers / active forces and road slopes of ``rows`` into ``ctrl``.
 
+        ``ctrl[r, damper] = c_min + (a + 1) (c_max - c_min) / 2`` (semi-active) or
+        ``ctrl[r, active] = a F_max`` (active), and ``ctrl[r, tyre] = (q(k+1) - q(k)) / dt``
+        (the road slope over the step), in native code (:class:`~busuq.envs.native.NativeCore`).
+
         Args:
-            a: ``(m, 4)`` normalised actions of those rows.
-            ctrl: ``(m, nu)`` control array (a view of the MuJoCo controls).
-            rows: the rows of the core (default all).
+            a: ``(m, 4)`` normalised actions of those rows (ValueError if NaN or |a| > 1).
+            ctrl: ``(n, nu)`` control array of all rows (e.g. a view of the MuJoCo controls;
+                float64, contiguous rows).
+            rows: the ``m`` rows of the core (default all).
 
         Returns:
             ``(m, 4)`` road heights at the end of the step (to pin the activations to).
         """
-        if self.semi:
-            ctrl[:, self.damper_sl] = self.c0 + (a + 1.0) * (0.5 * (self.c1 - self.c0))
-        else:
-            ctrl[:, self.active_sl] = a * self.s.max_active_force_n
-        if self.n == 1 and rows is None:
-            k = int(self.k[0])
-            q0, q1 = self.road[:, k], self.road[:, k + 1]
-        else:
-            r = self._rows if rows is None else rows
-            k = self.k[r]
-            q0, q1 = self.road[r, k], self.road[r, k + 1]
-        ctrl[:, self.tyre_sl] = (q1 - q0) * self.inv_dt
+        a = np.ascontiguousarray(a, dtype=np.float64)
+        m = a.shape[0]
+        if ctrl.dtype != np.float64 or ctrl.strides[1] != 8:
+            raise TypeError("ctrl must be a float64 array with contiguous rows")
+        r = None
+        if rows is not None:
+            r = np.ascontiguousarray(rows, dtype=np.int64)
+            if r.shape != (m,) or (m and (r.min() < 0 or r.max() >= self.n)):
+                raise ValueError(f"rows must be {m} indices in [0, {self.n})")
+        q1 = np.empty((m, 4))
+        bad = self.native.controls(_addr(a), _addr(ctrl), ctrl.strides[0] // 8,
+                                   None if r is None else _addr(r), m, _addr(q1))
+        if bad:
+            raise_bad_action(a.reshape(-1)[bad - 1])
         return q1
 
     def road_next(self) -> NDArray[np.float64]:
@@ -547,8 +547,17 @@ class EpisodeCore:
                 a: NDArray | None) -> tuple[NDArray[np.float32], NDArray, NDArray, NDArray]:
         """Advance every row's episode by one step given its new state.
 
+        In native code (:class:`~busuq.envs.native.NativeCore`), per row: ``S[qvel_prev] =
+        S[qvel]``, ``S[qpos], S[qvel], S[road] = qpos, qvel, road_q``, ``Y = S M``,
+        ``S[wk] = Y[z]``; the reward terms ``(Y[quad]^2 quad_scale) W`` (comfort, road
+        holding, travel), ``energy_w sum a^2`` (active), ``-penalty`` if terminated;
+        ``terminated = any(Y[check] >= check_thr)``, ``k += 1``,
+        ``truncated = k >= horizon and not terminated``; the observation
+        ``clip(Y[:dim], -high, high)`` as float32. :attr:`nonfinite` is the number of rows
+        whose new state is not finite (the caller raises).
+
         Args:
-            qpos, qvel: ``(n, 7)`` state after the step.
+            qpos, qvel: ``(n, 7)`` state after the step (float64, contiguous rows).
             road_q: ``(n, 4)`` road height under each wheel after the step, m.
             a: ``(n, 4)`` the normalised actions applied (for the energy term).
 
@@ -556,30 +565,32 @@ class EpisodeCore:
             ``(obs (n, dim) float32, reward (n,), terminated (n,), truncated (n,))``;
             the reward terms are in :attr:`terms` (columns in :data:`REWARD_TERMS` order).
         """
-        S = self.S
-        S[:, self._s_qvp] = S[:, self._s_qv]
-        S[:, self._s_qp] = qpos
-        S[:, self._s_qv] = qvel
-        S[:, self._s_rd] = road_q
-        Y = np.matmul(S, self.M, out=self.Y)
-        S[:, self._s_wk] = Y[:, self._y_z]
-        q = Y[:, self._y_quad]
-        qq = np.multiply(q, q, out=self._qq)
-        qq *= self.quad_scale
-        t = self.terms
-        np.matmul(qq, self.W, out=self._t3)
-        t[:, :3] = self._t3
-        if not self.semi and a is not None:
-            np.multiply((a * a).sum(axis=1), self._energy, out=t[:, self._t_energy])
-        terminated = (Y[:, self._y_check] >= self.check_thr).any(axis=1)
-        np.multiply(terminated, self._penalty, out=t[:, self._t_term])
-        t.sum(axis=1, out=self.reward)
-        self.k += 1
-        truncated = self.k >= self.horizon
-        truncated &= ~terminated
-        o = np.maximum(Y[:, : self.obs_dim], self.obs_lo32, out=self._obs64)
-        return (np.minimum(o, self.obs_hi32, out=np.empty(o.shape, np.float32)), self.reward,
-                terminated, truncated)
+        n = self.n
+        for name, x in (("qpos", qpos), ("qvel", qvel)):
+            if x.shape != (n, 7) or x.dtype != np.float64 or x.strides[1] != 8:
+                raise TypeError(f"{name} must be a float64 ({n}, 7) array with contiguous "
+                                "rows")
+        road_q = np.ascontiguousarray(road_q, dtype=np.float64).reshape(n, 4)
+        if a is not None:
+            a = np.ascontiguousarray(a, dtype=np.float64).reshape(n, 4)
+        obs = np.empty((n, self.obs_dim), np.float32)
+        terminated = np.empty(n, dtype=bool)
+        truncated = np.empty(n, dtype=bool)
+        self.nonfinite = self.native.observe(
+            _addr(qpos), qpos.strides[0] // 8, _addr(qvel), qvel.strides[0] // 8,
+            _addr(road_q), None if a is None else _addr(a), _addr(obs), _addr(terminated),
+            _addr(truncated))
+        return obs, self.reward, terminated, truncated
+
+
+def _addr(x: NDArray) -> int:
+    return x.__array_interface__["data"][0]
+
+
+def raise_bad_action(value: Any) -> None:
+    """Raise the ValueError of an action entry outside [-1, 1] (or NaN)."""
+    raise ValueError(f"action={float(value)!r} is outside the action space [-1, 1] "
+                     "(or NaN); actions are not clipped")
 
 
 def _as_slice(idx: NDArray[np.int_]) -> slice | NDArray[np.int_]:
@@ -767,16 +778,25 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         high = self.core.obs_high.astype(np.float32)
         self.observation_space = spaces.Box(-high, high, dtype=np.float32)
         self.obs_slices = self.core.layout
-        self._ctrl2d = self.data.ctrl[None, :]
-        self._qpos2d = self.data.qpos[None, :]
-        self._qvel2d = self.data.qvel[None, :]
-        self._act2d = self.data.act[None, :]
         self._warn_ids = np.array([int(w) for w in _RESET_WARNINGS])
         self._userdata = self.data.userdata
         # live view of MuJoCo's warning counters (a bad qpos/qvel/qacc resets the data and
         # counts a warning; reset_data clears them)
         self._warn_number = self.data.warning.number
-        self._tyre_act = self.core.tyre_act_sl
+        # step buffers and their addresses for the native core (MjData arrays live as long
+        # as the data)
+        d = self.data
+        self._a = np.zeros((1, 4))
+        self._q1 = np.zeros((1, 4))
+        self._obs = np.zeros((1, self.core.obs_dim), np.float32)
+        self._flags = np.zeros(2, dtype=bool)  # terminated, truncated
+        self._act_tyre = d.act[None, :][:, self.core.tyre_act_sl]
+        if not np.shares_memory(self._act_tyre, d.act):  # pragma: no cover - model layout
+            raise ValueError("the tyre activations must be consecutive actuators")
+        self._step_args = (_addr(self._a), _addr(d.ctrl), d.ctrl.size, _addr(self._q1))
+        self._obs_args = (_addr(d.qpos), 7, _addr(d.qvel), 7, _addr(self._q1),
+                          _addr(self._a), _addr(self._obs), _addr(self._flags),
+                          _addr(self._flags) + 1)
         self._info_keys = ("mass_kg", "road_class", "speed_mps", "wk_accel_mps2",
                            *(f"reward_{t}" for t in REWARD_TERMS))
         self._wk_col = self.core.y_cols["wk"]
@@ -807,23 +827,30 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         if self._needs_reset:
             raise RuntimeError("call reset() before step() (and after an episode ended)")
         core = self.core
-        a = core.check_action(action, (4,))[None, :]
+        act = action if type(action) is np.ndarray else np.asarray(action)
+        if act.shape != (4,):
+            raise ValueError(f"action has shape {act.shape}; expected (4,) (normalised "
+                             "actions in [-1, 1])")
+        self._a[0] = act
+        a_ptr, ctrl_ptr, nu, q1_ptr = self._step_args
+        bad = core.native.controls(a_ptr, ctrl_ptr, nu, None, 1, q1_ptr)
+        if bad:
+            raise_bad_action(self._a[0, bad - 1])
         d = self.data
-        q1 = core.controls(a, self._ctrl2d)
         mujoco.mj_step(self.model, d, nstep=self.frame_skip)
-        self._act2d[:, self._tyre_act] = q1
+        self._act_tyre[...] = self._q1
         if self._userdata[0] != 0.0:
             check_diverged_userdata(self._userdata)
-        obs, reward, terminated, truncated = core.observe(self._qpos2d, self._qvel2d, q1, a)
-        if not math.isfinite(core.S.sum()) or self._warn_number.any():
-            check_finite_state(self._qpos2d, self._qvel2d,
+        nonfinite = core.native.observe(*self._obs_args)
+        if nonfinite or self._warn_number.any():
+            check_finite_state(d.qpos[None], d.qvel[None],
                                self._warn_number[self._warn_ids][None].sum(axis=1), d.time)
-        term, trunc = bool(terminated[0]), bool(truncated[0])
+        term, trunc = bool(self._flags[0]), bool(self._flags[1])
         if term or trunc:
             self._needs_reset = True
         if self.render_mode == "human":
             self.render()
-        return obs[0], float(reward[0]), term, trunc, self._info()
+        return self._obs[0].copy(), float(core.reward[0]), term, trunc, self._info()
 
     def _info(self) -> dict[str, Any]:
         c = self.core

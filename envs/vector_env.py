@@ -172,17 +172,11 @@ class BusAirSuspensionVectorEnv(VectorEnv):
         a = core.check_action(actions, (n, 4))
         reset_rows = np.flatnonzero(self._needs_reset) if self._needs_reset.any() else None
         if reset_rows is not None:
-            step_rows = np.flatnonzero(~self._needs_reset)
-            ids = step_rows
-            a_step = a[step_rows]
-            ctrl_rows = self._ctrl[step_rows]
+            ids = np.flatnonzero(~self._needs_reset)
+            q1_rows = core.controls(a[ids], self._ctrl, ids)
         else:
             ids = None
-            a_step = a
-            ctrl_rows = self._ctrl
-        q1_rows = core.controls(a_step, ctrl_rows, ids)
-        if ids is not None:
-            self._ctrl[ids] = ctrl_rows
+            q1_rows = core.controls(a, self._ctrl)
         if ids is None or ids.size:
             b.step(ids, nstep=self.frame_skip)
         q1 = core.road_next()  # (n, 4) (reset rows: the road at their current step)
@@ -197,7 +191,7 @@ class BusAirSuspensionVectorEnv(VectorEnv):
             check_diverged_userdata(np.asarray(ud))
         obs, reward, terminated, truncated = core.observe(self._qpos, self._qvel, q1, a)
         warn = np.asarray(b.warning)[:, self._warn_ids, 1].sum(axis=1)
-        if not np.isfinite(core.S.sum()) or warn.any():
+        if core.nonfinite or warn.any():
             rows = np.arange(n) if ids is None else ids
             bad = (warn[rows] > 0) | ~np.isfinite(core.S[rows]).all(axis=1)
             if bad.any():

@@ -14,6 +14,7 @@ import pytest
 import busuq.envs  # noqa: F401
 from busuq.envs.bus_env import REWARD_TERMS, BusAirSuspensionEnv, _wk_state_space
 from busuq.envs.iso2631 import WkFilter, wk_filter
+from busuq.envs.mjcf import tyre_preload
 from busuq.envs.model import SimulationDiverged
 from busuq.envs.simulate import simulate
 
@@ -82,6 +83,50 @@ def test_reward_is_exact_sum_of_terms_and_info_fields():
         assert all(info[f"reward_{t}"] <= 0 for t in REWARD_TERMS)
         assert info["reward_energy"] < 0
         assert {"mass_kg", "road_class", "speed_mps"} <= set(info)
+
+
+@pytest.mark.parametrize("mode", ["semi_active", "active"])
+def test_reward_terms_and_observation_follow_the_documented_formulas(mode):
+    """Every reward term and the sensor observation recomputed from MjData (independent of
+    the env's linear map and its native code)."""
+    w = {"comfort_weight": 3.0, "road_holding_weight": 5.0, "travel_weight": 0.7,
+         "energy_weight": 0.2}
+    env = BusAirSuspensionEnv(action_mode=mode, **w)
+    env.reset(seed=8, options={"road_class": "D"})
+    ix, bus = env.bus.index, env.bus
+    ft0 = tyre_preload(env.settings.bus_params(), env.core.mass_kg[0])
+    stroke = env.settings.stroke_limit_m
+    rng = np.random.default_rng(3)
+    vprev = env.data.qvel.copy()
+    for k in range(1, 200):
+        a = rng.uniform(-1, 1, 4).astype(np.float32)
+        obs, r, term, trunc, info = env.step(a)
+        qp, qv = env.data.qpos.copy(), env.data.qvel.copy()
+        defl = bus.corner_jacobian @ qp[ix.body_dofs] - qp[ix.wheel_dofs]
+        load = bus.tyre_stiffness_n_per_m * (qp[ix.wheel_dofs] - env.core.road[0, k])
+        assert info["reward_comfort"] == pytest.approx(-3.0 * info["wk_accel_mps2"] ** 2,
+                                                       rel=1e-12, abs=1e-300)
+        assert info["reward_road_holding"] == pytest.approx(
+            -5.0 * np.mean((load / ft0) ** 2), rel=1e-9)
+        assert info["reward_travel"] == pytest.approx(-0.7 * np.mean((defl / stroke) ** 2),
+                                                      rel=1e-9)
+        e = -0.2 * np.mean(np.float64(a) ** 2) if mode == "active" else 0.0
+        assert info["reward_energy"] == pytest.approx(e, rel=1e-12)
+        acc_b = (qv - vprev)[ix.body_dofs] / env.dt
+        corner_v = bus.corner_jacobian @ qv[ix.body_dofs]
+        L = env.obs_slices
+        np.testing.assert_allclose(obs[L["corner_accel_mps2"]], bus.corner_jacobian @ acc_b,
+                                   rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(obs[L["deflection_m"]], defl, rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose(obs[L["deflection_rate_mps"]],
+                                   corner_v - qv[ix.wheel_dofs], rtol=1e-6, atol=1e-8)
+        np.testing.assert_allclose(obs[L["wheel_accel_mps2"]],
+                                   (qv - vprev)[ix.wheel_dofs] / env.dt, rtol=1e-5, atol=1e-4)
+        np.testing.assert_allclose(obs[L["corner_velocity_mps"]], corner_v, rtol=1e-6,
+                                   atol=1e-8)
+        assert obs.dtype == np.float32
+        vprev = qv
+        assert not (term or trunc)
 
 
 def test_mass_drawn_per_episode_and_model_reparameterised():
