@@ -217,24 +217,28 @@ class LQR(Controller):
     leaking integrated white noise ``r' = -a r + w`` (``a`` = 1 rad/s, so that the road
     modes are stable and the Riccati equation is solvable). Input: the four forces ``F``
     along the extensions (generalised force ``J^T F``). The cost weights the body
-    accelerations ``M^-1 (-K q - C q' + B r + J^T F)`` (heave, and roll and pitch times
-    their gyration radii, so that corner accelerations count alike), the relative
-    deflections ``q_defl (d / stroke)^2``, the relative dynamic wheel loads
-    ``q_tyre (k_t (z_t - r) / F_t0)^2`` and the forces ``r_force (F / F_max)^2``.
+    accelerations ``M^-1 (-K q - C q' + B r + J^T F)``: heave ``z''^2``, roll
+    ``q_roll (r_x phi'')^2`` and pitch ``q_pitch (r_y theta'')^2`` (``r_x``, ``r_y`` the
+    gyration radii: at weight 1 a rotation counts as much as the corner acceleration it
+    makes), the relative deflections ``q_defl (d / stroke)^2``, the relative dynamic wheel
+    loads ``q_tyre (k_t (z_t - r) / F_t0)^2`` and the forces ``r_force (F / F_max)^2``.
     Needs ``observe_full_state=True``.
 
     Args:
         env: the env (``action_mode="active"``, ``observe_full_state=True``).
         mass_kg: design mass, kg (default: the fleet's nominal, 15,742 kg).
-        q_defl, q_tyre, r_force: cost weights (dimensionless, see above); the defaults
-            are the best W_k RMS with a wheel load no worse than passive in a sweep on
-            tuning seeds 100-115 (see docs/env.md).
+        q_defl, q_tyre, r_force, q_roll, q_pitch: cost weights (dimensionless, see
+            above). The defaults come from a sweep on tuning seeds 100-163 (docs/env.md):
+            the comfort metric is the CG's vertical W_k acceleration, so roll and pitch
+            weigh 0.1 (still 43-47 % less corner acceleration than passive), which frees
+            force for heave and for the wheel loads.
     """
 
     action_mode = "active"
 
     def __init__(self, env: Any, mass_kg: float = 15_742.0, q_defl: float = 0.3,
-                 q_tyre: float = 1.5, r_force: float = 0.002) -> None:
+                 q_tyre: float = 1.0, r_force: float = 0.002, q_roll: float = 0.1,
+                 q_pitch: float = 0.1) -> None:
         super().__init__(env)
         if not self.settings.observe_full_state:
             raise ValueError("LQR needs observe_full_state=True (it feeds back the full state)")
@@ -242,6 +246,11 @@ class LQR(Controller):
 
         from busuq.envs.linear import system_matrices
         from busuq.envs.mjcf import corner_geometry, tyre_preload
+
+        for name, value in (("q_defl", q_defl), ("q_tyre", q_tyre), ("r_force", r_force),
+                            ("q_roll", q_roll), ("q_pitch", q_pitch)):
+            if not np.isfinite(value) or value < 0.0 or (name == "r_force" and value == 0):
+                raise ValueError(f"{name}={value!r} must be finite and >= 0 (r_force > 0)")
 
         params = self.settings.bus_params()
         M, C, K, Br = system_matrices(params, mass_kg)
@@ -264,7 +273,7 @@ class LQR(Controller):
         stroke = self.settings.stroke_limit_m
         rx = params.body.roll_gyration_radius_m
         ry = params.body.pitch_gyration_radius_m
-        wa = np.diag([1.0, rx, ry])
+        wa = np.diag([1.0, np.sqrt(q_roll) * rx, np.sqrt(q_pitch) * ry])
         kt = np.array([params.front.tyre.stiffness_n_per_m] * 2
                       + [params.rear.tyre.stiffness_n_per_m] * 2)
         rel = kt / tyre_preload(params, mass_kg)  # (z_t - r) -> F_d / F_t0

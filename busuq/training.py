@@ -67,7 +67,8 @@ def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int
           env_kwargs: dict[str, Any] | None = None, max_wall_s: float | None = None,
           checkpoint_every: int = 50_000, progress_bar: bool = True,
           hyperparams: dict[str, Any] | None = None, init_from: str | None = None,
-          init_steps: int = 1000, log: Callable[[str], None] | None = None) -> dict[str, Any]:
+          init_steps: int = 1000, init_model: str | Path | None = None, resume: bool = False,
+          log: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Train a policy and save it in ``out``.
 
     Args:
@@ -86,6 +87,12 @@ def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int
             RL training (behaviour cloning of the actor's mean, and for PPO a value fit on
             the discounted returns of the baseline's episodes); PPO only.
         init_steps: vector-env steps of baseline data for ``init_from``.
+        init_model: a saved SB3 model (``.zip``) of the same algorithm and network whose
+            parameters start the training (fine-tuning, e.g. with other reward weights).
+        resume: continue the run in ``out`` from its latest checkpoint
+            (``out/checkpoints/step_N.zip``) up to ``timesteps`` in total; the other
+            arguments must describe the same run (the env and algorithm settings are
+            taken from the checkpoint's model).
         log: callback for messages.
 
     Returns:
@@ -99,6 +106,13 @@ def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int
         raise ValueError(f"seed={seed!r} must be an integer in [0, {2**31 // 1000})")
     if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
         raise ValueError(f"n_envs={n_envs!r} must be an integer >= 1")
+    if sum(x is not None and x is not False for x in (init_from, init_model, resume)) > 1:
+        raise ValueError("init_from, init_model and resume exclude each other")
+    resume_from = _latest_checkpoint(Path(out)) if resume else None
+    if resume and resume_from is None:
+        raise FileNotFoundError(f"resume: no checkpoint in {Path(out) / 'checkpoints'}")
+    if init_model is not None and not Path(init_model).is_file():
+        raise FileNotFoundError(f"init_model={str(init_model)!r}: no such model file")
     import torch
     from stable_baselines3 import PPO, SAC, TD3
     from stable_baselines3.common.callbacks import BaseCallback
@@ -145,6 +159,18 @@ def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int
     if algo == "ppo":  # mini-batches that divide the rollout
         hp["batch_size"] = min(hp["batch_size"], hp["n_steps"] * n_envs)
     model = cls("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **hp)
+    done_before = 0
+    if resume_from is not None:
+        model = cls.load(resume_from[1], env=venv, device="cpu")
+        done_before = int(model.num_timesteps)
+        say(f"resuming from {resume_from[1]} ({done_before} steps)")
+    elif init_model is not None:
+        try:
+            model.set_parameters(str(init_model), exact_match=True, device="cpu")
+        except (RuntimeError, ValueError, KeyError) as exc:
+            first = "; ".join(str(exc).split("\n\t")[:2])  # torch lists every tensor
+            raise ValueError(f"init_model={str(init_model)!r} does not fit a {algo} model "
+                             f"with these hyper-parameters: {first}") from exc
     init_report = None
     if init_from is not None:
         if algo != "ppo":
@@ -153,11 +179,17 @@ def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int
     log_path = out / "progress.csv"
     t0 = time.time()
 
+    rows: list[tuple] = []
+    if resume_from is not None and log_path.exists():
+        with open(log_path, newline="") as fh:
+            rows = [tuple(r) for r in list(csv.reader(fh))[1:]
+                    if r and int(r[0]) <= done_before]
+
     class _Cb(BaseCallback):
         def __init__(self) -> None:
             super().__init__()
-            self.next_ckpt = checkpoint_every
-            self.rows: list[tuple] = []
+            self.next_ckpt = (done_before // checkpoint_every + 1) * checkpoint_every
+            self.rows: list[tuple] = rows
             self.recent: list[float] = []
 
         def _on_step(self) -> bool:
@@ -178,7 +210,8 @@ def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int
             return max_wall_s is None or time.time() - t0 < max_wall_s
 
     cb = _Cb()
-    model.learn(total_timesteps=timesteps, callback=cb, progress_bar=progress_bar)
+    model.learn(total_timesteps=max(timesteps - done_before, 0), callback=cb,
+                progress_bar=progress_bar, reset_num_timesteps=resume_from is None)
     wall = time.time() - t0
     _atomic_save(model, out / "model.zip")
     hp_json = json.loads(json.dumps(hp, default=str))
@@ -191,11 +224,23 @@ def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int
         "obs_scale": scale.tolist(), "torch_threads": 1,
         "init_from": init_from, "init_steps": init_steps if init_from else 0,
         "init_report": init_report,
+        "init_model": None if init_model is None else str(init_model),
+        "resumed_from_step": None if resume_from is None else resume_from[0],
         "sb3_version": __import__("stable_baselines3").__version__,
     }
     _atomic_json(out / "config.json", config)
     venv.close()
     return config
+
+
+def _latest_checkpoint(out: Path) -> tuple[int, Path] | None:
+    """``(N, out/checkpoints/step_N.zip)`` with the largest ``N``, or None."""
+    found = []
+    for f in (out / "checkpoints").glob("step_*.zip"):
+        tail = f.stem[len("step_"):]
+        if tail.isdigit():
+            found.append((int(tail), f))
+    return max(found) if found else None
 
 
 def _imitate(model: Any, venv: Any, baseline: str, steps: int, gamma: float,

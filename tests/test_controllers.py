@@ -5,7 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from busuq.controllers import LQR, Groundhook, Hybrid, Passive, Skyhook, make_controller
+from busuq.controllers import (
+    LQR,
+    Groundhook,
+    Hybrid,
+    Passive,
+    Skyhook,
+    SkyhookADD,
+    make_controller,
+)
 from busuq.envs.bus_env import BusAirSuspensionEnv
 from busuq.evaluation import evaluate_policy, improvement
 
@@ -54,6 +62,21 @@ def test_groundhook_and_hybrid_limits(env):
         Hybrid(env, alpha=1.5)
 
 
+def test_sh_add_switches_between_skyhook_and_acceleration_laws(env):
+    ctrl = SkyhookADD(env, alpha_rad_per_s=10.0, c_sky_n_s_per_m=20_000.0, k_add_kg=5_000.0)
+    vb = np.array([0.1, 0.1, 0.01, 0.01, -0.01])
+    rate = np.array([0.2, 0.2, 0.1, -0.1, 0.2])
+    acc = np.array([0.5, -0.5, 0.4, 0.4, 0.5])
+    o = _obs(env, vb, rate)
+    o[:, env.obs_slices["corner_accel_mps2"]] = acc[:, None]
+    c = ctrl.coefficients(o)[:, 0]
+    # |a| <= alpha |v|: skyhook (20,000 * 0.1 / 0.2); else ADD (5,000 a / d' if a d' > 0)
+    np.testing.assert_allclose(c, [10_000.0, 10_000.0, 20_000.0, 1_000.0, 12_500.0])
+    with pytest.raises(ValueError, match="k_add_kg"):
+        SkyhookADD(env, k_add_kg=-1.0)
+    assert isinstance(make_controller("sh_add", env), SkyhookADD)
+
+
 def test_mode_and_name_errors(env):
     with pytest.raises(ValueError, match="action_mode"):
         Skyhook(BusAirSuspensionEnv(action_mode="active"))
@@ -82,10 +105,14 @@ def test_lqr_closed_loop_stable_and_better_than_passive():
     assert np.abs(lqr.predict(obs)[0]).max() <= 1.0
 
 
-def test_skyhook_improves_comfort_over_passive_on_paired_roads():
+def test_skyhook_and_sh_add_improve_comfort_over_passive_on_paired_roads():
     kw = {"episode_duration_s": 4.0}
     sky = evaluate_policy(lambda e: Skyhook(e, 60_000.0), episodes=6, seed=2, env_kwargs=kw)
     pas = evaluate_policy("passive", episodes=6, seed=2, env_kwargs=kw)
+    mix = evaluate_policy("sh_add", episodes=6, seed=2, env_kwargs=kw)
     np.testing.assert_array_equal(sky["mass_kg"], pas["mass_kg"])  # paired episodes
-    assert improvement(sky["per_episode"]["wk_accel_rms_mps2"],
-                       pas["per_episode"]["wk_accel_rms_mps2"]) > 0.05
+    wk = {k: r["per_episode"]["wk_accel_rms_mps2"] for k, r in
+          (("sky", sky), ("pas", pas), ("mix", mix))}
+    assert improvement(wk["sky"], wk["pas"]) > 0.05
+    # SH-ADD adds the acceleration-driven law above the crossover: better than skyhook
+    assert improvement(wk["mix"], wk["sky"]) > 0.0

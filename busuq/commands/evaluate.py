@@ -12,7 +12,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description=__doc__)
     p.add_argument("--policy", default="default",
                    help="default (the shipped policy), passive, skyhook, groundhook, hybrid, "
-                        "lqr, or a trained policy folder/zip (default: default)")
+                        "sh_add, lqr, or a trained policy folder/zip (default: default)")
     p.add_argument("--episodes", type=int, default=32, help="episodes (default 32)")
     p.add_argument("--seed", type=int, default=0, help="evaluation seed index (default 0)")
     p.add_argument("--mass-kg", type=float, default=None,
@@ -93,6 +93,13 @@ def run(args: argparse.Namespace) -> int:
               "mean_mass_kg": float(res["mass_kg"].mean()),
               "terminated_episodes": int(res["terminated"].sum()),
               "eval_seeds": [int(res["seeds"][0]), int(res["seeds"][-1])]}
+    if args.policy != "passive":
+        # the passive damper on the same roads, masses and env: the paired comparison
+        ref = summarize(evaluate_policy("passive", episodes=args.episodes, seed=args.seed,
+                                        mass_kg=args.mass_kg, env_kwargs=kw))
+        report["relative_to_passive"] = {
+            k: metrics[k] / ref[k] - 1.0
+            for k in ("wk_accel_rms_mps2", "wheel_load_rms_n", "deflection_rms_m")}
     if args.rrd:
         k = min(args.rrd_episodes, len(res["seeds"]))
         record_policy_episodes(args.policy, args.rrd, seeds=list(res["seeds"][:k]),
@@ -103,6 +110,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
     print(f"policy {args.policy}: {res['episodes']} episodes (eval seeds "
           f"{report['eval_seeds'][0]}..{report['eval_seeds'][1]})")
+    rel = report.get("relative_to_passive", {})
     for k, v in metrics.items():
-        print(f"  {k:<20} {v:.5g}")
+        vs = f"  ({100 * rel[k]:+.1f} % vs passive)" if k in rel else ""
+        print(f"  {k:<20} {v:.5g}{vs}")
     return 0

@@ -32,6 +32,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="PPO: imitate this baseline first (e.g. skyhook), then train")
     p.add_argument("--init-steps", type=int, default=1000,
                    help="vector steps of baseline data for --init-from (default 1000)")
+    p.add_argument("--init-model", default=None,
+                   help="start from this saved model's parameters (.zip of the same "
+                        "algorithm and network): fine-tuning")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run in --out from its latest checkpoint up to "
+                        "--timesteps in total")
     p.add_argument("--hyperparams", default=None,
                    help="JSON object of algorithm keyword overrides")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -92,6 +98,7 @@ def run(args: argparse.Namespace) -> int:
                    max_wall_s=args.max_wall_s, checkpoint_every=args.checkpoint_every,
                    progress_bar=not (args.no_progress or quiet), hyperparams=hp,
                    init_from=args.init_from, init_steps=args.init_steps,
+                   init_model=args.init_model, resume=args.resume,
                    log=None if quiet else print)
     if args.json:
         emit_json(config)

@@ -63,6 +63,41 @@ def test_train_with_imitation_init(tmp_path, capsys):
     assert 0 <= rep["action_mse"] < 1.0
 
 
+def test_train_resume_continues_and_init_model_fine_tunes(tmp_path, capsys):
+    d = tmp_path / "run"
+    base = ["train", "--algo", "ppo", "--n-envs", "2", "--out", str(d), "--seed", "4",
+            "--checkpoint-every", "128", "--env-kwargs", '{"episode_duration_s": 1.0}',
+            "--hyperparams", '{"n_steps": 64, "policy_kwargs": {"net_arch": [16, 16]}}',
+            "--json"]
+    first = _json(capsys, base + ["--timesteps", "256"])
+    assert first["timesteps_done"] == 256
+    more = _json(capsys, base + ["--timesteps", "512", "--resume"])
+    # continued from the 256-step checkpoint, not from scratch: 512 in total
+    assert more["resumed_from_step"] == 256 and more["timesteps_done"] == 512
+    steps = sorted(int(f.stem[5:]) for f in (d / "checkpoints").glob("step_*.zip"))
+    assert steps == [128, 256, 384, 512]
+    rows = (d / "progress.csv").read_text().splitlines()[1:]
+    assert [int(r.split(",")[0]) for r in rows] == steps
+    # fine-tuning starts from the saved parameters (other reward weights allowed)
+    import stable_baselines3 as sb3
+    import torch
+
+    ft = tmp_path / "ft"
+    cfg = _json(capsys, ["train", "--algo", "ppo", "--n-envs", "2", "--out", str(ft),
+                         "--timesteps", "64", "--init-model", str(d / "model.zip"),
+                         "--env-kwargs", '{"episode_duration_s": 1.0, "comfort_weight": 5}',
+                         "--hyperparams", '{"n_steps": 32, "learning_rate": 0.0, '
+                         '"policy_kwargs": {"net_arch": [16, 16]}}', "--json"])
+    assert cfg["init_model"] == str(d / "model.zip")
+    a = sb3.PPO.load(d / "model.zip", device="cpu").policy.state_dict()
+    b = sb3.PPO.load(ft / "model.zip", device="cpu").policy.state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)  # learning rate 0: unchanged
+    # another network: a clear error, exit 2
+    assert main(["train", "--algo", "ppo", "--n-envs", "2", "--out", str(ft), "--timesteps",
+                 "64", "--init-model", str(d / "model.zip"), "--json"]) == 2
+    assert "init_model" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("argv", [
     ["evaluate", "--policy", "passive", "--episodes", "0"],
     ["evaluate", "--policy", "passive", "--mass-kg", "-5"],
@@ -76,6 +111,9 @@ def test_train_with_imitation_init(tmp_path, capsys):
     ["train", "--algo", "sac", "--init-from", "skyhook", "--out", "x"],
     ["train", "--init-from", "bangbang", "--algo", "ppo", "--out", "x"],
     ["train", "--hyperparams", "[1]", "--out", "x"],
+    ["train", "--resume", "--out", "no_such_run"],
+    ["train", "--resume", "--init-from", "skyhook", "--algo", "ppo", "--out", "x"],
+    ["train", "--init-model", "no_such.zip", "--out", "x"],
 ])
 def test_bad_arguments_exit_2(argv, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
