@@ -243,17 +243,28 @@ class EnvSettings:
         return out
 
 
+#: Actuator group of the active force actuators in the env's model (disabled in
+#: ``semi_active`` mode).
+ACTIVE_ACTUATOR_GROUP = 3
+
+
 def make_bus(settings: EnvSettings) -> BusModel:
     """The env's :class:`BusModel`: the settings' timestep, constraint solver off.
 
     The bus has no constraints (no contacts, limits or equalities: the tyres are springs),
-    so disabling MuJoCo's constraint stage changes no number and saves its fixed cost.
+    so disabling MuJoCo's constraint stage changes no number and saves its fixed cost. In
+    ``semi_active`` mode the four active force actuators (always zero force there) are put
+    in :data:`ACTIVE_ACTUATOR_GROUP` and that group is disabled (``opt.disableactuator``),
+    which again changes no number.
     """
     bus = BusModel(settings.bus_params())
     m = bus.model
     if m.neq or m.jnt_limited.any() or m.tendon_limited.any():
         raise ValueError("the bus model has constraints; the env cannot disable the solver")
     m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    if settings.action_mode == "semi_active":
+        m.actuator_group[bus.index.active] = ACTIVE_ACTUATOR_GROUP
+        m.opt.disableactuator |= 1 << ACTIVE_ACTUATOR_GROUP
     return bus
 
 

@@ -523,12 +523,19 @@ class Iso8608Road(_SpatialRoad):
         power[0] = 0.0
         if m % 2 == 0:
             power[-1] = 0.0
-        amp = np.sqrt(2.0 * power)  # cosine amplitude carrying that mean square
+        amp = np.sqrt(2.0 * power) * (m / 2.0)  # cosine amplitude (mean square), FFT scale
         g = np.random.default_rng(self.seed)
         ph_left = g.uniform(0.0, 2.0 * np.pi, k.size)
         ph_other = g.uniform(0.0, 2.0 * np.pi, k.size)
-        spec_left = amp * np.exp(1j * ph_left) * (m / 2.0)
-        spec_other = amp * np.exp(1j * ph_other) * (m / 2.0)
+        # only the band's bins carry power (a fifth of them for the env's roads): the phases
+        # of all bins are drawn (the random stream does not depend on the band), the
+        # complex exponentials made only where the amplitude is not zero
+        band = np.flatnonzero(amp)
+        a_band = amp[band]
+        spec_left = np.zeros(k.size, complex)
+        spec_other = np.zeros(k.size, complex)
+        spec_left[band] = a_band * np.exp(1j * ph_left[band])
+        spec_other[band] = a_band * np.exp(1j * ph_other[band])
         if self.tracks == "identical":
             spec_right = spec_left
         elif self.tracks == "independent":

@@ -334,3 +334,7 @@ def test_constraint_stage_off_changes_nothing():
     mujoco.mj_step(ref.model, d2, nstep=50)
     assert np.abs(d1.qpos).max() > 1e-4
     np.testing.assert_array_equal(d1.qpos, d2.qpos)
+    # semi-active mode also disables the (zero-force) active actuators' group
+    assert env.model.opt.disableactuator and not ref.model.opt.disableactuator
+    np.testing.assert_array_equal(d1.qvel, d2.qvel)
+    assert not BusAirSuspensionEnv(action_mode="active").model.opt.disableactuator
