@@ -125,7 +125,10 @@ class NativeCore:
         f_obs = lib.busuq_core_observe
         f_obs.restype = _I64
         f_obs.argtypes = [_P, _P, _I64, _P, _I64, _P, _P, _P, _P, _P]
-        self._f_ctrl, self._f_obs = f_ctrl, f_obs
+        f_chk = lib.busuq_check_actions
+        f_chk.restype = _I64
+        f_chk.argtypes = [_P, _I64]
+        self._f_ctrl, self._f_obs, self._f_chk = f_ctrl, f_obs, f_chk
         f64 = np.float64
         M = np.asarray(core.M, f64)
         # M by columns without its zeros
@@ -170,6 +173,10 @@ class NativeCore:
         self.struct = st
         self._ptr = ctypes.addressof(st)
         self._core = core  # keeps the arrays alive as long as the struct
+
+    def check_actions(self, a_ptr: int, count: int) -> int:
+        """``busuq_check_actions``: 0, or 1 + the index of the first NaN / |a| > 1 entry."""
+        return self._f_chk(a_ptr, count)
 
     def controls(self, a_ptr: int, ctrl_ptr: int, ctrl_stride: int, rows_ptr: int | None,
                  m: int, q1_ptr: int) -> int:

@@ -39,8 +39,10 @@ from busuq.envs.bus_env import (
     REWARD_TERMS,
     EnvSettings,
     EpisodeCore,
+    _addr,
     check_finite_state,
     make_bus,
+    raise_bad_action,
 )
 from busuq.envs.model import check_diverged_userdata
 
@@ -112,6 +114,19 @@ class BusAirSuspensionVectorEnv(VectorEnv):
         self._true = np.ones(n, dtype=bool)
         self._term_keys = tuple(f"reward_{t}" for t in REWARD_TERMS)
         self._warn_ids = np.array([int(w) for w in _RESET_WARNINGS])
+        # step buffers and the addresses the native core writes to (the bound batch arrays
+        # are live views of the batch's state, which lives as long as the batch)
+        dim = self.core.obs_dim
+        self._a = np.zeros((n, 4))
+        self._q1 = np.zeros((n, 4))
+        self._obs = np.zeros((n, dim), np.float32)
+        self._flags = np.zeros((2, n), dtype=bool)  # terminated, truncated
+        ctrl_stride = self._ctrl.strides[0] // 8
+        self._ctrl_args = (_addr(self._a), _addr(self._ctrl), ctrl_stride, None, n,
+                           _addr(self._q1))
+        self._obs_args = (_addr(self._qpos), self._qpos.strides[0] // 8, _addr(self._qvel),
+                          self._qvel.strides[0] // 8, _addr(self._q1), _addr(self._a),
+                          _addr(self._obs), _addr(self._flags[0]), _addr(self._flags[1]))
 
     @property
     def dt(self) -> float:
@@ -169,27 +184,37 @@ class BusAirSuspensionVectorEnv(VectorEnv):
             raise RuntimeError("call reset() before step()")
         core, b = self.core, self.batch
         n = self.num_envs
-        a = core.check_action(actions, (n, 4))
+        act_in = actions if type(actions) is np.ndarray else np.asarray(actions)
+        if act_in.shape != (n, 4):
+            raise ValueError(f"actions have shape {act_in.shape}; expected {(n, 4)} "
+                             "(normalised actions in [-1, 1])")
+        a = self._a
+        a[...] = act_in
+        bad = core.native.check_actions(self._ctrl_args[0], 4 * n)
+        if bad:
+            raise_bad_action(a.reshape(-1)[bad - 1])
         reset_rows = np.flatnonzero(self._needs_reset) if self._needs_reset.any() else None
-        if reset_rows is not None:
+        if reset_rows is None:
+            ids = None
+            core.native.controls(*self._ctrl_args)
+            b.step(None, nstep=self.frame_skip)
+            self._act[:, core.tyre_act_sl] = self._q1
+        else:
             ids = np.flatnonzero(~self._needs_reset)
             q1_rows = core.controls(a[ids], self._ctrl, ids)
-        else:
-            ids = None
-            q1_rows = core.controls(a, self._ctrl)
-        if ids is None or ids.size:
-            b.step(ids, nstep=self.frame_skip)
-        q1 = core.road_next()  # (n, 4) (reset rows: the road at their current step)
-        if ids is None:
-            self._act[:, core.tyre_act_sl] = q1_rows
-        elif ids.size:
-            act = self._act[ids]
-            act[:, core.tyre_act_sl] = q1_rows
-            self._act[ids] = act
+            if ids.size:
+                b.step(ids, nstep=self.frame_skip)
+                act = self._act[ids]
+                act[:, core.tyre_act_sl] = q1_rows
+                self._act[ids] = act
+            # the road at the end of the step (reset rows: at their current step)
+            self._q1[...] = core.road_next()
         ud = self._userdata
         if ud[:, 0].any():
             check_diverged_userdata(np.asarray(ud))
-        obs, reward, terminated, truncated = core.observe(self._qpos, self._qvel, q1, a)
+        core.nonfinite = core.native.observe(*self._obs_args)
+        obs, reward = self._obs.copy(), core.reward
+        terminated, truncated = self._flags[0].copy(), self._flags[1].copy()
         warn = np.asarray(b.warning)[:, self._warn_ids, 1].sum(axis=1)
         if core.nonfinite or warn.any():
             rows = np.arange(n) if ids is None else ids
