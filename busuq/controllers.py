@@ -11,8 +11,9 @@ baselines and trained Stable-Baselines3 policies are interchangeable:
 - :class:`Groundhook`: ``F_wheel = -c_gnd v_wheel``: ``c = -c_gnd v_w / d'`` if
   ``v_w d' < 0`` else ``c_min``.
 - :class:`Hybrid`: ``c = alpha c_skyhook + (1 - alpha) c_groundhook``.
-- :class:`SkyhookADD`: mixed skyhook / acceleration-driven damper (Savaresi & Spelta
-  2007): skyhook where the body motion is slow, ``F = -k_add a_body`` where it is fast.
+- :class:`SkyhookADD`: modal mixed skyhook / acceleration-driven damper (after Savaresi &
+  Spelta 2007): skyhook where the body motion is slow, ``F = -k_add a_body`` where it is
+  fast, on the body motion with its roll and pitch parts down-weighted.
 - :class:`LQR`: full-state feedback ``F = -K x`` for the active mode, designed on the
   linear model (:func:`busuq.envs.linear.system_matrices`) at the nominal mass.
 - :class:`SB3Policy`: a saved SB3 model plus its fixed observation scaling.
@@ -165,44 +166,61 @@ class Hybrid(Controller):
 
 
 class SkyhookADD(Controller):
-    """Mixed skyhook / acceleration-driven damper (SH-ADD), continuous version.
+    """Modal mixed skyhook / acceleration-driven damper (SH-ADD), continuous version.
 
-    Per corner, with body velocity ``v_b``, body acceleration ``a_b`` and extension rate
-    ``d'`` at the mount: where ``a_b^2 <= alpha^2 v_b^2`` (motion below the crossover
-    frequency ``alpha``) the skyhook law ``c = c_sky v_b / d'`` (if ``v_b d' > 0``), else
-    the acceleration-driven law ``c = k_add a_b / d'`` (if ``a_b d' > 0``); ``c_min``
-    otherwise. The skyhook part damps the body resonance, the ADD part (a virtual mass
-    ``k_add`` opposing the body acceleration) the 4-8 Hz band that W_k weights most. The
-    binary (on-off) SH-ADD of Savaresi & Spelta (2007, *Mixed sky-hook and ADD: approaching
-    the filtering limits of a semi-active suspension*, J. Dyn. Syst. Meas. Control 129) is
-    the limit of large gains.
+    The body velocities ``v`` and accelerations ``a`` at the four mounts are split into the
+    body's heave, roll and pitch (least squares through the mount geometry,
+    ``m = J^+ v``) and recombined with the roll and pitch parts scaled by
+    ``roll_pitch_weight`` (``v_b = J diag(1, w, w) J^+ v``, likewise ``a_b``): the
+    comfort metric is the CG's vertical acceleration, so the dampers are not spent on roll
+    and pitch more than that. Per corner, with the extension rate ``d'``: where
+    ``a_b^2 <= alpha^2 v_b^2`` (motion below the crossover frequency ``alpha``) the skyhook
+    law ``c = c_sky v_b / d'`` (if ``v_b d' > 0``), else the acceleration-driven law
+    ``c = k_add a_b / d'`` (if ``a_b d' > 0``); ``c_min`` otherwise. The skyhook part damps
+    the body resonance, the ADD part (a virtual mass ``k_add`` opposing the body
+    acceleration) the 4-8 Hz band that W_k weighs most. ``roll_pitch_weight = 1`` is the
+    per-corner law; the on-off SH-ADD of Savaresi & Spelta (2007, *Mixed sky-hook and ADD:
+    approaching the filtering limits of a semi-active suspension*, J. Dyn. Syst. Meas.
+    Control 129) is the limit of large gains.
 
     Args:
         env: the env (``semi_active``).
-        alpha_rad_per_s: crossover frequency, rad/s (default 2 pi 1.5 Hz).
+        alpha_rad_per_s: crossover frequency, rad/s.
         c_sky_n_s_per_m: skyhook gain, N s/m.
         k_add_kg: ADD gain (a mass), kg.
+        roll_pitch_weight: weight ``w`` in [0, 1] of the roll and pitch motion in the
+            control law (1: per-corner).
 
     The defaults are the best W_k RMS with a wheel load within +5 % of passive in a sweep
-    on tuning seeds 100-163 (crossover 1-3 Hz, c_sky 40,000-80,000 N s/m, k_add
-    3,000-20,000 kg; see docs/env.md).
+    on tuning seeds 100-355 (see docs/env.md); they leave roll and pitch less damped than
+    passive (the table there gives the roll and pitch rates).
     """
 
     def __init__(self, env: Any, alpha_rad_per_s: float = 2.0 * np.pi * 1.5,
-                 c_sky_n_s_per_m: float = 60_000.0, k_add_kg: float = 6_000.0) -> None:
+                 c_sky_n_s_per_m: float = 200_000.0, k_add_kg: float = 14_000.0,
+                 roll_pitch_weight: float = 0.3) -> None:
         super().__init__(env)
         for name, value, unit in (("alpha_rad_per_s", alpha_rad_per_s, "rad/s"),
                                   ("c_sky_n_s_per_m", c_sky_n_s_per_m, "N s/m"),
                                   ("k_add_kg", k_add_kg, "kg")):
             if not np.isfinite(value) or value <= 0.0:
                 raise ValueError(f"{name}={value!r} {unit} must be finite and > 0")
+        if not 0.0 <= roll_pitch_weight <= 1.0:
+            raise ValueError(f"roll_pitch_weight={roll_pitch_weight!r} is outside the allowed "
+                             "range [0, 1]")
         self.alpha = float(alpha_rad_per_s)
         self.c_sky = float(c_sky_n_s_per_m)
         self.k_add = float(k_add_kg)
+        self.roll_pitch_weight = float(roll_pitch_weight)
+        jac = np.asarray(_settings(env).bus.corner_jacobian, float)  # (4, 3)
+        w = np.diag([1.0, self.roll_pitch_weight, self.roll_pitch_weight])
+        #: (4, 4) map from the mount motions to the weighted ones (row vectors: x @ P^T)
+        self.projection = jac @ w @ np.linalg.pinv(jac)
 
     def coefficients(self, obs: NDArray) -> NDArray:
-        ab = self._v(obs, "corner_accel_mps2")
-        vb = self._v(obs, "corner_velocity_mps")
+        pt = self.projection.T
+        ab = self._v(obs, "corner_accel_mps2") @ pt
+        vb = self._v(obs, "corner_velocity_mps") @ pt
         rate = self._v(obs, "deflection_rate_mps")
         slow = ab * ab <= (self.alpha * self.alpha) * (vb * vb)
         c = np.where(slow, self.c_sky * _ratio(vb, rate), self.k_add * _ratio(ab, rate))

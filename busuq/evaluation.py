@@ -225,7 +225,7 @@ def decile_masses(dist: Any, per_decile: int, rng: np.random.Generator) -> NDArr
     return np.asarray(dist.ppf(u.ravel()), float).reshape(10, per_decile)
 
 
-DEFAULT_STUDY_POLICIES = ("passive", "skyhook", "groundhook", "hybrid", "default")
+DEFAULT_STUDY_POLICIES = ("passive", "skyhook", "groundhook", "hybrid", "sh_add", "default")
 
 
 def robustness_study(out_dir: str | Path, *, policies: Sequence[str] | None = None,

@@ -72,8 +72,17 @@ def test_sh_add_switches_between_skyhook_and_acceleration_laws(env):
     c = ctrl.coefficients(o)[:, 0]
     # |a| <= alpha |v|: skyhook (20,000 * 0.1 / 0.2); else ADD (5,000 a / d' if a d' > 0)
     np.testing.assert_allclose(c, [10_000.0, 10_000.0, 20_000.0, 1_000.0, 12_500.0])
+    # the modal weighting: heave passes, roll and pitch are scaled by roll_pitch_weight
+    jac = env.bus.corner_jacobian
+    for w in (0.0, 0.3, 1.0):
+        P = SkyhookADD(env, roll_pitch_weight=w).projection
+        np.testing.assert_allclose(P @ jac[:, 0], jac[:, 0], atol=1e-12)
+        np.testing.assert_allclose(P @ jac[:, 1], w * jac[:, 1], atol=1e-12)
+        np.testing.assert_allclose(P @ jac[:, 2], w * jac[:, 2], atol=1e-12)
     with pytest.raises(ValueError, match="k_add_kg"):
         SkyhookADD(env, k_add_kg=-1.0)
+    with pytest.raises(ValueError, match="roll_pitch_weight"):
+        SkyhookADD(env, roll_pitch_weight=1.5)
     assert isinstance(make_controller("sh_add", env), SkyhookADD)
 
 

@@ -26,7 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--episodes-per-dist", type=int, default=48,
                    help="study: episodes per mass distribution (default 48)")
     p.add_argument("--policies", default=None,
-                   help="study: comma-separated policies (default: passive, skyhook, "
+                   help="study: comma-separated policies (default: passive, skyhook, sh_add, "
                         "groundhook, hybrid, default and the shipped Ass1-trained policy)")
     p.add_argument("--duration-s", type=float, default=None,
                    help="episode duration, s (default: the env's 10 s)")
