@@ -67,7 +67,8 @@ def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int
           env_kwargs: dict[str, Any] | None = None, max_wall_s: float | None = None,
           checkpoint_every: int = 50_000, progress_bar: bool = True,
           hyperparams: dict[str, Any] | None = None, init_from: str | None = None,
-          init_steps: int = 1000, init_model: str | Path | None = None, resume: bool = False,
+          init_steps: int = 1000, init_epochs: int = 30,
+          init_model: str | Path | None = None, resume: bool = False,
           log: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Train a policy and save it in ``out``.
 
@@ -87,6 +88,7 @@ def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int
             RL training (behaviour cloning of the actor's mean, and for PPO a value fit on
             the discounted returns of the baseline's episodes); PPO only.
         init_steps: vector-env steps of baseline data for ``init_from``.
+        init_epochs: passes over that data (Adam, mini-batches of 1,024).
         init_model: a saved SB3 model (``.zip``) of the same algorithm and network whose
             parameters start the training (fine-tuning, e.g. with other reward weights).
         resume: continue the run in ``out`` from its latest checkpoint
@@ -106,6 +108,8 @@ def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int
         raise ValueError(f"seed={seed!r} must be an integer in [0, {2**31 // 1000})")
     if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
         raise ValueError(f"n_envs={n_envs!r} must be an integer >= 1")
+    if isinstance(init_epochs, bool) or not isinstance(init_epochs, int) or init_epochs < 1:
+        raise ValueError(f"init_epochs={init_epochs!r} must be an integer >= 1")
     if sum(x is not None and x is not False for x in (init_from, init_model, resume)) > 1:
         raise ValueError("init_from, init_model and resume exclude each other")
     resume_from = _latest_checkpoint(Path(out)) if resume else None
@@ -175,7 +179,8 @@ def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int
     if init_from is not None:
         if algo != "ppo":
             raise ValueError(f"init_from={init_from!r} is supported for algo='ppo' only")
-        init_report = _imitate(model, venv, init_from, init_steps, hp["gamma"], say)
+        init_report = _imitate(model, venv, init_from, init_steps, hp["gamma"], say,
+                               epochs=init_epochs)
     log_path = out / "progress.csv"
     t0 = time.time()
 
@@ -223,6 +228,7 @@ def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int
         "wall_s": round(wall, 1), "max_wall_s": max_wall_s, "hyperparams": hp_json,
         "obs_scale": scale.tolist(), "torch_threads": 1,
         "init_from": init_from, "init_steps": init_steps if init_from else 0,
+        "init_epochs": init_epochs if init_from else 0,
         "init_report": init_report,
         "init_model": None if init_model is None else str(init_model),
         "resumed_from_step": None if resume_from is None else resume_from[0],

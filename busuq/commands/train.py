@@ -32,6 +32,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="PPO: imitate this baseline first (e.g. skyhook), then train")
     p.add_argument("--init-steps", type=int, default=1000,
                    help="vector steps of baseline data for --init-from (default 1000)")
+    p.add_argument("--init-epochs", type=int, default=30,
+                   help="passes over the baseline data for --init-from (default 30)")
     p.add_argument("--init-model", default=None,
                    help="start from this saved model's parameters (.zip of the same "
                         "algorithm and network): fine-tuning")
@@ -98,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
                    max_wall_s=args.max_wall_s, checkpoint_every=args.checkpoint_every,
                    progress_bar=not (args.no_progress or quiet), hyperparams=hp,
                    init_from=args.init_from, init_steps=args.init_steps,
+                   init_epochs=args.init_epochs,
                    init_model=args.init_model, resume=args.resume,
                    log=None if quiet else print)
     if args.json:

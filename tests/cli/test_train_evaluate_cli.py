@@ -56,10 +56,12 @@ def test_train_with_imitation_init(tmp_path, capsys):
     d = tmp_path / "bc"
     cfg = _json(capsys, ["train", "--algo", "ppo", "--timesteps", "256", "--n-envs", "2",
                          "--out", str(d), "--init-from", "skyhook", "--init-steps", "50",
+                         "--init-epochs", "3",
                          "--hyperparams", '{"n_steps": 64, "policy_kwargs": '
                          '{"net_arch": [32, 32], "activation_fn": "relu"}}', "--json"])
     rep = cfg["init_report"]
     assert cfg["init_from"] == "skyhook" and rep["samples"] == 100
+    assert cfg["init_epochs"] == 3
     assert 0 <= rep["action_mse"] < 1.0
 
 
@@ -114,6 +116,7 @@ def test_train_resume_continues_and_init_model_fine_tunes(tmp_path, capsys):
     ["train", "--resume", "--out", "no_such_run"],
     ["train", "--resume", "--init-from", "skyhook", "--algo", "ppo", "--out", "x"],
     ["train", "--init-model", "no_such.zip", "--out", "x"],
+    ["train", "--init-from", "skyhook", "--algo", "ppo", "--init-epochs", "0", "--out", "x"],
 ])
 def test_bad_arguments_exit_2(argv, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
