@@ -316,7 +316,10 @@ class EpisodeCore:
     ``S = [qpos (7), qvel (7), qvel_prev (7), road (4), wk_state (8), mass_estimate (1)]``
     (the W_k filter as a state-space system included), so one matrix product
     ``Y = S @ M`` per step gives the observation, the deflections, the wheel loads, the
-    weighted acceleration and the filter's next state for all rows at once.
+    weighted acceleration and the filter's next state for all rows at once. The per-step
+    arithmetic (:meth:`controls`, :meth:`observe`) runs in C (``envs/_episode.c`` through
+    :class:`~busuq.envs.native.NativeCore`, on this object's arrays, which are therefore
+    never reallocated); draws and resets stay in Python.
 
     Args:
         settings: validated :class:`EnvSettings`.
