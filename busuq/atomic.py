@@ -2,7 +2,8 @@
 
 A reader never sees a half-written file and a failure leaves no partial file behind: the
 temporary file lives in the target's folder (so the rename is atomic on POSIX) and is deleted
-if anything raises before the rename.
+if anything raises before the rename. The file gets the permissions a plain ``open`` would
+give it (``0o666`` less the umask), not the private ``0o600`` of a temporary file.
 
 Example:
     >>> import json, tempfile, pathlib
@@ -25,6 +26,20 @@ from typing import IO, Any
 __all__ = ["atomic_path", "atomic_open"]
 
 
+def _umask() -> int:
+    """The process umask (Linux: read from /proc, no race; else set and restore)."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except OSError:
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, *, suffix: str = ".tmp") -> Iterator[Path]:
     """Yield a temporary path next to ``path``; rename it onto ``path`` on success.
@@ -42,6 +57,7 @@ def atomic_path(path: str | os.PathLike, *, suffix: str = ".tmp") -> Iterator[Pa
     os.close(fd)
     try:
         yield Path(tmp)
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, target)
     finally:
         if os.path.exists(tmp):

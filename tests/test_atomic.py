@@ -27,3 +27,19 @@ def test_atomic_path_for_writers_that_take_a_name(tmp_path) -> None:
     assert target.read_bytes() == b"\x00\x01"
     with pytest.raises(ValueError, match="mode='a'"), atomic_open(target, "a"):
         pass
+
+
+def test_written_file_has_the_umask_permissions_not_a_temp_files(tmp_path) -> None:
+    import os
+
+    old = os.umask(0o027)
+    try:
+        target = tmp_path / "report.json"
+        with atomic_open(target) as fh:
+            fh.write("{}")
+        assert target.stat().st_mode & 0o777 == 0o640
+        with atomic_path(tmp_path / "fig.png") as p:
+            p.write_bytes(b"x")
+        assert (tmp_path / "fig.png").stat().st_mode & 0o777 == 0o640
+    finally:
+        os.umask(old)
