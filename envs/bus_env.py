@@ -8,6 +8,7 @@ shared, row for row, by the single env (one row) and the native vector env
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -431,6 +432,16 @@ class EpisodeCore:
         # the per-step arithmetic in C, on these arrays (never reallocated)
         self.native = NativeCore(self)
 
+    def __deepcopy__(self, memo: dict) -> EpisodeCore:
+        # the native struct holds this core's array addresses: bind the copy to its own
+        new = type(self).__new__(type(self))
+        memo[id(self)] = new
+        for k, v in self.__dict__.items():
+            if k != "native":
+                new.__dict__[k] = copy.deepcopy(v, memo)
+        new.native = NativeCore(new)
+        return new
+
     # ------------------------------------------------------------------ outputs
     @property
     def wk_accel(self) -> NDArray[np.float64]:
@@ -793,13 +804,26 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.observation_space = spaces.Box(-high, high, dtype=np.float32)
         self.obs_slices = self.core.layout
         self._warn_ids = np.array([int(w) for w in _RESET_WARNINGS])
-        self._userdata = self.data.userdata
+        self._bind_data()
+        self._info_keys = ("mass_kg", "road_class", "speed_mps", "wk_accel_mps2",
+                           *(f"reward_{t}" for t in REWARD_TERMS))
+        self._wk_col = self.core.y_cols["wk"]
+        self._episode_info: list[Any] = []
+        self._renderer = None
+        self._viewer = None
+        self._needs_reset = True
+
+    #: attributes that are views of, or addresses into, this env's MjData and buffers
+    _BOUND = ("_userdata", "_warn_number", "_a", "_q1", "_obs", "_flags", "_act_tyre",
+              "_step_args", "_obs_args", "_renderer", "_viewer")
+
+    def _bind_data(self) -> None:
+        """Views of ``self.data`` and the step buffers with their addresses (native core)."""
+        d = self.data
+        self._userdata = d.userdata
         # live view of MuJoCo's warning counters (a bad qpos/qvel/qacc resets the data and
         # counts a warning; reset_data clears them)
-        self._warn_number = self.data.warning.number
-        # step buffers and their addresses for the native core (MjData arrays live as long
-        # as the data)
-        d = self.data
+        self._warn_number = d.warning.number
         self._a = np.zeros((1, 4))
         self._q1 = np.zeros((1, 4))
         self._obs = np.zeros((1, self.core.obs_dim), np.float32)
@@ -811,13 +835,16 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._obs_args = (_addr(d.qpos), 7, _addr(d.qvel), 7, _addr(self._q1),
                           _addr(self._a), _addr(self._obs), _addr(self._flags),
                           _addr(self._flags) + 1)
-        self._info_keys = ("mass_kg", "road_class", "speed_mps", "wk_accel_mps2",
-                           *(f"reward_{t}" for t in REWARD_TERMS))
-        self._wk_col = self.core.y_cols["wk"]
-        self._episode_info: list[Any] = []
-        self._renderer = None
-        self._viewer = None
-        self._needs_reset = True
+
+    def __deepcopy__(self, memo: dict) -> BusAirSuspensionEnv:
+        new = type(self).__new__(type(self))
+        memo[id(self)] = new
+        for k, v in self.__dict__.items():
+            if k not in self._BOUND:
+                new.__dict__[k] = copy.deepcopy(v, memo)
+        new._renderer = new._viewer = None
+        new._bind_data()
+        return new
 
     @property
     def dt(self) -> float:

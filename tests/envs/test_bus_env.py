@@ -129,6 +129,28 @@ def test_reward_terms_and_observation_follow_the_documented_formulas(mode):
         assert not (term or trunc)
 
 
+def test_deepcopy_mid_episode_is_independent_and_identical():
+    import copy
+
+    env = BusAirSuspensionEnv()
+    env.reset(seed=2, options={"road_class": "C"})
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        env.step(rng.uniform(-1, 1, 4).astype(np.float32))
+    twin = copy.deepcopy(env)
+    k0 = int(env.core.k[0])
+    for _ in range(30):
+        a = rng.uniform(-1, 1, 4).astype(np.float32)
+        o1, r1, *_ = env.step(a)
+        o2, r2, *_ = twin.step(a)
+        np.testing.assert_array_equal(o1, o2)
+        assert r1 == r2
+    # stepping one does not move the other (each native core writes its own arrays)
+    twin.step(np.zeros(4, np.float32))
+    assert int(env.core.k[0]) == k0 + 30 and int(twin.core.k[0]) == k0 + 31
+    assert twin.data.time > env.data.time
+
+
 def test_mass_drawn_per_episode_and_model_reparameterised():
     env = BusAirSuspensionEnv(mass_dist="ass1")
     env.reset(seed=0)
