@@ -521,16 +521,6 @@ class EpisodeCore:
         return np.clip(o, self.obs_lo32, self.obs_hi32, out=o)
 
     # ------------------------------------------------------------------ stepping
-    def check_action(self, action: Any, shape: tuple[int, ...]) -> NDArray[np.float64]:
-        """The action as float64, or ValueError if it has the wrong shape, NaN or |a| > 1."""
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != shape:
-            raise ValueError(f"action has shape {a.shape}; expected {shape} (normalised "
-                             "actions in [-1, 1])")
-        if not np.abs(a).max() <= 1.0:  # NaN fails the comparison
-            raise_bad_action(a.reshape(-1)[~((a >= -1.0) & (a <= 1.0)).reshape(-1)][0])
-        return a
-
     def controls(self, a: NDArray[np.float64], ctrl: NDArray[np.float64],
                  rows: NDArray[np.int_] | None = None) -> NDArray[np.float64]:
         """Write dampers / active forces and road slopes of ``rows`` into ``ctrl``.

@@ -144,8 +144,10 @@ class NativeCore:
         def start(sl: Any) -> int:
             return int(sl.start) if isinstance(sl, slice) else int(sl)
 
+        nu = int(core.bus.model.nu)
+
         def first4(sl: Any) -> int:
-            idx = np.arange(64)[sl] if isinstance(sl, slice) else np.asarray(sl)
+            idx = np.arange(nu)[sl] if isinstance(sl, slice) else np.asarray(sl)
             if idx.size != 4 or not np.array_equal(idx, idx[0] + np.arange(4)):
                 raise ValueError("native episode core needs 4 consecutive controls per kind")
             return int(idx[0])
