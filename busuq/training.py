@@ -206,7 +206,7 @@ def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int
                 _atomic_save(self.model, out / "checkpoints" / f"step_{self.num_timesteps}.zip")
                 r = float(np.mean(self.recent[-50:])) if self.recent else float("nan")
                 self.rows.append((self.num_timesteps, round(time.time() - t0, 1), r))
-                with open(log_path, "w", newline="") as fh:
+                with atomic_open(log_path, newline="") as fh:
                     w = csv.writer(fh)
                     w.writerow(["timesteps", "wall_s", "mean_return_last50"])
                     w.writerows(self.rows)
