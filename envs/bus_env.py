@@ -539,9 +539,15 @@ class EpisodeCore:
             ``(m, 4)`` road heights at the end of the step (to pin the activations to).
         """
         a = np.ascontiguousarray(a, dtype=np.float64)
-        m = a.shape[0]
-        if ctrl.dtype != np.float64 or ctrl.strides[1] != 8:
-            raise TypeError("ctrl must be a float64 array with contiguous rows")
+        m = a.shape[0] if a.ndim == 2 else -1
+        if a.ndim != 2 or a.shape[1] != 4 or (rows is None and m != self.n):
+            raise ValueError(f"actions have shape {a.shape}; expected "
+                             f"({'len(rows)' if rows is not None else self.n}, 4)")
+        nu = self.bus.model.nu
+        if (ctrl.dtype != np.float64 or ctrl.ndim != 2 or ctrl.shape != (self.n, nu)
+                or ctrl.strides[1] != 8):
+            raise TypeError(f"ctrl must be a float64 ({self.n}, {nu}) array with contiguous "
+                            "rows")
         r = None
         if rows is not None:
             r = np.ascontiguousarray(rows, dtype=np.int64)

@@ -129,6 +129,29 @@ def test_reward_terms_and_observation_follow_the_documented_formulas(mode):
         assert not (term or trunc)
 
 
+def test_native_core_rejects_arrays_it_cannot_address():
+    env = BusAirSuspensionEnv()
+    env.reset(seed=0)
+    core, nu = env.core, env.model.nu
+    ctrl = np.zeros((1, nu))
+    with pytest.raises(ValueError, match="shape"):
+        core.controls(np.zeros((2, 4)), ctrl)  # more rows than the core has
+    with pytest.raises(TypeError, match="ctrl"):
+        core.controls(np.zeros((1, 4)), np.zeros((1, nu - 1)))
+    with pytest.raises(TypeError, match="ctrl"):
+        core.controls(np.zeros((1, 4)), np.zeros((1, nu), np.float32))
+    with pytest.raises(ValueError, match="rows"):
+        core.controls(np.zeros((1, 4)), ctrl, rows=np.array([1]))
+    with pytest.raises(TypeError, match="qpos"):
+        core.observe(np.zeros((1, 6)), np.zeros((1, 7)), np.zeros((1, 4)), None)
+    with pytest.raises(ValueError, match="action"):
+        core.controls(np.full((1, 4), 2.0), ctrl)
+    np.testing.assert_array_equal(ctrl, 0.0)  # a rejected action writes nothing
+    q1 = core.controls(np.zeros((1, 4)), ctrl)
+    np.testing.assert_array_equal(q1, core.road[:, 1])
+    assert ctrl[0, env.bus.index.damper].min() > 0
+
+
 def test_deepcopy_mid_episode_is_independent_and_identical():
     import copy
 
