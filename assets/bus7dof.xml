@@ -78,14 +78,10 @@
     </fixed>
   </tendon>
   <actuator>
-    <general name="air_spring_fl" tendon="deflection_fl" gaintype="fixed" gainprm="0" biastype="user" biasprm="7301.0 0.042 813392.857142857 0.28904698630624115 1.3 101000.0 0.0 0.0 0.0 0.0"/>
-    <general name="air_spring_fr" tendon="deflection_fr" gaintype="fixed" gainprm="0" biastype="user" biasprm="7301.0 0.042 813392.857142857 0.28904698630624115 1.3 101000.0 1.0 0.0 0.0 0.0"/>
-    <general name="air_spring_rl" tendon="deflection_rl" gaintype="fixed" gainprm="0" biastype="user" biasprm="7301.0 0.042 813392.857142857 0.28904698630624115 1.3 101000.0 2.0 0.0 0.0 0.0"/>
-    <general name="air_spring_rr" tendon="deflection_rr" gaintype="fixed" gainprm="0" biastype="user" biasprm="7301.0 0.042 813392.857142857 0.28904698630624115 1.3 101000.0 3.0 0.0 0.0 0.0"/>
-    <general name="damper_fl" tendon="deflection_fl" gaintype="affine" gainprm="0 0 -1" biastype="none"/>
-    <general name="damper_fr" tendon="deflection_fr" gaintype="affine" gainprm="0 0 -1" biastype="none"/>
-    <general name="damper_rl" tendon="deflection_rl" gaintype="affine" gainprm="0 0 -1" biastype="none"/>
-    <general name="damper_rr" tendon="deflection_rr" gaintype="affine" gainprm="0 0 -1" biastype="none"/>
+    <general name="air_spring_fl" tendon="deflection_fl" gaintype="affine" gainprm="0 0 -1" biastype="user" biasprm="7301.0 0.042 813392.857142857 0.28904698630624115 1.3 101000.0 0.0 0.0 0.0 0.0"/>
+    <general name="air_spring_fr" tendon="deflection_fr" gaintype="affine" gainprm="0 0 -1" biastype="user" biasprm="7301.0 0.042 813392.857142857 0.28904698630624115 1.3 101000.0 1.0 0.0 0.0 0.0"/>
+    <general name="air_spring_rl" tendon="deflection_rl" gaintype="affine" gainprm="0 0 -1" biastype="user" biasprm="7301.0 0.042 813392.857142857 0.28904698630624115 1.3 101000.0 2.0 0.0 0.0 0.0"/>
+    <general name="air_spring_rr" tendon="deflection_rr" gaintype="affine" gainprm="0 0 -1" biastype="user" biasprm="7301.0 0.042 813392.857142857 0.28904698630624115 1.3 101000.0 3.0 0.0 0.0 0.0"/>
     <motor name="active_fl" tendon="deflection_fl" gear="1"/>
     <motor name="active_fr" tendon="deflection_fr" gear="1"/>
     <motor name="active_rl" tendon="deflection_rl" gear="1"/>

@@ -9,12 +9,14 @@ Structure (every element named, names in :mod:`busuq.envs.names`):
   unsprung DOF). Joint positions are zero at static equilibrium.
 - four fixed tendons ``deflection_*``: length = z_s +- B/2 theta_x +- l theta_y - z_t, exactly
   the linear corner kinematics of Eq. 8, i.e. the spring extension d (positive = extension).
-- per corner four actuators: ``air_spring_*`` (biastype user: the polytropic force, evaluated
-  by the C callback at every physics step from ``biasprm``), ``damper_*`` (affine gain
-  ``-d'(t)``: force ``-c d'``, ctrl = c in N s/m), ``active_*`` (force = ctrl, N) and
-  ``tyre_*`` on the wheel joint: an integrator actuator whose activation is the road height q
-  and whose ctrl is the road velocity, force ``F_t0 + k_t (q - z_t)``. The road is then exactly
-  piecewise linear between control updates, at native speed.
+- per corner three actuators: ``air_spring_*``, the spring and the damper in one (bias: the
+  polytropic force, biastype user, evaluated by the C callback at every physics step from
+  ``biasprm``; gain: affine ``-d'(t)``, so the damper force is ``-c d'`` with ctrl = c in
+  N s/m), ``active_*`` (force = ctrl, N) and ``tyre_*`` on the wheel joint: an integrator
+  actuator whose activation is the road height q and whose ctrl is the road velocity, force
+  ``F_t0 + k_t (q - z_t)``. The road is then exactly piecewise linear between control
+  updates, at native speed. (One actuator for spring and damper rather than two: MuJoCo's
+  actuation cost grows with the actuator count; the force is the same sum.)
 - contacts disabled: the tyre is a bilateral spring, never a contact (the road is not a body).
 
 Gravity is on; the static preloads (``F_0`` in the springs, ``F_t0`` in the tyres) balance it,
@@ -177,18 +179,13 @@ def build_xml(params: BusParams | None = None, *, spring_model: str = "polytropi
         if spring_model == "polytropic":
             lines.append(
                 f'    <general name="{N.spring_actuator(c)}" tendon="{N.deflection_tendon(c)}"'
-                f' gaintype="fixed" gainprm="0" biastype="user" biasprm="{prm}"/>'
+                f' gaintype="affine" gainprm="0 0 -1" biastype="user" biasprm="{prm}"/>'
             )
         else:
             lines.append(
                 f'    <general name="{N.spring_actuator(c)}" tendon="{N.deflection_tendon(c)}"'
-                f' gaintype="fixed" gainprm="0" biastype="affine" biasprm="{prm}"/>'
+                f' gaintype="affine" gainprm="0 0 -1" biastype="affine" biasprm="{prm}"/>'
             )
-    for c in N.CORNERS:
-        lines.append(
-            f'    <general name="{N.damper_actuator(c)}" tendon="{N.deflection_tendon(c)}"'
-            ' gaintype="affine" gainprm="0 0 -1" biastype="none"/>'
-        )
     for c in N.CORNERS:
         lines.append(
             f'    <motor name="{N.active_actuator(c)}" tendon="{N.deflection_tendon(c)}"'

@@ -77,6 +77,8 @@ class ModelIndex:
     """dof addresses of the four wheel slides (FL, FR, RL, RR)."""
     spring: NDArray[np.int_]
     damper: NDArray[np.int_]
+    """the actuators whose ctrl is the damping coefficient: the spring actuators (one
+    actuator carries spring and damper)."""
     active: NDArray[np.int_]
     tyre: NDArray[np.int_]
     tyre_act: NDArray[np.int_]
@@ -97,7 +99,7 @@ class ModelIndex:
             body_dofs=np.array([dof(n) for n in N.BODY_JOINTS]),
             wheel_dofs=np.array([dof(n) for n in N.WHEEL_JOINTS]),
             spring=np.array([aid(n) for n in N.SPRING_ACTUATORS]),
-            damper=np.array([aid(n) for n in N.DAMPER_ACTUATORS]),
+            damper=np.array([aid(n) for n in N.SPRING_ACTUATORS]),
             active=np.array([aid(n) for n in N.ACTIVE_ACTUATORS]),
             tyre=tyre,
             tyre_act=np.array([model.actuator_actadr[i] for i in tyre]),

@@ -51,13 +51,9 @@ def deflection_tendon(c: str) -> str:
 
 
 def spring_actuator(c: str) -> str:
-    """Polytropic air spring (user bias, the C callback), force on the tendon."""
+    """Air spring and damper on the tendon: bias = the spring force (the C callback),
+    gain = -d(d)/dt, so ctrl is the damping coefficient, N s/m."""
     return f"air_spring_{c}"
-
-
-def damper_actuator(c: str) -> str:
-    """Damper: force -ctrl * d(d)/dt; ctrl is the damping coefficient, N s/m."""
-    return f"damper_{c}"
 
 
 def active_actuator(c: str) -> str:
@@ -71,7 +67,6 @@ def tyre_actuator(c: str) -> str:
 
 
 SPRING_ACTUATORS = tuple(spring_actuator(c) for c in CORNERS)
-DAMPER_ACTUATORS = tuple(damper_actuator(c) for c in CORNERS)
 ACTIVE_ACTUATORS = tuple(active_actuator(c) for c in CORNERS)
 TYRE_ACTUATORS = tuple(tyre_actuator(c) for c in CORNERS)
 WHEEL_JOINTS = tuple(wheel_joint(c) for c in CORNERS)

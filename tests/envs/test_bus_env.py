@@ -374,7 +374,7 @@ def test_constraint_stage_off_changes_nothing():
     assert not ref.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
     d1, d2 = env.data, ref.make_data()
     for d in (d1, d2):
-        d.ctrl[12:16] = [0.02, -0.01, 0.015, 0.0]
+        d.ctrl[env.bus.index.tyre] = [0.02, -0.01, 0.015, 0.0]
     mujoco.mj_step(env.model, d1, nstep=50)
     mujoco.mj_step(ref.model, d2, nstep=50)
     assert np.abs(d1.qpos).max() > 1e-4

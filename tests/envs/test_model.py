@@ -116,7 +116,7 @@ def test_every_element_is_named_once() -> None:
         names = [mujoco.mj_id2name(m, obj, i) for i in range(start, count)]
         assert all(names), obj
         assert len(set(names)) == len(names), obj
-    assert (m.nq, m.nv, m.nu, m.na) == (7, 7, 16, 4)
+    assert (m.nq, m.nv, m.nu, m.na) == (7, 7, 12, 4)
 
 
 def test_shipped_mjcf_and_preset_match_the_defaults() -> None:
