@@ -116,6 +116,10 @@ class BusAirSuspensionVectorEnv(VectorEnv):
         self._warn_ids = np.array([int(w) for w in _RESET_WARNINGS])
         # step buffers and the addresses the native core writes to (the bound batch arrays
         # are live views of the batch's state, which lives as long as the batch)
+        for name, arr in (("ctrl", self._ctrl), ("qpos", self._qpos), ("qvel", self._qvel)):
+            if arr.dtype != np.float64 or arr.strides[1] != 8:  # pragma: no cover - MuJoCo
+                raise TypeError(f"the batch's {name} rows are not contiguous float64; the "
+                                "native core cannot address them")
         dim = self.core.obs_dim
         self._a = np.zeros((n, 4))
         self._q1 = np.zeros((n, 4))
