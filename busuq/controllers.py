@@ -32,6 +32,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from busuq.validation import check_number
+
 __all__ = ["BASELINES", "Controller", "Groundhook", "Hybrid", "LQR", "Passive", "SB3Policy",
            "Skyhook", "SkyhookADD", "make_controller"]
 
@@ -200,18 +202,14 @@ class SkyhookADD(Controller):
                  c_sky_n_s_per_m: float = 200_000.0, k_add_kg: float = 14_000.0,
                  roll_pitch_weight: float = 0.3) -> None:
         super().__init__(env)
-        for name, value, unit in (("alpha_rad_per_s", alpha_rad_per_s, "rad/s"),
-                                  ("c_sky_n_s_per_m", c_sky_n_s_per_m, "N s/m"),
-                                  ("k_add_kg", k_add_kg, "kg")):
-            if not np.isfinite(value) or value <= 0.0:
-                raise ValueError(f"{name}={value!r} {unit} must be finite and > 0")
-        if not 0.0 <= roll_pitch_weight <= 1.0:
-            raise ValueError(f"roll_pitch_weight={roll_pitch_weight!r} is outside the allowed "
-                             "range [0, 1]")
-        self.alpha = float(alpha_rad_per_s)
-        self.c_sky = float(c_sky_n_s_per_m)
-        self.k_add = float(k_add_kg)
-        self.roll_pitch_weight = float(roll_pitch_weight)
+        inf = float("inf")
+        self.alpha = check_number("alpha_rad_per_s", alpha_rad_per_s, "rad/s", 0.0, inf,
+                                  lo_open=True)
+        self.c_sky = check_number("c_sky_n_s_per_m", c_sky_n_s_per_m, "N s/m", 0.0, inf,
+                                  lo_open=True)
+        self.k_add = check_number("k_add_kg", k_add_kg, "kg", 0.0, inf, lo_open=True)
+        self.roll_pitch_weight = check_number("roll_pitch_weight", roll_pitch_weight, "",
+                                              0.0, 1.0)
         jac = np.asarray(_settings(env).bus.corner_jacobian, float)  # (4, 3)
         w = np.diag([1.0, self.roll_pitch_weight, self.roll_pitch_weight])
         #: (4, 4) map from the mount motions to the weighted ones (row vectors: x @ P^T)
@@ -265,10 +263,11 @@ class LQR(Controller):
         from busuq.envs.linear import system_matrices
         from busuq.envs.mjcf import corner_geometry, tyre_preload
 
-        for name, value in (("q_defl", q_defl), ("q_tyre", q_tyre), ("r_force", r_force),
-                            ("q_roll", q_roll), ("q_pitch", q_pitch)):
-            if not np.isfinite(value) or value < 0.0 or (name == "r_force" and value == 0):
-                raise ValueError(f"{name}={value!r} must be finite and >= 0 (r_force > 0)")
+        inf = float("inf")
+        for name, value in (("q_defl", q_defl), ("q_tyre", q_tyre), ("q_roll", q_roll),
+                            ("q_pitch", q_pitch)):
+            check_number(name, value, "", 0.0, inf)
+        check_number("r_force", r_force, "", 0.0, inf, lo_open=True)
 
         params = self.settings.bus_params()
         M, C, K, Br = system_matrices(params, mass_kg)
