@@ -97,6 +97,17 @@ def positive(name: str, value: float, unit: str) -> float:
     return value
 
 
+def json_object(option: str, text: str) -> dict[str, Any]:
+    """The JSON object given to ``option``, or ValueError naming the option."""
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{option} is not valid JSON: {exc}") from None
+    if not isinstance(value, dict):
+        raise ValueError(f"{option} must be a JSON object")
+    return value
+
+
 def check_writable(path: str | Path, option: str) -> Path:
     """Fail early (before any work) if ``path``'s folder cannot be created or written."""
     p = Path(path)

@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import json
 
-from busuq.commands._common import emit_json, positive
+from busuq.commands._common import emit_json, json_object, positive
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -67,22 +66,9 @@ def run(args: argparse.Namespace) -> int:
         positive("--max-wall-s", args.max_wall_s, "s")
     kw = dict(DEFAULT_TRAIN_ENV_KWARGS)
     if args.env_kwargs:
-        try:
-            extra = json.loads(args.env_kwargs)
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"--env-kwargs is not valid JSON: {exc}") from None
-        if not isinstance(extra, dict):
-            raise ValueError("--env-kwargs must be a JSON object")
-        kw.update(extra)
+        kw.update(json_object("--env-kwargs", args.env_kwargs))
     kw["mass_dist"] = _mass_dist(args.mass_dist)
-    hp = None
-    if args.hyperparams:
-        try:
-            hp = json.loads(args.hyperparams)
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"--hyperparams is not valid JSON: {exc}") from None
-        if not isinstance(hp, dict):
-            raise ValueError("--hyperparams must be a JSON object")
+    hp = json_object("--hyperparams", args.hyperparams) if args.hyperparams else None
     if args.init_from is not None:
         from busuq.controllers import BASELINES
 
