@@ -24,6 +24,7 @@ from busuq.envs.iso2631 import wk_sos
 from busuq.envs.mjcf import tyre_preload
 from busuq.envs.model import BusModel, SimulationDiverged, check_diverged_userdata
 from busuq.envs.native import NativeCore
+from busuq.envs.native import address as _addr
 from busuq.envs.params import MASS_RANGE_KG, BusParams, with_overrides
 from busuq.envs.roads import ISO8608_GD_N0_M3, bump_road, iso8608_road
 from busuq.validation import check_number
@@ -604,8 +605,17 @@ class EpisodeCore:
         return obs, self.reward, terminated, truncated
 
 
-def _addr(x: NDArray) -> int:
-    return x.__array_interface__["data"][0]
+def load_actions(actions: Any, out: NDArray[np.float64], shape: tuple[int, ...]) -> None:
+    """Copy ``actions`` (shape ``shape``) into the float64 buffer ``out``.
+
+    Raises ValueError on another shape; the range and NaN check is the native core's
+    (:meth:`NativeCore.check_actions`, or :meth:`NativeCore.controls`).
+    """
+    a = actions if type(actions) is np.ndarray else np.asarray(actions)
+    if a.shape != shape:
+        raise ValueError(f"action has shape {a.shape}; expected {shape} (normalised "
+                         "actions in [-1, 1])")
+    out.reshape(shape)[...] = a
 
 
 def raise_bad_action(value: Any) -> None:
@@ -864,11 +874,7 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         if self._needs_reset:
             raise RuntimeError("call reset() before step() (and after an episode ended)")
         core = self.core
-        act = action if type(action) is np.ndarray else np.asarray(action)
-        if act.shape != (4,):
-            raise ValueError(f"action has shape {act.shape}; expected (4,) (normalised "
-                             "actions in [-1, 1])")
-        self._a[0] = act
+        load_actions(action, self._a, (4,))
         a_ptr, ctrl_ptr, nu, q1_ptr = self._step_args
         bad = core.native.controls(a_ptr, ctrl_ptr, nu, None, 1, q1_ptr)
         if bad:

@@ -92,6 +92,11 @@ class _CoreStruct(ctypes.Structure):
             "obs_lo", "obs_hi")]
 
 
+def address(array: Any) -> int:
+    """Address of a NumPy array's first element (the caller knows its layout)."""
+    return array.__array_interface__["data"][0]
+
+
 def _address(array: Any, dtype: Any) -> int:
     """Address of a C-contiguous array of ``dtype`` (checked: C reads it without copying)."""
     import numpy as np
@@ -101,7 +106,7 @@ def _address(array: Any, dtype: Any) -> int:
         raise TypeError(f"native episode core needs a C-contiguous {np.dtype(dtype)} array, "
                         f"got {type(array).__name__} "
                         f"{getattr(array, 'dtype', None)}")
-    return int(array.__array_interface__["data"][0])
+    return int(address(array))
 
 
 class NativeCore:

@@ -39,12 +39,13 @@ from busuq.envs.bus_env import (
     REWARD_TERMS,
     EnvSettings,
     EpisodeCore,
-    _addr,
     check_finite_state,
+    load_actions,
     make_bus,
     raise_bad_action,
 )
 from busuq.envs.model import check_diverged_userdata
+from busuq.envs.native import address as _addr
 
 __all__ = ["BusAirSuspensionVectorEnv", "make_sb3_vec_env"]
 
@@ -188,12 +189,8 @@ class BusAirSuspensionVectorEnv(VectorEnv):
             raise RuntimeError("call reset() before step()")
         core, b = self.core, self.batch
         n = self.num_envs
-        act_in = actions if type(actions) is np.ndarray else np.asarray(actions)
-        if act_in.shape != (n, 4):
-            raise ValueError(f"actions have shape {act_in.shape}; expected {(n, 4)} "
-                             "(normalised actions in [-1, 1])")
         a = self._a
-        a[...] = act_in
+        load_actions(actions, a, (n, 4))
         bad = core.native.check_actions(self._ctrl_args[0], 4 * n)
         if bad:
             raise_bad_action(a.reshape(-1)[bad - 1])
