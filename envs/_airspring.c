@@ -48,6 +48,15 @@ mjtNum busuq_airspring_bias(const mjModel* m, const mjData* d, int id) {
   return prm[1] * (prm[2] * pow(hm0 / h, prm[4]) - prm[5]);
 }
 
+/*
+ * A clock that always reads 0, installed as mjcb_time around busuq's own physics calls
+ * (busuq.envs.native.timers_off). MuJoCo's Python bindings install a real clock there,
+ * which MuJoCo reads about 30 times per mj_step to fill MjData.timer; for this small model
+ * those reads are a fifth of the step's cost. With this clock MjData.timer durations read
+ * 0 for those steps (the counts still advance); no simulated number changes.
+ */
+mjtNum busuq_no_time(void) { return 0; }
+
 /* The MuJoCo header version this file was compiled against (checked at load time). */
 int busuq_mujoco_header_version(void) { return mjVERSION_HEADER; }
 

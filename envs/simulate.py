@@ -30,6 +30,7 @@ from busuq.atomic import atomic_open
 from busuq.envs import names as N
 from busuq.envs.airspring import check_mass, static_state
 from busuq.envs.model import BusModel, SimulationDiverged, check_diverged_userdata
+from busuq.envs.native import timers_off
 from busuq.envs.params import BusParams
 
 __all__ = ["CHANNELS", "Road", "SimResult", "simulate", "channel_values"]
@@ -317,7 +318,8 @@ def simulate(masses_kg: ArrayLike, road: Road | Sequence[Road], duration_s: floa
         control = np.empty((n, ns, model.nu))
         control[...] = ctrl0[:, None, :]
         control[:, :, tyre] = np.diff(q[:, k0:k1 + 1], axis=1) / dt
-        rec = b.rollout(ns, control, record=("qpos", "qvel", "qacc", "act"))
+        with timers_off:
+            rec = b.rollout(ns, control, record=("qpos", "qvel", "qacc", "act"))
         _check_batch(b, rec["qpos"], rec["qvel"], t, k0)
         # records: state after each substep; qacc recorded at substep j is the acceleration
         # at the state before it, i.e. at t_{k0+j}.

@@ -46,6 +46,7 @@ from busuq.envs.bus_env import (
 )
 from busuq.envs.model import check_diverged_userdata
 from busuq.envs.native import address as _addr
+from busuq.envs.native import timers_off
 
 __all__ = ["BusAirSuspensionVectorEnv", "make_sb3_vec_env"]
 
@@ -198,13 +199,15 @@ class BusAirSuspensionVectorEnv(VectorEnv):
         if reset_rows is None:
             ids = None
             core.native.controls(*self._ctrl_args)
-            b.step(None, nstep=self.frame_skip)
+            with timers_off:
+                b.step(None, nstep=self.frame_skip)
             self._act[:, core.tyre_act_sl] = self._q1
         else:
             ids = np.flatnonzero(~self._needs_reset)
             q1_rows = core.controls(a[ids], self._ctrl, ids)
             if ids.size:
-                b.step(ids, nstep=self.frame_skip)
+                with timers_off:
+                    b.step(ids, nstep=self.frame_skip)
                 act = self._act[ids]
                 act[:, core.tyre_act_sl] = q1_rows
                 self._act[ids] = act

@@ -336,3 +336,61 @@ def test_per_simulation_parameters_equal_separately_built_models() -> None:
                  per_sim_params=[with_overrides(base, {"front.track_width_m": 2.0})])
     with pytest.raises(ValueError, match="2 parameter sets for 3 masses"):
         simulate(masses, road, 0.1, per_sim_params=variants[:2])
+
+
+def _step_timer(model, data, nstep: int = 20) -> tuple[float, int]:
+    """(duration, count) of MuJoCo's mjTIMER_STEP over nstep fresh steps."""
+    t = data.timer[mujoco.mjtTimer.mjTIMER_STEP]
+    t.duration, t.number = 0.0, 0
+    mujoco.mj_step(model, data, nstep=nstep)
+    return t.duration, t.number
+
+
+def test_timers_off_zeroes_profiling_only_inside_and_restores_the_callback() -> None:
+    from busuq.envs.native import timers_off
+
+    bus = BusModel()
+    d = bus.make_data()
+    assert _step_timer(bus.model, d)[0] > 0  # the bindings' clock
+    with timers_off:
+        assert _step_timer(bus.model, d) == (0.0, 20)  # counts advance, durations 0
+        with timers_off:  # re-entrant
+            assert _step_timer(bus.model, d)[0] == 0.0
+        assert _step_timer(bus.model, d)[0] == 0.0  # still off after the inner exit
+    assert _step_timer(bus.model, d)[0] > 0
+    assert mujoco.get_mjcb_time() is None
+    # a user's own clock is put back, and not called inside
+    calls = []
+
+    def clock() -> float:
+        calls.append(1)
+        return float(len(calls))
+
+    mujoco.set_mjcb_time(clock)
+    try:
+        with timers_off:
+            mujoco.mj_step(bus.model, d)
+        assert not calls and mujoco.get_mjcb_time() is clock
+        mujoco.mj_step(bus.model, d)
+        assert calls
+    finally:
+        mujoco.set_mjcb_time(None)
+
+
+def test_physics_does_not_depend_on_the_profiling_clock() -> None:
+    from busuq.envs.native import timers_off
+
+    bus = BusModel()
+    d = bus.make_data()
+    d.qvel[:] = 0.05  # a free oscillation
+    b = mjbatch.Batch(bus.model, 2, 2)
+    b.qvel[...] = d.qvel
+    b.ctrl[...] = d.ctrl
+    b.act[...] = d.act
+    with timers_off:
+        b.step(nstep=300)
+    mujoco.mj_step(bus.model, d, nstep=300)  # the bindings' clock
+    for i in range(2):
+        np.testing.assert_array_equal(np.asarray(b.qpos)[i], d.qpos)
+        np.testing.assert_array_equal(np.asarray(b.qvel)[i], d.qvel)
+    assert mujoco.get_mjcb_time() is None

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode
@@ -59,6 +60,8 @@ def test_equal_step_by_step_to_single_envs_across_next_step_autoreset(mode):
             assert vinfo["road_class"][i] == info["road_class"]
             np.testing.assert_array_equal(venv._qpos[i], e.data.qpos)
     assert resets == 3 * n  # 65 steps = 3 x (20 steps + 1 reset step) + 2
+    assert mujoco.get_mjcb_time() is None  # the batch ran without the profiling clock,
+    # and the bindings' clock is back (the single envs ran with it: same numbers)
 
 
 def test_same_step_autoreset_final_obs_and_info():
