@@ -251,19 +251,28 @@ ACTIVE_ACTUATOR_GROUP = 3
 
 
 def make_bus(settings: EnvSettings) -> BusModel:
-    """The env's :class:`BusModel`: the settings' timestep, constraint solver off.
+    """The env's :class:`BusModel`: the settings' timestep, unused MuJoCo stages off.
 
     The bus has no constraints (no contacts, limits or equalities: the tyres are springs),
-    so disabling MuJoCo's constraint stage changes no number and saves its fixed cost. In
-    ``semi_active`` mode the four active force actuators (always zero force there) are put
-    in :data:`ACTIVE_ACTUATOR_GROUP` and that group is disabled (``opt.disableactuator``),
-    which again changes no number.
+    so disabling MuJoCo's constraint stage changes no number and saves its fixed cost; it
+    has no passive springs or dampers either (air springs, dampers and tyres are
+    actuators), so the passive spring and damper stages are off too (7 % of ``mj_step``).
+    In ``semi_active`` mode the four active force actuators (always zero force there) are
+    put in :data:`ACTIVE_ACTUATOR_GROUP` and that group is disabled
+    (``opt.disableactuator``), which again changes no number.
     """
     bus = BusModel(settings.bus_params())
     m = bus.model
     if m.neq or m.jnt_limited.any() or m.tendon_limited.any():
         raise ValueError("the bus model has constraints; the env cannot disable the solver")
-    m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    passive = (m.jnt_stiffness, m.dof_damping, m.tendon_stiffness, m.tendon_damping,
+               m.actuator_damping)
+    if any(np.any(a != 0) for a in passive):
+        raise ValueError("the bus model has passive springs or dampers; the env cannot "
+                         "disable MuJoCo's passive spring and damper stages")
+    bits = mujoco.mjtDisableBit
+    m.opt.disableflags |= int(bits.mjDSBL_CONSTRAINT | bits.mjDSBL_SPRING
+                              | bits.mjDSBL_DAMPER)
     if settings.action_mode == "semi_active":
         m.actuator_group[bus.index.active] = ACTIVE_ACTUATOR_GROUP
         m.opt.disableactuator |= 1 << ACTIVE_ACTUATOR_GROUP

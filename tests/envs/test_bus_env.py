@@ -363,23 +363,39 @@ def test_render_rgb_array_headless():
     assert "(90, 160, 3) uint8 1" in out
 
 
-def test_constraint_stage_off_changes_nothing():
-    """The env disables MuJoCo's constraint stage: same trajectory as the plain model."""
+def test_unused_stages_off_change_nothing(monkeypatch):
+    """The env disables MuJoCo's constraint and passive spring/damper stages: same
+    trajectory as the plain model."""
     from busuq.envs.model import BusModel
 
     env = BusAirSuspensionEnv()
     _, info = env.reset(seed=4)
     ref = BusModel(env.settings.bus_params())
     ref.set_mass(info["mass_kg"])
-    assert not ref.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    bits = mujoco.mjtDisableBit
+    off = int(bits.mjDSBL_CONSTRAINT | bits.mjDSBL_SPRING | bits.mjDSBL_DAMPER)
+    assert env.model.opt.disableflags & off == off
+    assert not ref.model.opt.disableflags & off
     d1, d2 = env.data, ref.make_data()
     for d in (d1, d2):
         d.ctrl[env.bus.index.tyre] = [0.02, -0.01, 0.015, 0.0]
+    d1.ctrl[env.bus.index.damper] = d2.ctrl[env.bus.index.damper] = 11_085.0
     mujoco.mj_step(env.model, d1, nstep=50)
     mujoco.mj_step(ref.model, d2, nstep=50)
-    assert np.abs(d1.qpos).max() > 1e-4
+    assert np.abs(d1.qpos).max() > 1e-4 and np.abs(d1.actuator_force).max() > 100.0
     np.testing.assert_array_equal(d1.qpos, d2.qpos)
     # semi-active mode also disables the (zero-force) active actuators' group
     assert env.model.opt.disableactuator and not ref.model.opt.disableactuator
     np.testing.assert_array_equal(d1.qvel, d2.qvel)
     assert not BusAirSuspensionEnv(action_mode="active").model.opt.disableactuator
+    # a model with a passive damper cannot have its damper stage switched off
+    import busuq.envs.bus_env as be
+
+    class Damped(BusModel):
+        def __init__(self, params):
+            super().__init__(params)
+            self.model.dof_damping[0] = 1.0
+
+    monkeypatch.setattr(be, "BusModel", Damped)
+    with pytest.raises(ValueError, match="passive springs or dampers"):
+        be.make_bus(env.settings)
