@@ -250,8 +250,11 @@ class EnvSettings:
 ACTIVE_ACTUATOR_GROUP = 3
 
 
-def make_bus(settings: EnvSettings) -> BusModel:
+def make_bus(settings: EnvSettings, *, visual: bool = True) -> BusModel:
     """The env's :class:`BusModel`: the settings' timestep, unused MuJoCo stages off.
+
+    ``visual=False`` builds the physics alone (no geoms, sites, camera or light: same ids
+    and trajectories, a cheaper step), for the vector env, which does not render.
 
     The bus has no constraints (no contacts, limits or equalities: the tyres are springs),
     so disabling MuJoCo's constraint stage changes no number and saves its fixed cost; it
@@ -261,7 +264,7 @@ def make_bus(settings: EnvSettings) -> BusModel:
     put in :data:`ACTIVE_ACTUATOR_GROUP` and that group is disabled
     (``opt.disableactuator``), which again changes no number.
     """
-    bus = BusModel(settings.bus_params())
+    bus = BusModel(settings.bus_params(), visual=visual)
     m = bus.model
     if m.neq or m.jnt_limited.any() or m.tendon_limited.any():
         raise ValueError("the bus model has constraints; the env cannot disable the solver")

@@ -88,7 +88,8 @@ def tyre_preload(params: BusParams, mass_kg: float) -> np.ndarray:
     return s.load_n + mt * params.gravity_mps2
 
 
-def build_xml(params: BusParams | None = None, *, spring_model: str = "polytropic") -> str:
+def build_xml(params: BusParams | None = None, *, spring_model: str = "polytropic",
+              visual: bool = True) -> str:
     """Return the MJCF text of the bus for ``params`` at its ``body.sprung_mass_kg``.
 
     Args:
@@ -96,6 +97,11 @@ def build_xml(params: BusParams | None = None, *, spring_model: str = "polytropi
         spring_model: ``"polytropic"`` (the paper's nonlinear spring, via the C callback) or
             ``"linear"`` (a linear spring with the same static load and stiffness: the
             benchmark's baseline, no callback).
+        visual: include what only rendering uses (light, camera, ground, body and wheel
+            geoms, mount and hub sites, materials). ``False`` gives the physics alone: the
+            same bodies, joints, tendons and actuators with the same ids, the same
+            dynamics bit for bit, and a cheaper ``mj_step`` (no geom, site or camera
+            poses to compute); it cannot be rendered.
 
     Raises:
         ValueError: unknown ``spring_model``.
@@ -120,6 +126,12 @@ def build_xml(params: BusParams | None = None, *, spring_model: str = "polytropi
         '    <flag contact="disable"/>',
         "  </option>",
         '  <size nuserdata="4"/>',
+    ]
+
+    def vis(*text: str) -> list[str]:
+        return list(text) if visual else []
+
+    lines += vis(
         '  <visual><global offwidth="960" offheight="540"/></visual>',
         "  <asset>",
         '    <texture name="grid" type="2d" builtin="checker" width="512" height="512"'
@@ -127,25 +139,28 @@ def build_xml(params: BusParams | None = None, *, spring_model: str = "polytropi
         '    <material name="road" texture="grid" texrepeat="8 8" reflectance="0.05"/>',
         '    <material name="paint" rgba="0.85 0.45 0.12 0.55"/>',
         '    <material name="rubber" rgba="0.08 0.08 0.08 1"/>',
-        "  </asset>",
-        "  <worldbody>",
+        "  </asset>")
+    lines.append("  <worldbody>")
+    lines += vis(
         f'    <light name="{N.LIGHT}" pos="0 -6 12" dir="0 0.4 -1" directional="true"/>',
         f'    <geom name="{N.GROUND_GEOM}" type="plane" size="40 10 0.1" material="road"'
         ' contype="0" conaffinity="0"/>',
         f'    <camera name="{N.TRACKING_CAMERA}" pos="2 -16 3.5" xyaxes="1 0 0 0 0.25 1"'
-        ' mode="fixed"/>',
+        ' mode="fixed"/>')
+    lines += [
         f'    <body name="{N.SPRUNG_BODY}" pos="0 0 {_f(h_cg)}">',
         f'      <joint name="{N.HEAVE_JOINT}" type="slide" axis="0 0 1"/>',
         f'      <joint name="{N.ROLL_JOINT}" type="hinge" axis="1 0 0"/>',
         f'      <joint name="{N.PITCH_JOINT}" type="hinge" axis="0 -1 0"/>',
         f'      <inertial pos="0 0 0" mass="{_f(m)}" diaginertia="{" ".join(map(_f, inertia))}"/>',
+    ]
+    lines += vis(
         f'      <geom name="{N.BODY_GEOM}" type="box" material="paint" contype="0"'
         f' conaffinity="0" mass="0" pos="0 0 {_f(b.height_m / 2 - 0.4)}"'
-        f' size="{_f(b.length_m / 2)} {_f(b.width_m / 2)} {_f(b.height_m / 2)}"/>',
-    ]
+        f' size="{_f(b.length_m / 2)} {_f(b.width_m / 2)} {_f(b.height_m / 2)}"/>')
     for i, c in enumerate(N.CORNERS):
         z_mount = r_w[i] - h_cg + 0.35
-        lines.append(
+        lines += vis(
             f'      <site name="{N.body_corner_site(c)}" pos="{_f(xs[i])} {_f(ys[i])}'
             f' {_f(z_mount)}" size="0.06"/>'
         )
@@ -157,12 +172,13 @@ def build_xml(params: BusParams | None = None, *, spring_model: str = "polytropi
             f'      <joint name="{N.wheel_joint(c)}" type="slide" axis="0 0 1"/>',
             f'      <inertial pos="0 0 0" mass="{_f(a.unsprung_mass_kg)}"'
             ' diaginertia="40 60 40"/>',
+        ]
+        lines += vis(
             f'      <geom name="{N.wheel_geom(c)}" type="cylinder" material="rubber"'
             f' contype="0" conaffinity="0" mass="0" size="{_f(r_w[i])} 0.15"'
             ' euler="1.5707963267948966 0 0"/>',
-            f'      <site name="{N.wheel_site(c)}" pos="0 0 0" size="0.05"/>',
-            "    </body>",
-        ]
+            f'      <site name="{N.wheel_site(c)}" pos="0 0 0" size="0.05"/>')
+        lines.append("    </body>")
     lines += ["  </worldbody>", "  <tendon>"]
     for i, c in enumerate(N.CORNERS):
         lines += [

@@ -114,6 +114,9 @@ class BusModel:
             is the initial mass.
         spring_model: ``"polytropic"`` (default, the paper's air spring through the native
             callback) or ``"linear"`` (same static state and stiffness, for comparison).
+        visual: build the renderable model (default) or the physics alone
+            (:func:`busuq.envs.mjcf.build_xml`: same ids and dynamics, no geoms, sites,
+            camera or light; for batches that are never rendered).
 
     Attributes:
         model: the ``mujoco.MjModel`` (mutated by :meth:`set_mass`).
@@ -122,13 +125,14 @@ class BusModel:
     """
 
     def __init__(self, params: BusParams | None = None, *,
-                 spring_model: str = "polytropic") -> None:
+                 spring_model: str = "polytropic", visual: bool = True) -> None:
         self.params = params or BusParams()
         self.spring_model = spring_model
+        self.visual = bool(visual)
         if spring_model == "polytropic":
             native.install()
         self.model = mujoco.MjModel.from_xml_string(
-            mjcf.build_xml(self.params, spring_model=spring_model)
+            mjcf.build_xml(self.params, spring_model=spring_model, visual=self.visual)
         )
         self.index = ModelIndex.of(self.model)
         xs, ys = mjcf.corner_geometry(self.params)

@@ -91,7 +91,7 @@ class BusAirSuspensionVectorEnv(VectorEnv):
         self.settings = EnvSettings.from_kwargs(**kwargs)
         n = int(num_envs)
         self.num_envs = n
-        self.bus = make_bus(self.settings)
+        self.bus = make_bus(self.settings, visual=False)  # never rendered
         self.model = self.bus.model
         self.frame_skip = self.settings.frame_skip
         self.core = EpisodeCore(self.settings, self.bus, n)

@@ -394,3 +394,24 @@ def test_physics_does_not_depend_on_the_profiling_clock() -> None:
         np.testing.assert_array_equal(np.asarray(b.qpos)[i], d.qpos)
         np.testing.assert_array_equal(np.asarray(b.qvel)[i], d.qvel)
     assert mujoco.get_mjcb_time() is None
+
+
+def test_physics_only_model_has_the_same_ids_and_trajectory() -> None:
+    full, bare = BusModel(), BusModel(visual=False)
+    assert (bare.model.ngeom, bare.model.nsite, bare.model.ncam, bare.model.nlight) == (0,) * 4
+    assert full.model.ngeom and full.model.ncam
+    for field in ("nbody", "njnt", "nv", "ntendon", "nu", "na"):
+        assert getattr(bare.model, field) == getattr(full.model, field)
+    for name, ids in vars(full.index).items():
+        np.testing.assert_array_equal(getattr(bare.index, name), ids)
+    for bus in (full, bare):
+        bus.set_mass(17_500.0)
+    d1, d2 = full.make_data(), bare.make_data()
+    for d in (d1, d2):
+        d.qvel[:] = 0.05
+        d.ctrl[full.index.tyre] = [0.02, -0.01, 0.015, 0.0]
+    mujoco.mj_step(full.model, d1, nstep=400)
+    mujoco.mj_step(bare.model, d2, nstep=400)
+    np.testing.assert_array_equal(d1.qpos, d2.qpos)
+    np.testing.assert_array_equal(d1.qvel, d2.qvel)
+    np.testing.assert_array_equal(d1.act, d2.act)
