@@ -392,8 +392,8 @@ def test_unused_stages_off_change_nothing(monkeypatch):
     import busuq.envs.bus_env as be
 
     class Damped(BusModel):
-        def __init__(self, params):
-            super().__init__(params)
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
             self.model.dof_damping[0] = 1.0
 
     monkeypatch.setattr(be, "BusModel", Damped)
