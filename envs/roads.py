@@ -30,6 +30,7 @@ Pure numpy/scipy; from busuq only the shared number validator is imported.
 from __future__ import annotations
 
 import csv
+import functools
 import inspect
 import math
 import os
@@ -455,6 +456,39 @@ def iso8608_rms_m(iso_class: str, band_cpm: tuple[float, float] = ISO8608_BAND_C
     return math.sqrt(gd * ISO8608_N0_CPM**2 * (1.0 / n1 - 1.0 / n2))
 
 
+@functools.lru_cache(maxsize=64)
+def _iso8608_bin_amplitudes(iso_class: str, m: int, length_m: float, n1: float,
+                            n2: float) -> tuple[np.ndarray, np.ndarray]:
+    """Bins with power and their cosine amplitudes (FFT scale) of an ISO 8608 road.
+
+    The power of bin ``k`` is the exact integral of ``G_d(n) = G_d(n0) (n/n0)^-2`` over
+    ``[(k - 1/2) dn, (k + 1/2) dn]`` clipped to the band ``[n1, n2]`` (``dn = 1/length``),
+    zero for the mean and the Nyquist bin; the amplitude is ``sqrt(2 power) m / 2``.
+    Depends only on its arguments, so it is computed once per road class and grid (cached;
+    the arrays are read-only).
+
+    Returns:
+        ``(band, amplitude)``: indices of the bins with power and their amplitudes.
+    """
+    gd = ISO8608_GD_N0_M3[iso_class] * ISO8608_N0_CPM**2  # G_d(n) = gd / n^2
+    dn = 1.0 / length_m
+    k = np.arange(m // 2 + 1)
+    lo = np.clip((k - 0.5) * dn, n1, n2)
+    hi = np.clip((k + 0.5) * dn, n1, n2)
+    power = np.zeros(k.size)
+    nz = hi > lo
+    power[nz] = gd * (1.0 / lo[nz] - 1.0 / hi[nz])  # integral of G_d over the bin, m^2
+    power[0] = 0.0
+    if m % 2 == 0:
+        power[-1] = 0.0
+    amp = np.sqrt(2.0 * power) * (m / 2.0)  # cosine amplitude (mean square), FFT scale
+    band = np.flatnonzero(amp)
+    a_band = amp[band]
+    band.flags.writeable = False
+    a_band.flags.writeable = False
+    return band, a_band
+
+
 class Iso8608Road(_SpatialRoad):
     """ISO 8608 random profile (periodic harmonic sum on a fine grid); see the builder."""
 
@@ -511,29 +545,17 @@ class Iso8608Road(_SpatialRoad):
 
     def _generate(self, m: int) -> tuple[np.ndarray, np.ndarray]:
         """Harmonic amplitudes from the exact band power of each FFT bin, random phases."""
-        n1, n2 = self.band_cpm
-        gd = ISO8608_GD_N0_M3[self.iso_class] * ISO8608_N0_CPM**2  # G_d(n) = gd / n^2
-        dn = 1.0 / self.length_m
-        k = np.arange(m // 2 + 1)
-        lo = np.clip((k - 0.5) * dn, n1, n2)
-        hi = np.clip((k + 0.5) * dn, n1, n2)
-        power = np.zeros(k.size)
-        nz = hi > lo
-        power[nz] = gd * (1.0 / lo[nz] - 1.0 / hi[nz])  # integral of G_d over the bin, m^2
-        power[0] = 0.0
-        if m % 2 == 0:
-            power[-1] = 0.0
-        amp = np.sqrt(2.0 * power) * (m / 2.0)  # cosine amplitude (mean square), FFT scale
+        k_size = m // 2 + 1
+        band, a_band = _iso8608_bin_amplitudes(self.iso_class, m, self.length_m,
+                                               *self.band_cpm)
         g = np.random.default_rng(self.seed)
-        ph_left = g.uniform(0.0, 2.0 * np.pi, k.size)
-        ph_other = g.uniform(0.0, 2.0 * np.pi, k.size)
+        ph_left = g.uniform(0.0, 2.0 * np.pi, k_size)
+        ph_other = g.uniform(0.0, 2.0 * np.pi, k_size)
         # only the band's bins carry power (a fifth of them for the env's roads): the phases
         # of all bins are drawn (the random stream does not depend on the band), the
         # complex exponentials made only where the amplitude is not zero
-        band = np.flatnonzero(amp)
-        a_band = amp[band]
-        spec_left = np.zeros(k.size, complex)
-        spec_other = np.zeros(k.size, complex)
+        spec_left = np.zeros(k_size, complex)
+        spec_other = np.zeros(k_size, complex)
         spec_left[band] = a_band * np.exp(1j * ph_left[band])
         spec_other[band] = a_band * np.exp(1j * ph_other[band])
         if self.tracks == "identical":
@@ -541,8 +563,8 @@ class Iso8608Road(_SpatialRoad):
         elif self.tracks == "independent":
             spec_right = spec_other
         else:
-            n = k * dn
-            gam = self.coherence(n) if callable(self.coherence) else np.full(k.size, self.coherence)
+            n = np.arange(k_size) * (1.0 / self.length_m)
+            gam = self.coherence(n) if callable(self.coherence) else np.full(k_size, self.coherence)
             gam = np.asarray(gam, dtype=float)
             if (
                 gam.shape != n.shape
