@@ -5,6 +5,12 @@ standard wrappers are on for both single envs). The three are measured in altern
 blocks in the same process, and the ratios use the median block rate of each, so that load
 from other processes on a shared machine hits all of them alike.
 
+Resets are inside the blocks in their real proportion: a single-env block of 3,000 steps
+holds three episode ends (HalfCheetah-v5 and the bus both truncate at 1,000 steps), and a
+vector block is one whole episode of every bus plus its autoreset step (``horizon + 1``
+steps), so the vector figure is the sustained rate, resets included. The rate of the
+vector env's plain steps (the blocks without their autoreset step) is printed as well.
+
 Usage:
     .venv/bin/python benchmarks/bench_env.py [--blocks 7] [--steps 3000] [--num-envs 64]
         [--nthread N] [--json]
@@ -37,12 +43,19 @@ def _single_block(env: gym.Env, actions: np.ndarray, steps: int) -> float:
     return steps / (time.perf_counter() - t0)
 
 
-def _vector_block(env, actions: np.ndarray, steps: int) -> float:
-    t0 = time.perf_counter()
+def _vector_block(env, actions: np.ndarray, steps: int) -> tuple[float, float]:
+    """(env steps/s over the block, env steps/s without its slowest step: the autoreset)."""
+    clock = time.perf_counter
     na = len(actions)
+    slowest = 0.0
+    t_start = clock()
     for i in range(steps):
+        t0 = clock()
         env.step(actions[i % na])
-    return steps * env.num_envs / (time.perf_counter() - t0)
+        slowest = max(slowest, clock() - t0)
+    total = clock() - t_start
+    n = env.num_envs
+    return steps * n / total, (steps - 1) * n / (total - slowest)
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -67,21 +80,25 @@ def main(argv: list[str] | None = None) -> dict:
     a_hc = rng.uniform(-1, 1, (512,) + cheetah.action_space.shape).astype(np.float32)
     a_bus = rng.uniform(-1, 1, (512, 4)).astype(np.float32)
     a_vec = rng.uniform(-1, 1, (64, args.num_envs, 4)).astype(np.float32)
-    vec_steps = max(20, args.steps // args.num_envs * 4)
+    vec_steps = vec.unwrapped.core.horizon + 1  # one episode of every bus + its autoreset
     # warm-up
     _single_block(cheetah, a_hc, 200)
     _single_block(bus, a_bus, 200)
     _vector_block(vec, a_vec, 5)
-    rates: dict[str, list[float]] = {"halfcheetah_v5": [], "bus_single": [], "bus_vector": []}
+    rates: dict[str, list[float]] = {"halfcheetah_v5": [], "bus_single": [], "bus_vector": [],
+                                     "bus_vector_no_reset": []}
     for _ in range(args.blocks):
         rates["halfcheetah_v5"].append(_single_block(cheetah, a_hc, args.steps))
         rates["bus_single"].append(_single_block(bus, a_bus, args.steps))
-        rates["bus_vector"].append(_vector_block(vec, a_vec, vec_steps))
+        sustained, plain = _vector_block(vec, a_vec, vec_steps)
+        rates["bus_vector"].append(sustained)
+        rates["bus_vector_no_reset"].append(plain)
     med = {k: statistics.median(v) for k, v in rates.items()}
     out = {
         "steps_per_s": {k: round(v, 1) for k, v in med.items()},
         "ratio_single": round(med["bus_single"] / med["halfcheetah_v5"], 3),
         "ratio_vector": round(med["bus_vector"] / med["halfcheetah_v5"], 3),
+        "ratio_vector_no_reset": round(med["bus_vector_no_reset"] / med["halfcheetah_v5"], 3),
         "num_envs": args.num_envs,
         "nthread": vec.unwrapped.batch.nthread,
         "cpu_count": os.cpu_count(),
@@ -96,7 +113,9 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"BusAirSuspension-v0      {s['bus_single']:>10.0f} steps/s  "
               f"{out['ratio_single']:.2f}x (goal >= 1.0x)")
         print(f"vector, {args.num_envs} buses ({out['nthread']} thr) {s['bus_vector']:>10.0f} "
-              f"env steps/s  {out['ratio_vector']:.2f}x (goal >= 5x)")
+              f"env steps/s  {out['ratio_vector']:.2f}x (goal >= 5x; resets included)")
+        print(f"  its steps without the autoreset {s['bus_vector_no_reset']:>8.0f} env steps/s  "
+              f"{out['ratio_vector_no_reset']:.2f}x")
     cheetah.close()
     bus.close()
     vec.close()

@@ -26,7 +26,7 @@ from busuq.envs.model import BusModel, SimulationDiverged, check_diverged_userda
 from busuq.envs.native import NativeCore
 from busuq.envs.native import address as _addr
 from busuq.envs.params import MASS_RANGE_KG, BusParams, with_overrides
-from busuq.envs.roads import ISO8608_GD_N0_M3, bump_road, iso8608_road
+from busuq.envs.roads import ISO8608_GD_N0_M3, bump_road, iso8608_roads
 from busuq.validation import check_number
 
 __all__ = [
@@ -472,15 +472,60 @@ class EpisodeCore:
         return self.Y[:, self.y_cols["deflection"]]
 
     # ------------------------------------------------------------------ episodes
-    def draw_episode(self, row: int, rng: np.random.Generator,
-                     options: dict[str, Any] | None = None) -> None:
-        """Draw mass, road class, speed and road for ``row`` from ``rng``; zero its state.
+    def draw_episodes(self, rows: Sequence[int], rngs: Sequence[np.random.Generator],
+                      options: Sequence[dict[str, Any] | None] | None = None, *,
+                      workers: int = 1) -> None:
+        """Draw mass, road class, speed and road for each row from its rng; zero its state.
 
-        ``options`` may fix ``mass_kg``, ``road_class``, ``speed_mps`` (the draws are made
-        all the same, so the random stream does not depend on the options).
+        Row ``rows[j]`` draws from ``rngs[j]`` only, in a fixed order (mass, road class,
+        speed, road seed, bump, mass-estimate noise), so its episode does not depend on the
+        other rows; the roads are then synthesised together
+        (:func:`~busuq.envs.roads.iso8608_roads`, on ``workers`` threads), the same roads
+        bit for bit as one at a time. ``options[j]`` may fix ``mass_kg``, ``road_class``,
+        ``speed_mps`` (the draws are made all the same, so the random stream does not
+        depend on the options).
         """
         s = self.s
-        opts = options or {}
+        rows = [int(r) for r in rows]
+        opts_list = [None] * len(rows) if options is None else list(options)
+        if not len(rows) == len(rngs) == len(opts_list):
+            raise ValueError(f"draw_episodes: {len(rows)} rows, {len(rngs)} rngs and "
+                             f"{len(opts_list)} options")
+        draws = [self._draw(rng, opts or {}) for rng, opts in zip(rngs, opts_list, strict=True)]
+        wb = self.bus.params.wheelbase_m
+        roads = iso8608_roads([d[1] for d in draws], speeds_mps=[d[2] for d in draws],
+                              seeds=[d[3] for d in draws], wheelbase_m=wb, length_m=1000.0,
+                              dx_m=0.04, ramp_length_m=10.0, workers=workers)
+        t = np.arange(self.horizon + 1) * self.dt
+        masses = np.array([d[0] for d in draws])
+        ft0 = tyre_preload(self.bus.params, masses) if rows else np.empty((0, 4))
+        for j, (row, (mass, road_class, speed, _, bump, noise)) in enumerate(
+                zip(rows, draws, strict=True)):
+            table = roads[j].heights(t)
+            if bump is not None:
+                h0, h1 = s.bump_height_range_m
+                bump_u, bump_h, bump_t = bump
+                tb = 1.0 + bump_t * max(s.episode_duration_s - 3.0, 0.0)
+                table = table + bump_road(h0 + (h1 - h0) * bump_h, 0.5, time_s=tb,
+                                          speed_mps=speed, wheelbase_m=wb).heights(t)
+            self.road[row] = table
+            self.mass_kg[row] = mass
+            self.mass_estimate_kg[row] = mass + s.mass_noise_std_kg * noise
+            self.speed_mps[row] = speed
+            self.road_class[row] = road_class
+            self.quad_scale[row, 4:8] = 1.0 / ft0[j]**2
+            self.check_thr[row, 8:12] = ft0[j]
+            self.k[row] = 0
+            self.S[row] = 0.0
+            self.S[row, self.s_cols["road"]] = table[0]
+            self.S[row, self.s_cols["mass"]] = self.mass_estimate_kg[row]
+            self.Y[row] = self.S[row] @ self.M
+            self.terms[row] = 0.0
+            self.reward[row] = 0.0
+
+    def _draw(self, rng: np.random.Generator, opts: dict[str, Any]) -> tuple:
+        """One row's draws: ``(mass, road_class, speed, road_seed, bump, noise)``."""
+        s = self.s
         unknown = set(opts) - {"mass_kg", "road_class", "speed_mps"}
         if unknown:
             raise ValueError(f"unknown reset option(s) {sorted(unknown)}; allowed: "
@@ -502,31 +547,8 @@ class EpisodeCore:
                                  f"{list(ISO8608_GD_N0_M3)}")
         if "speed_mps" in opts:
             speed = _number("options['speed_mps']", opts["speed_mps"], "m/s", 1.0, 40.0)
-        wb = self.bus.params.wheelbase_m
-        road = iso8608_road(road_class, speed_mps=speed, wheelbase_m=wb, length_m=1000.0,
-                            dx_m=0.04, ramp_length_m=10.0, seed=road_seed)
-        t = np.arange(self.horizon + 1) * self.dt
-        table = road.heights(t)
-        if bump_u < s.bump_probability:
-            h0, h1 = s.bump_height_range_m
-            tb = 1.0 + bump_t * max(s.episode_duration_s - 3.0, 0.0)
-            table = table + bump_road(h0 + (h1 - h0) * bump_h, 0.5, time_s=tb,
-                                      speed_mps=speed, wheelbase_m=wb).heights(t)
-        self.road[row] = table
-        self.mass_kg[row] = mass
-        self.mass_estimate_kg[row] = mass + s.mass_noise_std_kg * noise
-        self.speed_mps[row] = speed
-        self.road_class[row] = road_class
-        ft0 = tyre_preload(self.bus.params, mass)
-        self.quad_scale[row, 4:8] = 1.0 / ft0**2
-        self.check_thr[row, 8:12] = ft0
-        self.k[row] = 0
-        self.S[row] = 0.0
-        self.S[row, self.s_cols["road"]] = table[0]
-        self.S[row, self.s_cols["mass"]] = self.mass_estimate_kg[row]
-        self.Y[row] = self.S[row] @ self.M
-        self.terms[row] = 0.0
-        self.reward[row] = 0.0
+        bump = (bump_u, bump_h, bump_t) if bump_u < s.bump_probability else None
+        return mass, road_class, speed, road_seed, bump, noise
 
     def obs_rows(self, rows: Any = slice(None)) -> NDArray[np.float32]:
         """Observations ``(m, dim)`` float32 of ``rows`` from the last map."""
@@ -874,7 +896,7 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
               options: dict[str, Any] | None = None) -> tuple[NDArray[np.float32], dict]:
         super().reset(seed=seed)
         core = self.core
-        core.draw_episode(0, self.np_random, options)
+        core.draw_episodes([0], [self.np_random], [options])
         self.bus.set_mass(core.mass_kg[0])
         self.bus.reset_data(self.data)
         self._needs_reset = False

@@ -26,6 +26,7 @@ so ``qpos = 0`` is the exact equilibrium for the mass the model was last set to.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from busuq.envs import names as N
 from busuq.envs.airspring import static_state
@@ -58,31 +59,31 @@ def corner_geometry(params: BusParams) -> tuple[np.ndarray, np.ndarray]:
     return np.array([lf, lf, -lr, -lr]), np.array([bf, -bf, br, -br])
 
 
-def spring_biasprm(params: BusParams, mass_kg: float) -> np.ndarray:
-    """biasprm rows (4, 10) of the polytropic springs for sprung mass ``mass_kg``."""
+def spring_biasprm(params: BusParams, mass_kg: ArrayLike) -> np.ndarray:
+    """biasprm rows ``(..., 4, 10)`` of the polytropic springs for sprung mass(es)."""
     s = static_state(params, mass_kg)
-    prm = np.zeros((4, 10))
-    prm[:, 0] = BIAS_TAG
-    prm[:, BIAS_AREA] = s.area_m2
-    prm[:, BIAS_PM0] = s.pressure_pa
-    prm[:, BIAS_HM0] = s.height_m
-    prm[:, BIAS_LAMBDA] = s.polytropic_index
-    prm[:, BIAS_PATM] = s.atmospheric_pressure_pa
-    prm[:, BIAS_CORNER] = np.arange(4)
+    prm = np.zeros(s.load_n.shape + (10,))
+    prm[..., 0] = BIAS_TAG
+    prm[..., BIAS_AREA] = s.area_m2
+    prm[..., BIAS_PM0] = s.pressure_pa
+    prm[..., BIAS_HM0] = s.height_m
+    prm[..., BIAS_LAMBDA] = s.polytropic_index
+    prm[..., BIAS_PATM] = s.atmospheric_pressure_pa
+    prm[..., BIAS_CORNER] = np.arange(4)
     return prm
 
 
-def linear_spring_biasprm(params: BusParams, mass_kg: float) -> np.ndarray:
-    """biasprm rows (4, 10) of linear springs (F_0 - k d) with the same static state."""
+def linear_spring_biasprm(params: BusParams, mass_kg: ArrayLike) -> np.ndarray:
+    """biasprm rows ``(..., 4, 10)`` of linear springs (F_0 - k d) with the same static state."""
     s = static_state(params, mass_kg)
-    prm = np.zeros((4, 10))
-    prm[:, 0] = s.load_n
-    prm[:, 1] = -s.stiffness_n_per_m
+    prm = np.zeros(s.load_n.shape + (10,))
+    prm[..., 0] = s.load_n
+    prm[..., 1] = -s.stiffness_n_per_m
     return prm
 
 
-def tyre_preload(params: BusParams, mass_kg: float) -> np.ndarray:
-    """Static tyre forces F_t0 = F_0 + m_t g per wheel, N, shape (4,)."""
+def tyre_preload(params: BusParams, mass_kg: ArrayLike) -> np.ndarray:
+    """Static tyre forces F_t0 = F_0 + m_t g per wheel, N, shape ``(..., 4)``."""
     s = static_state(params, mass_kg)
     mt = np.array([params.front.unsprung_mass_kg] * 2 + [params.rear.unsprung_mass_kg] * 2)
     return s.load_n + mt * params.gravity_mps2

@@ -178,10 +178,28 @@ class BusModel:
         Raises:
             ValueError: a mass outside the allowed range.
         """
-        m = np.atleast_1d(check_mass(masses_kg))
-        fields = self.params_fields([self.params.with_mass(mk) for mk in m])
-        del fields["actuator_gainprm"]  # does not depend on the mass
-        return fields
+        m = np.atleast_1d(check_mass(masses_kg)).astype(float)
+        if m.ndim != 1:
+            raise ValueError(f"masses_kg must be a scalar or 1-D, got shape {m.shape}")
+        # params_fields([params.with_mass(mk) for mk in m]) without its per-bus loop: every
+        # expression is elementwise in the mass, so the numbers are the same
+        p, ix, model, n = self.params, self.index, self.model, m.size
+        body_mass = np.broadcast_to(model.body_mass, (n, model.nbody)).copy()
+        body_inertia = np.broadcast_to(model.body_inertia, (n, model.nbody, 3)).copy()
+        biasprm = np.broadcast_to(model.actuator_biasprm, (n, model.nu, 10)).copy()
+        body_mass[:, ix.body] = m
+        body_mass[:, [model.dof_bodyid[d] for d in ix.wheel_dofs]] = \
+            [p.front.unsprung_mass_kg] * 2 + [p.rear.unsprung_mass_kg] * 2
+        body_inertia[:, ix.body] = mjcf.body_inertia(p, m).T
+        if self.spring_model == "polytropic":
+            biasprm[:, ix.spring] = mjcf.spring_biasprm(p, m)
+        else:
+            biasprm[:, ix.spring] = mjcf.linear_spring_biasprm(p, m)
+        kt = np.array([p.front.tyre.stiffness_n_per_m] * 2 + [p.rear.tyre.stiffness_n_per_m] * 2)
+        biasprm[:, ix.tyre, 0] = mjcf.tyre_preload(p, m)
+        biasprm[:, ix.tyre, 1] = -kt
+        return {"body_mass": body_mass, "body_inertia": body_inertia,
+                "actuator_biasprm": biasprm}
 
     def params_fields(self, params: Sequence[BusParams]) -> dict[str, NDArray[np.float64]]:
         """Model fields of buses that differ from this model's in any physical parameter.

@@ -35,7 +35,8 @@ import inspect
 import math
 import os
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -62,6 +63,7 @@ __all__ = [
     "csv_road",
     "iso8608_rms_m",
     "iso8608_road",
+    "iso8608_roads",
     "make_road",
     "paper_noise_coefficient",
     "paper_noise_road",
@@ -506,6 +508,7 @@ class Iso8608Road(_SpatialRoad):
         ramp_length_m: float,
         seed: int | None,
         rng: np.random.Generator | None,
+        _synthesize: bool = True,
     ) -> None:
         self.iso_class = _choice("iso_class", iso_class, tuple(ISO8608_GD_N0_M3))
         self.speed_mps = _num("speed_mps", speed_mps, "m/s", 0.0, 100.0, lo_open=True)
@@ -538,43 +541,18 @@ class Iso8608Road(_SpatialRoad):
         m = sp_fft.next_fast_len(int(math.ceil(self.length_m / dx_target)), real=True)
         self.dx_m = self.length_m / m
         self.n_grid = m
-        z_left, z_right = self._generate(m)
-        # Periodic grid with the first point repeated at x = L for interpolation.
-        self._x = np.arange(m + 1) * self.dx_m
-        self._z = np.stack([np.append(z_left, z_left[0]), np.append(z_right, z_right[0])])
+        if _synthesize:  # (iso8608_roads synthesises many roads together instead)
+            _synthesize_iso8608([self])
 
-    def _generate(self, m: int) -> tuple[np.ndarray, np.ndarray]:
-        """Harmonic amplitudes from the exact band power of each FFT bin, random phases."""
-        k_size = m // 2 + 1
-        band, a_band = _iso8608_bin_amplitudes(self.iso_class, m, self.length_m,
-                                               *self.band_cpm)
-        g = np.random.default_rng(self.seed)
-        ph_left = g.uniform(0.0, 2.0 * np.pi, k_size)
-        ph_other = g.uniform(0.0, 2.0 * np.pi, k_size)
-        # only the band's bins carry power (a fifth of them for the env's roads): the phases
-        # of all bins are drawn (the random stream does not depend on the band), the
-        # complex exponentials made only where the amplitude is not zero
-        spec_left = np.zeros(k_size, complex)
-        spec_other = np.zeros(k_size, complex)
-        spec_left[band] = a_band * np.exp(1j * ph_left[band])
-        spec_other[band] = a_band * np.exp(1j * ph_other[band])
-        if self.tracks == "identical":
-            spec_right = spec_left
-        elif self.tracks == "independent":
-            spec_right = spec_other
-        else:
-            n = np.arange(k_size) * (1.0 / self.length_m)
-            gam = self.coherence(n) if callable(self.coherence) else np.full(k_size, self.coherence)
-            gam = np.asarray(gam, dtype=float)
-            if (
-                gam.shape != n.shape
-                or np.any(~np.isfinite(gam))
-                or np.any(gam < 0)
-                or np.any(gam > 1)
-            ):
-                raise ValueError("coherence(n) must return finite values in [0, 1] per frequency")
-            spec_right = np.sqrt(gam) * spec_left + np.sqrt(1.0 - gam) * spec_other
-        return sp_fft.irfft(spec_left, m), sp_fft.irfft(spec_right, m)
+    def _set_profile(self, z_left: np.ndarray, z_right: np.ndarray,
+                     x: np.ndarray | None = None) -> None:
+        """Store the periodic profile, with its first point repeated at x = L."""
+        m = self.n_grid
+        self._x = np.arange(m + 1) * self.dx_m if x is None else x
+        z = np.empty((2, m + 1))
+        z[0, :m], z[1, :m] = z_left, z_right
+        z[:, m] = z[:, 0]
+        self._z = z
 
     def profile(self, x_m: np.ndarray | float) -> np.ndarray:
         """Left and right profile heights at distances ``x_m`` (ramp included).
@@ -677,6 +655,112 @@ def iso8608_road(
         seed=seed,
         rng=rng,
     )
+
+
+def iso8608_roads(
+    iso_classes: Sequence[str],
+    *,
+    speeds_mps: Sequence[float],
+    seeds: Sequence[int | None],
+    wheelbase_m: float = PAPER_WHEELBASE_M,
+    length_m: float = 2000.0,
+    band_cpm: tuple[float, float] | list[float] = ISO8608_BAND_CPM,
+    dx_m: float | None = None,
+    tracks: str = "independent",
+    coherence: float | Callable[[np.ndarray], np.ndarray] = 1.0,
+    ramp_length_m: float = 20.0,
+    workers: int | None = None,
+) -> list[Iso8608Road]:
+    """Many ISO 8608 roads at once, each the road :func:`iso8608_road` gives.
+
+    Road ``i`` is ``iso8608_road(iso_classes[i], speed_mps=speeds_mps[i],
+    seed=seeds[i], ...)`` with the shared keyword arguments, bit for bit; the synthesis is
+    batched (the complex exponentials of all roads in one call, one inverse FFT for all
+    tracks), which makes it about twice as fast per road for tens of roads.
+
+    Args:
+        iso_classes: class of each road ("A" ... "H").
+        speeds_mps: speed of each road, m/s (same length).
+        seeds: integer seed of each road (``None``: fresh entropy for that road).
+        wheelbase_m, length_m, band_cpm, dx_m, tracks, coherence, ramp_length_m: as for
+            :func:`iso8608_road`, shared by all roads.
+        workers: threads that synthesise the roads (default 1); the roads do not depend on
+            it.
+
+    Raises:
+        ValueError: sequences of different lengths, or any argument
+            :func:`iso8608_road` rejects (named).
+    """
+    classes, speeds, seed_list = list(iso_classes), list(speeds_mps), list(seeds)
+    if not len(classes) == len(speeds) == len(seed_list):
+        raise ValueError(f"iso8608_roads: got {len(classes)} iso_classes, {len(speeds)} "
+                         f"speeds_mps and {len(seed_list)} seeds; they must be equally long")
+    roads = [Iso8608Road(iso_class=c, speed_mps=v, wheelbase_m=wheelbase_m, length_m=length_m,
+                         band_cpm=band_cpm, dx_m=dx_m, tracks=tracks, coherence=coherence,
+                         ramp_length_m=ramp_length_m, seed=sd, rng=None, _synthesize=False)
+             for c, v, sd in zip(classes, speeds, seed_list, strict=True)]
+    nw = 1 if workers is None else int(workers)
+    if nw < 1:
+        raise ValueError(f"workers={workers!r} must be an integer >= 1")
+    nw = min(nw, len(roads))
+    if nw <= 1:
+        if roads:
+            _synthesize_iso8608(roads)
+        return roads
+    # the synthesis is large NumPy / FFT operations that release the GIL: one chunk of
+    # roads per thread (each road's profile does not depend on its chunk)
+    chunks = [roads[i::nw] for i in range(nw)]
+    with ThreadPoolExecutor(nw) as pool:
+        list(pool.map(_synthesize_iso8608, chunks))
+    return roads
+
+
+def _synthesize_iso8608(roads: list[Iso8608Road]) -> None:
+    """Random-phase harmonic profiles of roads that share grid, band and tracks.
+
+    Each bin's amplitude is from its exact band power (:func:`_iso8608_bin_amplitudes`),
+    its phases (one per track) uniform from the road's seed. The phases of all bins are
+    drawn (the random stream does not depend on the band); the complex exponentials are
+    made only for the band's bins (a fifth of them for the env's roads). Every operation is
+    elementwise or per FFT row, so a road's profile does not depend on which roads it is
+    synthesised with.
+    """
+    r0 = roads[0]
+    m, length, band_cpm, tracks = r0.n_grid, r0.length_m, r0.band_cpm, r0.tracks
+    for r in roads:
+        if (r.n_grid, r.length_m, r.band_cpm, r.tracks) != (m, length, band_cpm, tracks) \
+                or r.coherence is not r0.coherence and r.coherence != r0.coherence:
+            raise ValueError("roads synthesised together must share length, grid, band, "
+                             "tracks and coherence")
+    n, k_size = len(roads), m // 2 + 1
+    amps = [_iso8608_bin_amplitudes(r.iso_class, m, length, *band_cpm) for r in roads]
+    band = amps[0][0]  # the same bins for every class: the class only scales the power
+    nb = band.size
+    amp = np.empty((2, n, nb))
+    phase = np.empty((2, n, nb))
+    for i, r in enumerate(roads):
+        g = np.random.default_rng(r.seed)
+        amp[:, i] = amps[i][1]
+        phase[0, i] = g.uniform(0.0, 2.0 * np.pi, k_size)[band]  # left track
+        phase[1, i] = g.uniform(0.0, 2.0 * np.pi, k_size)[band]  # the other draw
+    spec = np.zeros((2, n, k_size), complex)
+    spec[:, :, band] = amp * np.exp(1j * phase)
+    if tracks == "coherent":
+        f = np.arange(k_size) * (1.0 / length)
+        coh = r0.coherence
+        gam = coh(f) if callable(coh) else np.full(k_size, coh)
+        gam = np.asarray(gam, dtype=float)
+        if gam.shape != f.shape or np.any(~np.isfinite(gam)) or np.any(gam < 0) \
+                or np.any(gam > 1):
+            raise ValueError("coherence(n) must return finite values in [0, 1] per frequency")
+        for i in range(n):
+            spec[1, i] = np.sqrt(gam) * spec[0, i] + np.sqrt(1.0 - gam) * spec[1, i]
+    rows = spec[:1] if tracks == "identical" else spec
+    z = sp_fft.irfft(rows.reshape(-1, k_size), m).reshape(rows.shape[:2] + (m,))
+    x = np.arange(m + 1) * r0.dx_m
+    x.flags.writeable = False
+    for i, r in enumerate(roads):
+        r._set_profile(z[0, i], z[-1, i], x)
 
 
 # --------------------------------------------------------------------------- bump

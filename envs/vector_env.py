@@ -142,11 +142,11 @@ class BusAirSuspensionVectorEnv(VectorEnv):
     # ------------------------------------------------------------------ resets
     def _reset_rows(self, rows: NDArray[np.int_], options: dict[str, Any] | None) -> None:
         core, b = self.core, self.batch
-        for j, i in enumerate(rows):
-            opts = None
-            if options:
-                opts = {k: (v[j] if np.ndim(v) else v) for k, v in options.items()}
-            core.draw_episode(int(i), self._rngs[i], opts)
+        opts = None
+        if options:
+            opts = [{k: (v[j] if np.ndim(v) else v) for k, v in options.items()}
+                    for j in range(len(rows))]
+        core.draw_episodes(rows, [self._rngs[i] for i in rows], opts, workers=b.nthread)
         fields = self.bus.mass_fields(core.mass_kg[rows])
         for name, value in fields.items():
             self._fields[name][rows] = value

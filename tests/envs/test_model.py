@@ -415,3 +415,20 @@ def test_physics_only_model_has_the_same_ids_and_trajectory() -> None:
     np.testing.assert_array_equal(d1.qpos, d2.qpos)
     np.testing.assert_array_equal(d1.qvel, d2.qvel)
     np.testing.assert_array_equal(d1.act, d2.act)
+
+
+@pytest.mark.parametrize("spring_model", ["polytropic", "linear"])
+def test_mass_fields_equal_per_bus_params_fields(spring_model: str) -> None:
+    """The vectorised mass fields are the per-bus parameter fields, bit for bit."""
+    bus = BusModel(spring_model=spring_model)
+    masses = np.random.default_rng(3).uniform(5_000.0, 40_000.0, 500)
+    fast = bus.mass_fields(masses)
+    slow = bus.params_fields([bus.params.with_mass(m) for m in masses])
+    assert set(fast) == {"body_mass", "body_inertia", "actuator_biasprm"}
+    for name, value in fast.items():
+        np.testing.assert_array_equal(value, slow[name])
+    one = bus.mass_fields(masses[7])
+    for name, value in one.items():
+        np.testing.assert_array_equal(value[0], fast[name][7])
+    with pytest.raises(ValueError, match="mass"):
+        bus.mass_fields([15_000.0, 50_000.0])

@@ -425,3 +425,31 @@ def test_make_road_errors():
         R.make_road("sine", amp=1.0, frequency_hz=1.0)
     with pytest.raises(ValueError, match=r"missing required parameter\(s\) \['frequency_hz'\]"):
         R.make_road("sine", amplitude_m=0.01)
+
+
+@pytest.mark.parametrize("tracks", ["independent", "identical", "coherent"])
+def test_batched_iso8608_roads_equal_one_at_a_time(tracks: str) -> None:
+    kw = dict(wheelbase_m=8.85, length_m=1000.0, dx_m=0.04, ramp_length_m=10.0, tracks=tracks,
+              coherence=0.4)
+    classes, speeds, seeds = ["B", "A", "C", "B", "D"], [12.0, 8.0, 19.5, 12.0, 10.0], \
+        [5, 7, 11, 5, 2**62]
+    t = np.linspace(0.0, 9.0, 301)
+    for workers in (1, 2, 3):
+        batch = R.iso8608_roads(classes, speeds_mps=speeds, seeds=seeds, workers=workers, **kw)
+        assert len(batch) == 5
+        for road, c, v, sd in zip(batch, classes, speeds, seeds, strict=True):
+            one = R.iso8608_road(c, speed_mps=v, seed=sd, **kw)
+            assert (road.iso_class, road.speed_mps, road.seed) == (c, v, sd)
+            np.testing.assert_array_equal(road.heights(t), one.heights(t))
+    assert R.iso8608_roads([], speeds_mps=[], seeds=[]) == []
+
+
+def test_batched_iso8608_roads_errors() -> None:
+    with pytest.raises(ValueError, match="equally long"):
+        R.iso8608_roads(["A", "B"], speeds_mps=[10.0], seeds=[1, 2])
+    with pytest.raises(ValueError, match="workers"):
+        R.iso8608_roads(["A"], speeds_mps=[10.0], seeds=[1], workers=0)
+    with pytest.raises(ValueError, match="iso_class"):
+        R.iso8608_roads(["A", "Z"], speeds_mps=[10.0, 10.0], seeds=[1, 2])
+    with pytest.raises(ValueError, match="speed_mps"):
+        R.iso8608_roads(["A"], speeds_mps=[-1.0], seeds=[1])
