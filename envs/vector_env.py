@@ -8,6 +8,12 @@ N rows. Sub-env ``i`` seeded with ``seed + i`` gives, step by step, the same sta
 observations and rewards as ``BusAirSuspensionEnv`` reset with ``seed + i`` (the physics is
 bit-identical; observations and rewards agree to rounding, ~1e-15 relative).
 
+For speed the batch runs the physics-only model (``make_bus(..., visual=False)``: no geoms,
+sites, camera or light, the same trajectories), its steps run with MuJoCo's profiling clock
+off (:data:`busuq.envs.native.timers_off`; ``MjData.timer`` durations read 0), and the
+buses that reset together have their roads synthesised together on the batch's threads
+(:func:`busuq.envs.roads.iso8608_roads`).
+
 Autoreset follows Gymnasium 1.x: ``autoreset_mode="NextStep"`` (the default, as Gymnasium's
 own vector envs) resets a finished sub-env on the *next* ``step``, whose action for it is
 ignored and which returns its first observation with reward 0 and
