@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.busuq-installed
 
 .PHONY: demo test lint bench clean-venv
 
-$(STAMP): pyproject.toml constraints.txt envs/_airspring.c
+$(STAMP): pyproject.toml constraints.txt setup.py envs/_airspring.c envs/_episode.c
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip setuptools wheel
 	$(PY) -m pip install -q -c constraints.txt -r requirements-dev.txt
