@@ -674,9 +674,11 @@ def iso8608_roads(
     """Many ISO 8608 roads at once, each the road :func:`iso8608_road` gives.
 
     Road ``i`` is ``iso8608_road(iso_classes[i], speed_mps=speeds_mps[i],
-    seed=seeds[i], ...)`` with the shared keyword arguments, bit for bit; the synthesis is
-    batched (the complex exponentials of all roads in one call, one inverse FFT for all
-    tracks), which makes it about twice as fast per road for tens of roads.
+    seed=seeds[i], ...)`` with the shared keyword arguments, bit for bit. The synthesis is
+    batched (the complex exponentials of a chunk of roads in one call, one inverse FFT for
+    all its tracks; about 10 % faster than one road at a time) and the chunks run on
+    ``workers`` threads (the large NumPy and FFT calls release the GIL): 64 of the env's
+    roads take ~55 ms on two threads against ~120 ms one at a time.
 
     Args:
         iso_classes: class of each road ("A" ... "H").
