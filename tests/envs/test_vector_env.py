@@ -136,3 +136,33 @@ def test_sb3_adapter_terminal_observation_and_learning_runs():
                 device="cpu")
     model.learn(64)
     assert model.num_timesteps >= 64
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_batched_episode_draws_equal_one_at_a_time(workers):
+    """draw_episodes for many rows = one row at a time, bumps and options included."""
+    from busuq.envs.bus_env import EnvSettings, EpisodeCore, make_bus
+
+    settings = EnvSettings.from_kwargs(bump_probability=0.5, mass_noise_std_kg=300.0,
+                                       episode_duration_s=2.0)
+    bus = make_bus(settings)
+    n = 6
+    opts = [None, {"mass_kg": 17_000.0}, {"road_class": "D", "speed_mps": 9.0}, None, {},
+            None]
+    many = EpisodeCore(settings, bus, n)
+    many.draw_episodes(range(n), [np.random.default_rng(50 + i) for i in range(n)], opts,
+                       workers=workers)
+    one = EpisodeCore(settings, bus, n)
+    for i in range(n):
+        one.draw_episodes([i], [np.random.default_rng(50 + i)], [opts[i]])
+    for name in ("road", "mass_kg", "mass_estimate_kg", "speed_mps", "road_class",
+                 "quad_scale", "check_thr", "S", "Y"):
+        np.testing.assert_array_equal(getattr(many, name), getattr(one, name), err_msg=name)
+    assert many.mass_kg[1] == 17_000.0 and many.road_class[2] == "D"
+    assert len(set(many.speed_mps)) == n  # distinct episodes
+    bumps = [many._draw(np.random.default_rng(50 + i), {})[4] for i in range(n)]
+    assert 0 < sum(b is not None for b in bumps) < n  # rows with and without a bump
+    with pytest.raises(ValueError, match="rows"):
+        many.draw_episodes([0, 1], [np.random.default_rng(0)])
+    with pytest.raises(ValueError, match="unknown reset option"):
+        many.draw_episodes([0], [np.random.default_rng(0)], [{"mass": 1.0}])
