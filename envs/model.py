@@ -181,25 +181,9 @@ class BusModel:
         m = np.atleast_1d(check_mass(masses_kg)).astype(float)
         if m.ndim != 1:
             raise ValueError(f"masses_kg must be a scalar or 1-D, got shape {m.shape}")
-        # params_fields([params.with_mass(mk) for mk in m]) without its per-bus loop: every
-        # expression is elementwise in the mass, so the numbers are the same
-        p, ix, model, n = self.params, self.index, self.model, m.size
-        body_mass = np.broadcast_to(model.body_mass, (n, model.nbody)).copy()
-        body_inertia = np.broadcast_to(model.body_inertia, (n, model.nbody, 3)).copy()
-        biasprm = np.broadcast_to(model.actuator_biasprm, (n, model.nu, 10)).copy()
-        body_mass[:, ix.body] = m
-        body_mass[:, [model.dof_bodyid[d] for d in ix.wheel_dofs]] = \
-            [p.front.unsprung_mass_kg] * 2 + [p.rear.unsprung_mass_kg] * 2
-        body_inertia[:, ix.body] = mjcf.body_inertia(p, m).T
-        if self.spring_model == "polytropic":
-            biasprm[:, ix.spring] = mjcf.spring_biasprm(p, m)
-        else:
-            biasprm[:, ix.spring] = mjcf.linear_spring_biasprm(p, m)
-        kt = np.array([p.front.tyre.stiffness_n_per_m] * 2 + [p.rear.tyre.stiffness_n_per_m] * 2)
-        biasprm[:, ix.tyre, 0] = mjcf.tyre_preload(p, m)
-        biasprm[:, ix.tyre, 1] = -kt
-        return {"body_mass": body_mass, "body_inertia": body_inertia,
-                "actuator_biasprm": biasprm}
+        fields = self._fields(self.params, m)
+        del fields["actuator_gainprm"]  # does not depend on the mass
+        return fields
 
     def params_fields(self, params: Sequence[BusParams]) -> dict[str, NDArray[np.float64]]:
         """Model fields of buses that differ from this model's in any physical parameter.
@@ -218,29 +202,37 @@ class BusModel:
             ValueError: a geometry, gravity or simulation setting differs from the model's
                 (names the field).
         """
-        ix = self.index
-        n = len(params)
-        body_mass = np.broadcast_to(self.model.body_mass, (n, self.model.nbody)).copy()
-        body_inertia = np.broadcast_to(self.model.body_inertia, (n, self.model.nbody, 3)).copy()
-        biasprm = np.broadcast_to(self.model.actuator_biasprm, (n, self.model.nu, 10)).copy()
-        gainprm = np.broadcast_to(self.model.actuator_gainprm, (n, self.model.nu, 10)).copy()
-        wheel_bodies = [self.model.dof_bodyid[d] for d in ix.wheel_dofs]
-        for k, p in enumerate(params):
+        rows = []
+        for p in params:
             self._check_compatible(p)
-            m = p.body.sprung_mass_kg
-            body_mass[k, ix.body] = m
-            body_mass[k, wheel_bodies] = [p.front.unsprung_mass_kg] * 2 + \
-                [p.rear.unsprung_mass_kg] * 2
-            body_inertia[k, ix.body] = mjcf.body_inertia(p, m)
-            if self.spring_model == "polytropic":
-                biasprm[k, ix.spring] = mjcf.spring_biasprm(p, m)
-            else:
-                biasprm[k, ix.spring] = mjcf.linear_spring_biasprm(p, m)
-            kt = np.array([p.front.tyre.stiffness_n_per_m] * 2
-                          + [p.rear.tyre.stiffness_n_per_m] * 2)
-            biasprm[k, ix.tyre, 0] = mjcf.tyre_preload(p, m)
-            biasprm[k, ix.tyre, 1] = -kt
-            gainprm[k, ix.tyre, 0] = kt
+            rows.append(self._fields(p, np.array([p.body.sprung_mass_kg])))
+        if not rows:
+            return self._fields(self.params, np.empty(0))
+        return {name: np.concatenate([r[name] for r in rows]) for name in rows[0]}
+
+    def _fields(self, p: BusParams, m: NDArray[np.float64]) -> dict[str, NDArray[np.float64]]:
+        """The model fields of buses with parameters ``p`` and sprung masses ``m`` (n,).
+
+        Every expression is elementwise in the mass, so a bus gets the same numbers alone
+        or among others (tested).
+        """
+        ix, model, n = self.index, self.model, m.size
+        body_mass = np.broadcast_to(model.body_mass, (n, model.nbody)).copy()
+        body_inertia = np.broadcast_to(model.body_inertia, (n, model.nbody, 3)).copy()
+        biasprm = np.broadcast_to(model.actuator_biasprm, (n, model.nu, 10)).copy()
+        gainprm = np.broadcast_to(model.actuator_gainprm, (n, model.nu, 10)).copy()
+        body_mass[:, ix.body] = m
+        body_mass[:, [model.dof_bodyid[d] for d in ix.wheel_dofs]] = \
+            [p.front.unsprung_mass_kg] * 2 + [p.rear.unsprung_mass_kg] * 2
+        body_inertia[:, ix.body] = mjcf.body_inertia(p, m).T
+        if self.spring_model == "polytropic":
+            biasprm[:, ix.spring] = mjcf.spring_biasprm(p, m)
+        else:
+            biasprm[:, ix.spring] = mjcf.linear_spring_biasprm(p, m)
+        kt = np.array([p.front.tyre.stiffness_n_per_m] * 2 + [p.rear.tyre.stiffness_n_per_m] * 2)
+        biasprm[:, ix.tyre, 0] = mjcf.tyre_preload(p, m)
+        biasprm[:, ix.tyre, 1] = -kt
+        gainprm[:, ix.tyre, 0] = kt
         return {"body_mass": body_mass, "body_inertia": body_inertia,
                 "actuator_biasprm": biasprm, "actuator_gainprm": gainprm}
 
