@@ -492,27 +492,27 @@ class EpisodeCore:
             raise ValueError(f"draw_episodes: {len(rows)} rows, {len(rngs)} rngs and "
                              f"{len(opts_list)} options")
         draws = [self._draw(rng, opts or {}) for rng, opts in zip(rngs, opts_list, strict=True)]
+        masses, classes, speeds, seeds, bumps, noises = (zip(*draws, strict=True) if draws
+                                                         else ((),) * 6)
         wb = self.bus.params.wheelbase_m
-        roads = iso8608_roads([d[1] for d in draws], speeds_mps=[d[2] for d in draws],
-                              seeds=[d[3] for d in draws], wheelbase_m=wb, length_m=1000.0,
-                              dx_m=0.04, ramp_length_m=10.0, workers=workers)
+        roads = iso8608_roads(classes, speeds_mps=speeds, seeds=seeds, wheelbase_m=wb,
+                              length_m=1000.0, dx_m=0.04, ramp_length_m=10.0, workers=workers)
         t = np.arange(self.horizon + 1) * self.dt
-        masses = np.array([d[0] for d in draws])
-        ft0 = tyre_preload(self.bus.params, masses) if rows else np.empty((0, 4))
-        for j, (row, (mass, road_class, speed, _, bump, noise)) in enumerate(
-                zip(rows, draws, strict=True)):
+        ft0 = tyre_preload(self.bus.params, np.array(masses)) if rows else np.empty((0, 4))
+        for j, row in enumerate(rows):
+            mass, speed = masses[j], speeds[j]
             table = roads[j].heights(t)
-            if bump is not None:
+            if bumps[j] is not None:
                 h0, h1 = s.bump_height_range_m
-                bump_u, bump_h, bump_t = bump
+                bump_h, bump_t = bumps[j]
                 tb = 1.0 + bump_t * max(s.episode_duration_s - 3.0, 0.0)
                 table = table + bump_road(h0 + (h1 - h0) * bump_h, 0.5, time_s=tb,
                                           speed_mps=speed, wheelbase_m=wb).heights(t)
             self.road[row] = table
             self.mass_kg[row] = mass
-            self.mass_estimate_kg[row] = mass + s.mass_noise_std_kg * noise
+            self.mass_estimate_kg[row] = mass + s.mass_noise_std_kg * noises[j]
             self.speed_mps[row] = speed
-            self.road_class[row] = road_class
+            self.road_class[row] = classes[j]
             self.quad_scale[row, 4:8] = 1.0 / ft0[j]**2
             self.check_thr[row, 8:12] = ft0[j]
             self.k[row] = 0
@@ -524,7 +524,10 @@ class EpisodeCore:
             self.reward[row] = 0.0
 
     def _draw(self, rng: np.random.Generator, opts: dict[str, Any]) -> tuple:
-        """One row's draws: ``(mass, road_class, speed, road_seed, bump, noise)``."""
+        """One row's draws: ``(mass, road_class, speed, road_seed, bump, noise)``.
+
+        ``bump`` is ``(height fraction, time fraction)`` or ``None`` (no bump this episode).
+        """
         s = self.s
         unknown = set(opts) - {"mass_kg", "road_class", "speed_mps"}
         if unknown:
@@ -547,7 +550,7 @@ class EpisodeCore:
                                  f"{list(ISO8608_GD_N0_M3)}")
         if "speed_mps" in opts:
             speed = _number("options['speed_mps']", opts["speed_mps"], "m/s", 1.0, 40.0)
-        bump = (bump_u, bump_h, bump_t) if bump_u < s.bump_probability else None
+        bump = (bump_h, bump_t) if bump_u < s.bump_probability else None
         return mass, road_class, speed, road_seed, bump, noise
 
     def obs_rows(self, rows: Any = slice(None)) -> NDArray[np.float32]:
