@@ -16,6 +16,7 @@ import threading
 from typing import Any
 
 import mujoco
+import numpy as np
 
 _BIAS_FN = ctypes.CFUNCTYPE(ctypes.c_double, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int)
 _TIME_FN = ctypes.CFUNCTYPE(ctypes.c_double)
@@ -147,8 +148,6 @@ def address(array: Any) -> int:
 
 def _address(array: Any, dtype: Any) -> int:
     """Address of a C-contiguous array of ``dtype`` (checked: C reads it without copying)."""
-    import numpy as np
-
     if not isinstance(array, np.ndarray) or array.dtype != np.dtype(dtype) \
             or not array.flags.c_contiguous:
         raise TypeError(f"native episode core needs a C-contiguous {np.dtype(dtype)} array, "
@@ -169,8 +168,6 @@ class NativeCore:
     """
 
     def __init__(self, core: Any) -> None:
-        import numpy as np
-
         lib = _library()
         f_ctrl = lib.busuq_core_controls
         f_ctrl.restype = _I64
