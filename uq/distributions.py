@@ -22,6 +22,7 @@ Example:
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from collections.abc import Callable
 from typing import Any
 
@@ -106,7 +107,7 @@ def check_density_values(values: np.ndarray, where: str = "density") -> None:
         raise ValueError(f"{where} has zero mass on its support (it is 0 at every grid point)")
 
 
-class Distribution:
+class Distribution(ABC):
     """Base class of the 1-D distributions (physical units, e.g. kg).
 
     Subclasses implement ``_pdf``, ``_cdf``, ``_ppf`` and ``_moments`` and may override the
@@ -230,17 +231,21 @@ class Distribution:
         return f"{type(self).__name__}({p}, name={self.name!r}, unit={self.unit!r})"
 
     # -- to implement ----------------------------------------------------------------------
+    @abstractmethod
     def _pdf(self, x: np.ndarray) -> np.ndarray:
-        raise NotImplementedError
+        """Density at ``x`` (float array)."""
 
+    @abstractmethod
     def _cdf(self, x: np.ndarray) -> np.ndarray:
-        raise NotImplementedError
+        """Cumulative probability at ``x``."""
 
+    @abstractmethod
     def _ppf(self, u: np.ndarray) -> np.ndarray:
-        raise NotImplementedError
+        """Quantile at probabilities ``u`` in [0, 1]."""
 
+    @abstractmethod
     def _moments(self) -> tuple[float, float, float]:
-        raise NotImplementedError
+        """``(mean, std, skewness)``."""
 
     def _params(self) -> dict[str, Any]:
         return {}

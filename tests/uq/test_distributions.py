@@ -219,3 +219,22 @@ def test_doctests_of_uq_modules():
         mod = importlib.import_module(f"busuq.uq.{info.name}")
         failed += doctest.testmod(mod, optionflags=doctest.ELLIPSIS).failed
     assert failed == 0
+
+
+def test_distribution_base_refuses_an_incomplete_subclass():
+    from busuq.uq.distributions import Distribution
+
+    class NoMoments(Distribution):
+        def _pdf(self, x):
+            return np.ones_like(x)
+
+        def _cdf(self, x):
+            return x
+
+        def _ppf(self, u):
+            return u
+
+    with pytest.raises(TypeError, match="_moments"):
+        NoMoments()
+    with pytest.raises(TypeError, match="abstract"):
+        Distribution()
