@@ -26,6 +26,7 @@ Semi-active coefficients are clipped to the env's damping range and mapped to ac
 from __future__ import annotations
 
 import json
+from abc import ABC, abstractmethod
 from pathlib import Path
 from typing import Any
 
@@ -35,7 +36,7 @@ from numpy.typing import NDArray
 from busuq.validation import check_number
 
 __all__ = ["BASELINES", "Controller", "Groundhook", "Hybrid", "LQR", "Passive", "SB3Policy",
-           "Skyhook", "SkyhookADD", "make_controller"]
+           "SemiActiveController", "Skyhook", "SkyhookADD", "make_controller"]
 
 
 def _settings(env: Any) -> Any:
@@ -45,8 +46,10 @@ def _settings(env: Any) -> Any:
     return u
 
 
-class Controller:
+class Controller(ABC):
     """Base class: ``predict(obs, state=None, episode_start=None, deterministic=True)``.
+
+    Subclasses implement :meth:`actions`.
 
     Args:
         env: a ``BusAirSuspension-v0`` env (single or vector; wrappers allowed).
@@ -64,13 +67,9 @@ class Controller:
         self.slices = dict(u.obs_slices)
         self.c_min, self.c_max = s.damping_range_n_s_per_m
 
-    def coefficients(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Damper coefficients ``(n, 4)`` N s/m for observations ``(n, dim)``."""
-        raise NotImplementedError
-
+    @abstractmethod
     def actions(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
-        c = np.clip(self.coefficients(obs), self.c_min, self.c_max)
-        return np.clip(2.0 * (c - self.c_min) / (self.c_max - self.c_min) - 1.0, -1.0, 1.0)
+        """Normalised actions ``(n, 4)`` in [-1, 1] for observations ``(n, dim)``."""
 
     def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[NDArray[np.float32], None]:
@@ -84,7 +83,23 @@ class Controller:
         return obs[:, self.slices[name]]
 
 
-class Passive(Controller):
+class SemiActiveController(Controller):
+    """A controller that sets the four damper coefficients.
+
+    Subclasses implement :meth:`coefficients`; the actions are those coefficients clipped to
+    the env's damping range and normalised, ``a = 2 (c - c_min) / (c_max - c_min) - 1``.
+    """
+
+    @abstractmethod
+    def coefficients(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Damper coefficients ``(n, 4)`` N s/m for observations ``(n, dim)``."""
+
+    def actions(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
+        c = np.clip(self.coefficients(obs), self.c_min, self.c_max)
+        return np.clip(2.0 * (c - self.c_min) / (self.c_max - self.c_min) - 1.0, -1.0, 1.0)
+
+
+class Passive(SemiActiveController):
     """The nominal passive damper (semi-active: c = 11,085 N s/m; active: zero force)."""
 
     action_mode = "any"
@@ -112,7 +127,7 @@ def _ratio(num: NDArray, den: NDArray) -> NDArray:
     return np.maximum(r, 0.0)
 
 
-class Skyhook(Controller):
+class Skyhook(SemiActiveController):
     """Continuous skyhook: ``c = c_sky v_b / d'`` when ``v_b d' > 0``, else ``c_min``.
 
     Args:
@@ -132,7 +147,7 @@ class Skyhook(Controller):
         return np.maximum(self.c_sky * _ratio(vb, rate), self.c_min)
 
 
-class Groundhook(Controller):
+class Groundhook(SemiActiveController):
     """Groundhook: ``c = -c_gnd v_w / d'`` when ``v_w d' < 0``, else ``c_min``."""
 
     def __init__(self, env: Any, c_gnd_n_s_per_m: float = 20_000.0) -> None:
@@ -146,7 +161,7 @@ class Groundhook(Controller):
         return np.maximum(self.c_gnd * _ratio(-vw, rate), self.c_min)
 
 
-class Hybrid(Controller):
+class Hybrid(SemiActiveController):
     """Hybrid skyhook-groundhook: ``c = alpha c_sky-term + (1 - alpha) c_gnd-term``.
 
     Defaults (alpha 0.9, 60,000 / 20,000 N s/m) from the same sweep as :class:`Skyhook`
@@ -167,7 +182,7 @@ class Hybrid(Controller):
                 + (1.0 - self.alpha) * self.gnd.coefficients(obs))
 
 
-class SkyhookADD(Controller):
+class SkyhookADD(SemiActiveController):
     """Modal mixed skyhook / acceleration-driven damper (SH-ADD), continuous version.
 
     The body velocities ``v`` and accelerations ``a`` at the four mounts are split into the

@@ -125,3 +125,20 @@ def test_skyhook_and_sh_add_improve_comfort_over_passive_on_paired_roads():
     assert improvement(wk["sky"], wk["pas"]) > 0.05
     # SH-ADD adds the acceleration-driven law above the crossover: better than skyhook
     assert improvement(wk["mix"], wk["sky"]) > 0.0
+
+
+def test_controller_bases_refuse_incomplete_subclasses():
+    from busuq.controllers import Controller, SemiActiveController
+
+    env = BusAirSuspensionEnv()
+
+    class NoCoefficients(SemiActiveController):
+        pass
+
+    class NoActions(Controller):
+        pass
+
+    with pytest.raises(TypeError, match="coefficients"):
+        NoCoefficients(env)
+    with pytest.raises(TypeError, match="actions"):
+        NoActions(env)
