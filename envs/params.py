@@ -111,6 +111,13 @@ class BodyParams:
 
     sprung_mass_kg: float = 12_200.0
     """m_s: sprung mass, kg (Table 1: the empty bus). Varied per run/episode."""
+    empty_mass_kg: float = 12_200.0
+    """Mass of the empty bus, kg: the lower end of its physical range (paper Sec. 2.3.2,
+    "according to the passenger capacity ... from 12,200 kg to 20,000 kg")."""
+    laden_mass_kg: float = 20_000.0
+    """Mass of the fully laden bus, kg: the upper end of its physical range (paper
+    Sec. 2.3.2). Fleet distributions are truncated to ``[empty_mass_kg, laden_mass_kg]``
+    where a study needs buses that can exist (the env, the design study)."""
     roll_gyration_radius_m: float = 0.9
     """r_x with I_x = m_s r_x^2, m (assumed: the paper gives no inertias)."""
     pitch_gyration_radius_m: float = 3.0
@@ -126,6 +133,9 @@ class BodyParams:
 
     def __post_init__(self) -> None:
         _check_range("sprung_mass_kg", self.sprung_mass_kg, "kg", *MASS_RANGE_KG)
+        _check_range("empty_mass_kg", self.empty_mass_kg, "kg", *MASS_RANGE_KG)
+        _check_range("laden_mass_kg", self.laden_mass_kg, "kg", self.empty_mass_kg,
+                     MASS_RANGE_KG[1], lo_open=True)
         _check_range("roll_gyration_radius_m", self.roll_gyration_radius_m, "m", 0.0, 10.0,
                      lo_open=True)
         _check_range("pitch_gyration_radius_m", self.pitch_gyration_radius_m, "m", 0.0, 20.0,
@@ -170,6 +180,11 @@ class BusParams:
 
     def __post_init__(self) -> None:
         _check_range("gravity_mps2", self.gravity_mps2, "m/s^2", 0.0, 30.0, lo_open=True)
+
+    @property
+    def mass_range_kg(self) -> tuple[float, float]:
+        """The bus's physical mass range ``(empty_mass_kg, laden_mass_kg)``, kg."""
+        return (self.body.empty_mass_kg, self.body.laden_mass_kg)
 
     @property
     def wheelbase_m(self) -> float:

@@ -432,3 +432,13 @@ def test_mass_fields_equal_per_bus_params_fields(spring_model: str) -> None:
         np.testing.assert_array_equal(value[0], fast[name][7])
     with pytest.raises(ValueError, match="mass"):
         bus.mass_fields([15_000.0, 50_000.0])
+
+
+def test_physical_mass_range() -> None:
+    p = BusParams()
+    assert p.mass_range_kg == (12_200.0, 20_000.0)
+    assert load_preset("table1").mass_range_kg == (12_200.0, 20_000.0)
+    with pytest.raises(ValueError, match=r"laden_mass_kg=10000.0 kg .*\(12200, 40000\] kg"):
+        with_overrides(p, {"body.laden_mass_kg": 10_000.0})
+    with pytest.raises(ValueError, match=r"empty_mass_kg=100.0 kg"):
+        with_overrides(p, {"body.empty_mass_kg": 100.0})
