@@ -1,6 +1,7 @@
 """busuq.uq: generic uncertainty quantification (numpy/scipy/chaospy/dask; nothing bus-specific).
 
 - :mod:`~busuq.uq.distributions`: 1-D input distributions in physical units.
+- :mod:`~busuq.uq.deconvolution`: distributions of true values behind noisy measurements.
 - :mod:`~busuq.uq.io`: the ``busuq.distribution`` JSON format, named built-ins, fitting.
 - :mod:`~busuq.uq.sampling`: rejection sampling, inverse-CDF and QMC (Sobol, Halton) points.
 - :mod:`~busuq.uq.propagation`: Monte Carlo, QMC and polynomial chaos (chaospy) propagation.
@@ -19,17 +20,28 @@ from busuq.uq.campaign import (
 )
 from busuq.uq.distributions import (
     KDE,
+    BoundedKDE,
     Distribution,
     Empirical,
     FromScipy,
     Histogram,
     Joint,
+    Mixture,
     Normal,
+    PointMass,
     SkewNormal,
     Truncated,
     as_joint,
     as_rng,
     check_density_values,
+    restrict,
+)
+from busuq.uq.deconvolution import (
+    DECONVOLUTION_KINDS,
+    DeconvolutionResult,
+    DeconvolvedFit,
+    fit_deconvolved,
+    marginal_pit,
 )
 from busuq.uq.io import (
     BUILTIN_NAMES,
@@ -73,16 +85,22 @@ from busuq.uq.statistics import (
 
 __all__ = [
     "BUILTIN_NAMES",
+    "BoundedKDE",
     "CampaignResult",
+    "DECONVOLUTION_KINDS",
+    "DeconvolutionResult",
+    "DeconvolvedFit",
     "Distribution",
     "Empirical",
     "FromScipy",
     "Histogram",
     "Joint",
     "KDE",
+    "Mixture",
     "Normal",
     "PCEResult",
     "PROPAGATION_METHODS",
+    "PointMass",
     "RejectionResult",
     "SAMPLING_METHODS",
     "SampleResult",
@@ -92,6 +110,7 @@ __all__ = [
     "as_rng",
     "campaign_inputs",
     "check_density_values",
+    "fit_deconvolved",
     "fit_distribution",
     "from_chaospy",
     "from_dict",
@@ -100,6 +119,7 @@ __all__ = [
     "kde_pdf",
     "load_campaign",
     "load_distribution",
+    "marginal_pit",
     "mmr",
     "monte_carlo",
     "mvr",
@@ -113,6 +133,7 @@ __all__ = [
     "quasi_monte_carlo",
     "rejection_sample",
     "response_statistics",
+    "restrict",
     "run_campaign",
     "sample_inputs",
     "sample_seeds",

@@ -36,12 +36,16 @@ __all__ = [
     "Truncated",
     "KDE",
     "Histogram",
+    "BoundedKDE",
     "Empirical",
+    "PointMass",
+    "Mixture",
     "FromScipy",
     "Joint",
     "as_joint",
     "as_rng",
     "check_density_values",
+    "restrict",
 ]
 
 _SQRT2 = math.sqrt(2.0)
@@ -170,6 +174,11 @@ class Distribution(ABC):
     def support(self) -> tuple[float, float]:
         """``(lo, hi)`` of the support, possibly infinite."""
         return (-math.inf, math.inf)
+
+    @property
+    def atoms(self) -> tuple[tuple[float, float], ...]:
+        """``((value, probability), ...)``: the point masses (none for a density)."""
+        return ()
 
     def sample(self, n: int, rng: np.random.Generator | int | None = None) -> np.ndarray:
         """Draw ``n`` samples, shape ``(n,)``, by inverse-CDF on ``rng.random(n)``."""
@@ -663,6 +672,183 @@ class Histogram(Distribution):
         return {"edges": [float(v) for v in self.edges], "counts": [float(v) for v in self.counts]}
 
 
+def _normal_partial_moments(c: np.ndarray, h: float, a: float, b: float) -> np.ndarray:
+    """``int_a^b x^k phi((x - c)/h)/h dx`` for k = 0..3, shape ``(4,) + c.shape``.
+
+    With ``z = (x - c)/h``, ``alpha = (a - c)/h``, ``beta = (b - c)/h``: J0 = Phi(beta) -
+    Phi(alpha), J1 = phi(alpha) - phi(beta), J2 = J0 + alpha phi(alpha) - beta phi(beta),
+    J3 = (alpha^2 + 2) phi(alpha) - (beta^2 + 2) phi(beta), and x^k = (c + h z)^k expanded.
+    """
+    c = np.asarray(c, dtype=float)
+    al, be = (a - c) / h, (b - c) / h
+
+    def phi(z):
+        return np.where(np.isfinite(z), np.exp(-0.5 * np.where(np.isfinite(z), z, 0.0) ** 2)
+                        / _SQRT2PI, 0.0)
+
+    def zpow_phi(z, k):  # z^k phi(z), 0 at +-inf
+        zf = np.where(np.isfinite(z), z, 0.0)
+        return np.where(np.isfinite(z), zf**k * phi(z), 0.0)
+
+    j0 = special.ndtr(be) - special.ndtr(al)
+    j1 = phi(al) - phi(be)
+    j2 = j0 + zpow_phi(al, 1) - zpow_phi(be, 1)
+    j3 = zpow_phi(al, 2) + 2.0 * phi(al) - zpow_phi(be, 2) - 2.0 * phi(be)
+    return np.stack([
+        j0,
+        c * j0 + h * j1,
+        c**2 * j0 + 2.0 * c * h * j1 + h**2 * j2,
+        c**3 * j0 + 3.0 * c**2 * h * j1 + 3.0 * c * h**2 * j2 + h**3 * j3,
+    ])
+
+
+class BoundedKDE(Distribution):
+    """Weighted Gaussian kernel density on [lower, upper], boundary-corrected by reflection.
+
+    Each kernel is reflected at both bounds and renormalised, so every kernel puts all its
+    probability inside [a, b] = [lower, upper] and the density does not leak past a bound::
+
+        pdf(x) = sum_i w_i [phi_h(x - p_i) + phi_h(x + p_i - 2a) + phi_h(x + p_i - 2b)] / Z_i
+        Z_i    = Phi((2b - a - p_i)/h) - Phi((2a - b - p_i)/h)
+
+    for a <= x <= b (0 outside), phi_h the N(0, h^2) density. The CDF is closed-form, the
+    moments are exact (partial moments of the reflected normal pieces), the quantile is a
+    bisection on [a, b].
+
+    Args:
+        points: kernel centres in ``unit``, shape ``(n,)``, inside [lower, upper].
+        bandwidth: kernel standard deviation h in ``unit`` (> 0).
+        lower, upper: the finite bounds of the support, lower < upper.
+        weights: non-negative kernel weights (default equal), normalised to sum 1.
+    """
+
+    kind = "bounded_kde"
+
+    def __init__(self, points: Any, bandwidth: float, lower: float, upper: float,
+                 weights: Any = None, **meta: Any):
+        super().__init__(**meta)
+        p = _samples_1d(points, "points", min_n=1)
+        self.lower = _finite("lower", lower, self.unit)
+        self.upper = _finite("upper", upper, self.unit)
+        if not self.lower < self.upper:
+            raise ValueError(f"lower={self.lower} {self.unit}, upper={self.upper} {self.unit}: "
+                             "need lower < upper")
+        if np.any((p < self.lower) | (p > self.upper)):
+            bad = p[(p < self.lower) | (p > self.upper)][0]
+            raise ValueError(f"points: {bad} {self.unit} is outside the allowed range "
+                             f"[{self.lower}, {self.upper}] {self.unit}")
+        self.bandwidth = _positive("bandwidth", bandwidth, self.unit)
+        if weights is None:
+            w = np.ones(p.size)
+        else:
+            w = np.asarray(weights, dtype=float).ravel()
+            if w.size != p.size:
+                raise ValueError(f"weights has {w.size} values for {p.size} points")
+            check_density_values(w, "BoundedKDE weights")
+        order = np.argsort(p, kind="stable")
+        self.points = p[order]
+        self.weights = w[order] / w.sum()
+        a, b, h = self.lower, self.upper, self.bandwidth
+        self._z = special.ndtr((2 * b - a - self.points) / h) - special.ndtr(
+            (2 * a - b - self.points) / h)
+        self._coef = self.weights / self._z
+        self.n_params = 1
+        self._mom: tuple[float, float, float] | None = None
+
+    @property
+    def support(self):
+        return (self.lower, self.upper)
+
+    def _blocks(self, x: np.ndarray, fn: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+        """``fn(x_block[:, None])`` summed with the kernel coefficients, in bounded blocks."""
+        flat = x.reshape(-1)
+        out = np.empty(flat.shape)
+        step = max(1, 2_000_000 // self.points.size)
+        for i in range(0, flat.size, step):
+            out[i:i + step] = fn(flat[i:i + step, None]) @ self._coef
+        return out.reshape(x.shape)
+
+    def _pdf(self, x):
+        a, b, h, p = self.lower, self.upper, self.bandwidth, self.points
+
+        def k(t):
+            z = np.stack([(t - p) / h, (t + p - 2 * a) / h, (t + p - 2 * b) / h])
+            return np.exp(-0.5 * z * z).sum(axis=0) / (h * _SQRT2PI)
+
+        inside = (x >= a) & (x <= b)
+        return np.where(inside, self._blocks(np.where(inside, x, a), k), 0.0)
+
+    def _kernel_cdf(self, t: np.ndarray) -> np.ndarray:
+        """Unnormalised CDF of every reflected kernel at ``t`` (m, 1): shape (m, n_points)."""
+        a, b, h, p = self.lower, self.upper, self.bandwidth, self.points
+        nd = special.ndtr
+        return ((nd((t - p) / h) - nd((a - p) / h))
+                + (nd((t + p - 2 * a) / h) - nd((p - a) / h))
+                + (nd((t + p - 2 * b) / h) - nd((a + p - 2 * b) / h)))
+
+    def kernel_cdfs(self, x: Any) -> np.ndarray:
+        """CDF of each (renormalised) kernel at ``x`` (m,): shape (m, n_points), columns in
+        the order of :attr:`points`; ``cdf(x) = kernel_cdfs(x) @ weights``."""
+        x = np.clip(np.asarray(x, dtype=float).reshape(-1), self.lower, self.upper)
+        return np.clip(self._kernel_cdf(x[:, None]) / self._z, 0.0, 1.0)
+
+    def _cdf(self, x):
+        a, b = self.lower, self.upper
+        return np.clip(self._blocks(np.clip(x, a, b), self._kernel_cdf), 0.0, 1.0)
+
+    def _ppf(self, u):
+        return _bisect_cdf(self._cdf, u, self.lower, self.upper)
+
+    def _moments(self):
+        if self._mom is None:
+            a, b, h, p = self.lower, self.upper, self.bandwidth, self.points
+            ref = 0.5 * (a + b)
+            a0, b0 = a - ref, b - ref
+            raw = np.zeros(4)
+            for c in (p - ref, 2 * a0 - (p - ref), 2 * b0 - (p - ref)):
+                raw += _normal_partial_moments(c, h, a0, b0) @ self._coef
+            raw /= raw[0]
+            m = raw[1]
+            var = raw[2] - m * m
+            m3 = raw[3] - 3 * m * raw[2] + 2 * m**3
+            s = math.sqrt(max(var, 0.0))
+            self._mom = (ref + m, s, m3 / s**3 if s > 0 else 0.0)
+        return self._mom
+
+    def _params(self):
+        return {"bandwidth": self.bandwidth, "lower": self.lower, "upper": self.upper,
+                "weights": [float(v) for v in self.weights]}
+
+    def _samples_for_json(self):
+        return self.points
+
+
+def _bisect_cdf(cdf: Callable[[np.ndarray], np.ndarray], u: np.ndarray, lo: Any, hi: Any,
+                atoms: tuple[float, ...] = ()) -> np.ndarray:
+    """Smallest x in [lo, hi] with ``cdf(x) >= u`` (vectorised bisection, ~1e-12 relative).
+
+    ``lo``/``hi`` are finite brackets (scalars or arrays like ``u``) with the answer inside;
+    a result within the final bracket of one of ``atoms`` is snapped onto it.
+    """
+    flat = np.asarray(u, dtype=float).reshape(-1)
+    lo = np.broadcast_to(np.asarray(lo, dtype=float), np.shape(u)).reshape(-1).copy()
+    hi = np.broadcast_to(np.asarray(hi, dtype=float), np.shape(u)).reshape(-1).copy()
+    lo0 = lo.copy()
+    done = cdf(lo) >= flat  # the lower bracket already reaches u
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        below = cdf(mid) < flat
+        lo = np.where(below, mid, lo)
+        hi = np.where(below, hi, mid)
+        if np.all(hi - lo <= 1e-12 * np.maximum(1.0, np.abs(hi))):
+            break
+    out = np.where(done, lo0, hi)
+    for v in atoms:
+        snap = (~done) & (lo < v) & (v <= hi + 1e-12 * max(1.0, abs(v)))
+        out = np.where(snap, v, out)
+    return out.reshape(np.shape(u))
+
+
 class Empirical(Distribution):
     """The empirical (discrete) distribution of samples: bootstrap resampling.
 
@@ -744,6 +930,141 @@ class FromScipy(_FrozenScipy, Distribution):
             "args": [float(a) for a in self.frozen.args],
             "kwds": {k: float(v) for k, v in self.frozen.kwds.items()},
         }
+
+
+class PointMass(Distribution):
+    """All probability at one value (an atom), e.g. a bus that is exactly empty.
+
+    cdf is the step at ``value``, ppf is ``value`` everywhere, the moments are (value, 0, 0).
+    A point mass has no density: ``pdf``/``logpdf`` raise ``ValueError``; inside a
+    :class:`Mixture` it is an atom beside the components that have one.
+
+    Args:
+        value: the value in ``unit``.
+    """
+
+    kind = "point"
+
+    def __init__(self, value: float, **meta: Any):
+        super().__init__(**meta)
+        self.value = _finite("value", value, self.unit)
+
+    @property
+    def support(self):
+        return (self.value, self.value)
+
+    @property
+    def atoms(self):
+        return ((self.value, 1.0),)
+
+    def _pdf(self, x):
+        raise ValueError(f"PointMass at {self.value} {self.unit} has no density; use it in a "
+                         "Mixture beside a continuous component")
+
+    def _cdf(self, x):
+        return (x >= self.value).astype(float)
+
+    def _ppf(self, u):
+        return np.full(np.shape(u), self.value)
+
+    def sample(self, n, rng=None):
+        """``n`` copies of the value (the generator is not advanced)."""
+        return np.full(_count(n), self.value)
+
+    def _moments(self):
+        return (self.value, 0.0, 0.0)
+
+    def _params(self):
+        return {"value": self.value}
+
+
+class Mixture(Distribution):
+    """A finite mixture ``sum_i w_i F_i`` of distributions, point masses allowed.
+
+    cdf = sum_i w_i cdf_i; the moments are exact from the components' (mean, std, skewness);
+    ppf is the smallest x with cdf(x) >= u, by bisection between the components' quantiles
+    (an atom's own value is returned exactly). ``pdf`` is the density of the continuous
+    part (the sum over components that have a density); the point masses are in
+    :attr:`atoms`. Components may not be :class:`Empirical` (use its samples as a
+    :class:`KDE`).
+
+    Args:
+        components: the distributions, in the same unit.
+        weights: non-negative, finite, not all zero; normalised to sum 1.
+    """
+
+    kind = "mixture"
+
+    def __init__(self, components: Any, weights: Any, **meta: Any):
+        super().__init__(**meta)
+        comps = list(components) if not isinstance(components, Distribution) else [components]
+        if not comps or not all(isinstance(c, Distribution) for c in comps):
+            raise ValueError("Mixture needs a non-empty list of busuq.uq Distribution objects")
+        if any(isinstance(c, Empirical) for c in comps):
+            raise ValueError("Mixture: an Empirical component has no density; use KDE(samples)")
+        w = np.asarray(weights, dtype=float).ravel()
+        if w.size != len(comps):
+            raise ValueError(f"Mixture: weights has {w.size} values for {len(comps)} components")
+        check_density_values(w, "Mixture weights")
+        self.components: list[Distribution] = comps
+        self.weights = w / w.sum()
+        self.n_params = int(sum(c.n_params for c in comps)) + len(comps) - 1
+        self._live = [i for i, v in enumerate(self.weights) if v > 0.0]
+
+    @property
+    def support(self):
+        sup = [self.components[i].support for i in self._live]
+        return (min(s[0] for s in sup), max(s[1] for s in sup))
+
+    @property
+    def atoms(self):
+        out: dict[float, float] = {}
+        for i in self._live:
+            for v, p in self.components[i].atoms:
+                out[v] = out.get(v, 0.0) + float(self.weights[i]) * p
+        return tuple(sorted(out.items()))
+
+    def _pdf(self, x):
+        out = np.zeros(np.shape(x))
+        for i in self._live:
+            c = self.components[i]
+            if isinstance(c, PointMass):
+                continue
+            out = out + self.weights[i] * c.pdf(x)
+        return out
+
+    def _cdf(self, x):
+        out = np.zeros(np.shape(x))
+        for i in self._live:
+            out = out + self.weights[i] * self.components[i].cdf(x)
+        return np.clip(out, 0.0, 1.0)
+
+    def _ppf(self, u):
+        u = np.asarray(u, dtype=float)
+        lo_s, hi_s = self.support
+        uc = np.clip(u, 1e-15, 1.0 - 1e-15)
+        qs = np.stack([np.asarray(self.components[i].ppf(uc), dtype=float)
+                       for i in self._live])
+        lo = np.clip(qs.min(axis=0), lo_s, hi_s)
+        hi = np.clip(qs.max(axis=0), lo_s, hi_s)
+        out = _bisect_cdf(self._cdf, u, lo, hi, tuple(v for v, _ in self.atoms))
+        out = np.where(u <= 0.0, lo_s, np.where(u >= 1.0, hi_s, out))
+        return np.clip(out, lo_s, hi_s)
+
+    def _moments(self):
+        w = self.weights[self._live]
+        mom = np.array([self.components[i]._moments() for i in self._live])
+        m_i, s_i, g_i = mom[:, 0], mom[:, 1], mom[:, 2]
+        m = float(w @ m_i)
+        d = m_i - m
+        var = float(w @ (s_i**2 + d**2))
+        m3 = float(w @ (g_i * s_i**3 + 3.0 * s_i**2 * d + d**3))
+        s = math.sqrt(max(var, 0.0))
+        return (m, s, m3 / s**3 if s > 0 else 0.0)
+
+    def _params(self):
+        return {"components": [c.to_dict() for c in self.components],
+                "weights": [float(v) for v in self.weights]}
 
 
 class Joint:
@@ -831,3 +1152,36 @@ class Joint:
 def as_joint(dists: Any) -> Joint:
     """A :class:`Joint` from a Joint, one Distribution or a sequence of Distributions."""
     return dists if isinstance(dists, Joint) else Joint(dists)
+
+
+def restrict(dist: Distribution, lower: float, upper: float,
+             what: str = "distribution") -> tuple[Distribution, float]:
+    """``dist`` restricted to [lower, upper], and the probability it puts outside.
+
+    A distribution whose support already lies inside [lower, upper] is returned as is (and
+    0.0); otherwise a renormalised :class:`Truncated`.
+
+    Args:
+        dist: the distribution.
+        lower, upper: the interval in ``dist.unit``, lower < upper (finite or infinite).
+        what: how to name ``dist`` in error messages.
+
+    Raises:
+        ValueError: unordered bounds, or no probability in [lower, upper].
+    """
+    lo = float(lower)
+    hi = float(upper)
+    if math.isnan(lo) or math.isnan(hi) or not lo < hi:
+        raise ValueError(f"range=[{lower}, {upper}] {dist.unit}: need lower < upper")
+    s_lo, s_hi = dist.support
+    if s_lo >= lo and s_hi <= hi:
+        return dist, 0.0
+    below = float(dist.cdf(lo)) - sum(p for v, p in dist.atoms if v == lo)
+    outside = max(0.0, below) + max(0.0, 1.0 - float(dist.cdf(hi)))
+    if outside >= 1.0 - 1e-12 or s_hi < lo or s_lo > hi:
+        raise ValueError(f"{what} puts no probability in the range [{lo:g}, {hi:g}] "
+                         f"{dist.unit} (its support is [{s_lo:g}, {s_hi:g}] {dist.unit})")
+    t = Truncated(dist, lo, hi, name=dist.name, unit=dist.unit,
+                  provenance=f"{dist.provenance} Truncated to [{lo:g}, {hi:g}] {dist.unit} "
+                             f"(cut probability {outside:.4g}).".strip())
+    return t, outside

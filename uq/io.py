@@ -3,8 +3,9 @@
 File format::
 
     {"format": "busuq.distribution", "version": 1, "name": str|null,
-     "kind": "normal|skewnorm|truncated|kde|histogram|empirical|scipy", "unit": "kg",
-     "params": {...kind specific...}, "samples": [...] (kde/empirical only),
+     "kind": "normal|skewnorm|truncated|kde|bounded_kde|histogram|empirical|point|mixture|
+              scipy", "unit": "kg",
+     "params": {...kind specific...}, "samples": [...] (kde/bounded_kde/empirical only),
      "support": [lo, hi]|null, "summary": {"mean": .., "std": .., "skewness": ..},
      "provenance": "free text", "goodness_of_fit": {...}|absent,
      "alternatives": {"<label>": {<same object without alternatives>}}|absent,
@@ -35,11 +36,14 @@ from scipy import stats
 from busuq.atomic import atomic_open
 from busuq.uq.distributions import (
     KDE,
+    BoundedKDE,
     Distribution,
     Empirical,
     FromScipy,
     Histogram,
+    Mixture,
     Normal,
+    PointMass,
     SkewNormal,
     Truncated,
     _samples_1d,
@@ -57,7 +61,8 @@ __all__ = [
 
 FORMAT = "busuq.distribution"
 VERSION = 1
-KINDS = ("normal", "skewnorm", "truncated", "kde", "histogram", "empirical", "scipy")
+KINDS = ("normal", "skewnorm", "truncated", "kde", "bounded_kde", "histogram", "empirical",
+         "point", "mixture", "scipy")
 #: Named distributions shipped in ``assets/distributions``.
 BUILTIN_NAMES = ("real", "ass1", "ass2")
 FIT_KINDS = ("normal", "skewnorm", "kde", "histogram", "empirical")
@@ -136,6 +141,25 @@ def from_dict(obj: dict[str, Any], where: str = "distribution") -> Distribution:
             rule = params.get("bandwidth_rule", "fixed")
             kde.bandwidth_rule = rule if rule in ("scott", "silverman", "fixed") else "fixed"
             return kde
+        if kind == "bounded_kde":
+            if "samples" not in obj or not isinstance(obj["samples"], list):
+                raise ValueError(f"{where}: key 'samples' is missing or not a list")
+            weights = params.get("weights")
+            if weights is not None and not isinstance(weights, list):
+                raise ValueError(f"{w}: key 'weights' is not a list")
+            return BoundedKDE(obj["samples"], _num(params, "bandwidth", w),
+                              _num(params, "lower", w), _num(params, "upper", w),
+                              weights=weights, **meta)
+        if kind == "point":
+            return PointMass(_num(params, "value", w), **meta)
+        if kind == "mixture":
+            comps, weights = params.get("components"), params.get("weights")
+            if not isinstance(comps, list) or not comps:
+                raise ValueError(f"{w}: key 'components' is missing or not a non-empty list")
+            if not isinstance(weights, list):
+                raise ValueError(f"{w}: key 'weights' is missing or not a list")
+            return Mixture([from_dict(c, f"{where}: params.components[{i}]")
+                            for i, c in enumerate(comps)], weights, **meta)
         if kind == "histogram":
             for k in ("edges", "counts"):
                 if not isinstance(params.get(k), list):
@@ -303,8 +327,8 @@ def goodness_of_fit(dist: Distribution, samples: Any) -> dict[str, float]:
     Returns:
         ``{"n": n, "n_params": k, "ks_statistic", "ks_pvalue"`` (one-sample Kolmogorov-Smirnov
         against ``dist.cdf``), ``"log_likelihood"`` (sum of logpdf), ``"aic"`` = 2k - 2 lnL,
-        ``"bic"`` = k ln n - 2 lnL``}``. For an :class:`Empirical` (no density) the three
-        likelihood entries are ``None``.
+        ``"bic"`` = k ln n - 2 lnL``}``. For an :class:`Empirical` or a distribution with
+        point masses (no density, or not only one) the three likelihood entries are ``None``.
     """
     x = _samples_1d(samples, min_n=1)
     ks = stats.kstest(x, lambda t: dist.cdf(t))
@@ -315,7 +339,7 @@ def goodness_of_fit(dist: Distribution, samples: Any) -> dict[str, float]:
         "ks_statistic": float(ks.statistic),
         "ks_pvalue": float(ks.pvalue),
     }
-    if isinstance(dist, Empirical):
+    if isinstance(dist, Empirical) or dist.atoms:
         out.update(log_likelihood=None, aic=None, bic=None)
         return out
     ll = float(np.sum(dist.logpdf(x)))
