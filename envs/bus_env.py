@@ -103,16 +103,22 @@ class MassSource:
     Args:
         mass_dist: ``"real"`` (the measured fleet distribution), ``"ass1"``, ``"ass2"``, a
             path to a ``busuq.distribution`` JSON file, a :class:`busuq.uq.Distribution`,
-            or a fixed mass in kg (a number in [5,000, 40,000]).
+            or a fixed mass in kg (a number in [5,000, 40,000], used as given).
+        mass_range_kg: ``(lo, hi)`` in kg: a distribution is truncated to it (the env passes
+            the bus's physical range, empty to fully laden; default the model's range).
 
-    Draws outside [5,000, 40,000] kg (the model's range) are redrawn, i.e. the distribution
-    is truncated to that range (for the shipped ones this happens with probability < 5e-4).
+    A :class:`busuq.uq.Distribution` is truncated (:func:`busuq.uq.restrict`, one uniform
+    per draw); any other object with a ``ppf`` is redrawn until it falls in the range.
+    ``outside_probability`` is the probability the distribution put outside the range.
     """
 
-    def __init__(self, mass_dist: Any) -> None:
+    def __init__(self, mass_dist: Any,
+                 mass_range_kg: tuple[float, float] = MASS_RANGE_KG) -> None:
         lo, hi = MASS_RANGE_KG
         self.fixed_kg: float | None = None
         self.dist = None
+        self.mass_range_kg = (float(mass_range_kg[0]), float(mass_range_kg[1]))
+        self.outside_probability = 0.0
         if isinstance(mass_dist, bool):
             raise ValueError(f"mass_dist={mass_dist!r} is neither a distribution nor a mass")
         if isinstance(mass_dist, (int, float, np.integer, np.floating)):
@@ -138,12 +144,19 @@ class MassSource:
         if not np.all(np.isfinite(probe)) or probe[1] < lo or probe[1] > hi:
             raise ValueError(f"mass_dist={self.name!r}: its median {probe[1]!r} kg is outside "
                              f"the allowed range [{lo:g}, {hi:g}] kg (empty distribution?)")
+        from busuq.uq import Distribution
+
+        if isinstance(self.dist, Distribution):
+            from busuq.envs.mass_range import restrict_mass
+
+            self.dist, self.outside_probability = restrict_mass(
+                self.dist, self.mass_range_kg, f"mass_dist={self.name!r}")
 
     def draw(self, rng: np.random.Generator) -> float:
         """One mass in kg, from ``rng`` (one uniform per attempt, mapped by the ppf)."""
         if self.fixed_kg is not None:
             return self.fixed_kg
-        lo, hi = MASS_RANGE_KG
+        lo, hi = self.mass_range_kg
         for _ in range(1000):
             m = float(np.asarray(self.dist.ppf(rng.random())).reshape(()))
             if lo <= m <= hi:
@@ -157,6 +170,7 @@ class EnvSettings:
     """Validated constructor arguments shared by the single and the vector env."""
 
     mass_dist: Any = "real"
+    mass_range_kg: tuple[float, float] | None = None
     action_mode: str = "semi_active"
     control_period_s: float = 0.01
     timestep_s: float = 0.002
@@ -217,7 +231,13 @@ class EnvSettings:
             _number(name, getattr(self, name), "", 0.0, 1e9)
         _number("stroke_limit_m", self.stroke_limit_m, "m", 0.0, 0.3, lo_open=True)
         _number("mass_noise_std_kg", self.mass_noise_std_kg, "kg", 0.0, 20_000.0)
-        MassSource(self.mass_dist)  # names mass_dist if it is not a usable mass source
+        MassSource(self.mass_dist, self.mass_range())  # names a bad mass_dist / range
+
+    def mass_range(self) -> tuple[float, float]:
+        """The range episodes draw masses in: ``mass_range_kg`` or the bus's physical one."""
+        from busuq.envs.mass_range import physical_mass_range
+
+        return physical_mass_range(self.mass_range_kg, self.params)
 
     @property
     def frame_skip(self) -> int:
@@ -345,7 +365,7 @@ class EpisodeCore:
         self.s = settings
         self.bus = bus
         self.n = n
-        self.mass_source = MassSource(settings.mass_dist)
+        self.mass_source = MassSource(settings.mass_dist, settings.mass_range())
         ix = bus.index
         nq, nv = bus.model.nq, bus.model.nv
         if nq != 7 or nv != 7:
@@ -778,10 +798,11 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     Rest in the exact static equilibrium of the drawn mass (``qpos = qvel = 0``) on a road
     at height 0 (the ISO profile fades in over its first 10 m). Each reset draws, from the
-    env's ``np_random``: the mass (``mass_dist``), a road class (uniform over
-    ``road_classes``), a speed (uniform over ``speed_range_mps``), the road's seed, and with
-    probability ``bump_probability`` a 0.5 m long (1 - cos) bump. ``reset(options=...)`` may
-    fix ``mass_kg``, ``road_class`` and ``speed_mps`` (the random stream is unchanged).
+    env's ``np_random``: the mass (``mass_dist`` truncated to ``mass_range_kg``), a road
+    class (uniform over ``road_classes``), a speed (uniform over ``speed_range_mps``), the
+    road's seed, and with probability ``bump_probability`` a 0.5 m long (1 - cos) bump.
+    ``reset(options=...)`` may fix ``mass_kg``, ``road_class`` and ``speed_mps`` (the random
+    stream is unchanged).
 
     ## Episode End
 
@@ -796,6 +817,8 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     | Parameter | Default | Description |
     |-----------|---------|-------------|
     | ``mass_dist`` | ``"real"`` | name, file, ``busuq.uq`` distribution or fixed mass (kg) |
+    | ``mass_range_kg`` | None | range (kg) ``mass_dist`` is truncated to; None: the bus's |
+    | | | physical range ``params.mass_range_kg`` (empty to fully laden) |
     | ``action_mode`` | ``"semi_active"`` | ``"semi_active"`` or ``"active"`` |
     | ``control_period_s`` | 0.01 | control period (s), a multiple of ``timestep_s`` |
     | ``timestep_s`` | 0.002 | physics step (s); sine maxima within 0.26 % at 2 ms |
@@ -823,7 +846,8 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     ## Version History
 
-    - v0: initial version.
+    - v0: initial version. Since issue 14 the masses are drawn from ``mass_dist`` truncated
+      to the bus's physical range by default (before: to the model's 5,000-40,000 kg).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}

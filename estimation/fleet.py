@@ -1,12 +1,19 @@
-"""Telematics trips to per-trip and per-stop-segment mass estimates.
+"""Telematics trips to per-trip and per-stop-segment mass estimates with their errors.
 
 A trip's mass changes only at stops. Each stop-to-stop segment (split at standstills and
-gaps, see :func:`busuq.estimation.logs.preprocess`) gets its own mass ``m_j`` in a joint
-least-squares fit of the sign-pooled Eq. 14 rows ``y' = m_j phi + c_sign`` with a ridge pull
-of every ``m_j`` towards the trip's pooled mass (prior std ``prior_std_kg``), so short
-segments borrow strength from the trip. The segment masses are scaled so their
-phi^2-weighted mean equals the trip estimate of the chosen method (which carries the
-calibration); the trip's time-weighted mean is reported beside it.
+gaps, see :func:`busuq.estimation.logs.preprocess`) gets its own mass ``m_j`` in one joint
+least-squares fit of the sign-pooled Eq. 14 rows ``y' = m_j phi + c_sign`` (a slope per
+segment, the offsets shared by the trip). Nothing pulls a segment towards the trip mean:
+each estimate is the segment's mass plus an error whose standard deviation ``se_kg`` comes
+with it (the fit's covariance, the residuals' autocorrelation within a valid run included),
+so the fleet distribution can be fitted to the *true* masses by deconvolution
+(:func:`busuq.uq.fit_deconvolved`) instead of to the scattered or shrunk point estimates.
+
+The segment masses are scaled so their phi^2-weighted mean equals the trip estimate of the
+chosen method (which carries the calibration); the trip's driving-time-weighted mean is
+reported beside it. ``prior_std_kg`` restores the earlier ridge pull towards the trip mass
+(a better point estimate of one short segment, but a distribution of such estimates is
+narrower than the truth).
 """
 
 from __future__ import annotations
@@ -16,84 +23,141 @@ import numpy as np
 from busuq.estimation.logs import Log, Prepared, preprocess
 from busuq.estimation.physics import fit_ls, pooled_rows
 
+#: Lags of the residual autocorrelation used in the segment errors, in seconds.
+RESIDUAL_CORRELATION_S = 5.0
 
-def segment_masses(prep: Prepared, prior_std_kg: float = 1500.0) -> dict:
-    """Ridge per-segment fit on one prepared trip (uncalibrated, kg).
+
+def _lagged_cross(a: np.ndarray, run: np.ndarray, lag: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rows ``i`` and ``i + lag`` of the same run: ``(mask over i, a[i]^T a[i+lag])``."""
+    same = run[:-lag] == run[lag:]
+    return same, a[:-lag][same].T @ a[lag:][same]
+
+
+def segment_masses(prep: Prepared, prior_std_kg: float | None = None) -> dict:
+    """Per-segment masses on one prepared trip (uncalibrated, kg) and their standard errors.
+
+    Args:
+        prep: the prepared trip.
+        prior_std_kg: None (default): no prior, every segment from its own rows. A number:
+            ridge pull of every segment towards the trip's pooled mass with this prior std
+            (shrinks the spread of the estimates).
 
     Returns:
-        dict with ``segment_ids`` (J,), ``mass_kg`` (J,), ``start_s`` (J,), ``end_s`` (J,),
-        ``valid_s`` (J,), ``pooled_mass_kg`` (the one-mass fit) and ``weights`` (J,)
-        (phi^2 energy per segment).
+        dict with ``segment_ids`` (J,), ``mass_kg`` (J,), ``se_kg`` (J,) (one-sigma error of
+        ``mass_kg``), ``start_s``/``end_s`` (J,) (first / last valid sample), ``valid_s``
+        (J,), ``driving_s`` (J,) (moving time, braking included), ``pooled_mass_kg`` (the
+        one-mass fit), ``weights`` (J,) (phi^2 energy) and ``residual_std_n``.
     """
     fit = fit_ls(prep.x_s, prep.y_s)
     phi, yp = pooled_rows(prep.x_s, prep.y_s, fit)
     tr = prep.x_s[:, 1]
     rg = prep.x_s[:, 3]
-    x2 = np.column_stack([phi, tr, rg])
-    th, *_ = np.linalg.lstsq(x2, yp, rcond=None)
+    x3 = np.column_stack([phi, tr, rg])
+    th, *_ = np.linalg.lstsq(x3, yp, rcond=None)
     m0 = float(th[0])
-    res = yp - x2 @ th
-    width = max(1.0, 1.0 / prep.sample_period_s)  # smoothed rows are correlated over ~1 s
-    s2 = float(res @ res) / max(1, len(yp) - 3) * max(3.0, width)
     seg_ids, inv = np.unique(prep.segment_id, return_inverse=True)
     J = seg_ids.size
-    A = np.zeros((len(yp), J + 2))
-    A[np.arange(len(yp)), inv] = phi
+    n = len(yp)
+    A = np.zeros((n, J + 2))
+    A[np.arange(n), inv] = phi
     A[:, J] = tr
     A[:, J + 1] = rg
-    lam = s2 / prior_std_kg**2
+    ata = A.T @ A
     reg = np.zeros(J + 2)
-    reg[:J] = lam
-    lhs = A.T @ A + np.diag(reg)
-    rhs = A.T @ yp + np.r_[lam * m0 * np.ones(J), 0.0, 0.0]
-    sol = np.linalg.solve(lhs + 1e-9 * np.eye(J + 2), rhs)
+    rhs = A.T @ yp
+    res0 = yp - x3 @ th
+    if prior_std_kg is not None:
+        width = max(1.0, 1.0 / prep.sample_period_s)
+        s2p = float(res0 @ res0) / max(1, n - 3) * max(3.0, width)
+        lam = s2p / float(prior_std_kg) ** 2
+        reg[:J] = lam
+        rhs = rhs + np.r_[lam * m0 * np.ones(J), 0.0, 0.0]
+    lhs = ata + np.diag(reg) + 1e-9 * np.eye(J + 2) * max(1.0, float(np.mean(np.diag(ata))))
+    sol = np.linalg.solve(lhs, rhs)
+    res = yp - A @ sol
+    s2 = float(res @ res) / max(1, n - J - 2)
+    # error covariance with the residuals' autocorrelation inside each valid run
+    # (smoothing and the unmodelled force make neighbouring rows correlated):
+    # Omega = s2 (M_0 + sum_l rho_l (M_l + M_l^T)), Bartlett-weighted
+    omega = ata.copy()
+    max_lag = int(np.ceil(RESIDUAL_CORRELATION_S / prep.sample_period_s))
+    rr = float(res @ res)
+    for lag in range(1, min(max_lag, n - 1) + 1):
+        same, m_l = _lagged_cross(A, prep.run_id, lag)
+        if not same.any():
+            continue
+        rho = float(res[:-lag][same] @ res[lag:][same]) / rr
+        omega += (1.0 - lag / (max_lag + 1.0)) * rho * (m_l + m_l.T)
+    inv_lhs = np.linalg.inv(lhs)
+    cov = s2 * inv_lhs @ omega @ inv_lhs
+    se = np.sqrt(np.maximum(np.diag(cov)[:J], 0.0))
     w = np.bincount(inv, weights=phi**2, minlength=J)
     start = np.array([prep.time_s[inv == j].min() for j in range(J)])
     end = np.array([prep.time_s[inv == j].max() for j in range(J)]) + prep.sample_period_s
     valid = np.bincount(inv, minlength=J) * prep.sample_period_s
+    if prep.segment_driving_s is not None:
+        driving = np.asarray(prep.segment_driving_s, float)[seg_ids]
+    else:  # a Prepared built without it: the span of the valid samples
+        driving = end - start
     return {
         "segment_ids": seg_ids,
         "mass_kg": sol[:J],
+        "se_kg": se,
         "start_s": start,
         "end_s": end,
         "valid_s": valid,
+        "driving_s": np.maximum(driving, valid),
         "pooled_mass_kg": m0,
         "weights": w,
+        "residual_std_n": float(np.sqrt(s2)),
     }
 
 
 def trip_estimate(
-    model, log: Log | Prepared, method: str | None = None, min_segment_valid_s: float = 10.0
+    model,
+    log: Log | Prepared,
+    method: str | None = None,
+    min_segment_valid_s: float = 10.0,
+    prior_std_kg: float | None = None,
 ) -> dict:
-    """Trip estimate, segment estimates and the time-weighted mean of one trip.
+    """Trip estimate, segment estimates with errors, and the driving-time-weighted mean.
 
     Args:
         model: a :class:`~busuq.estimation.model_io.MassModel`.
         log: the trip.
         method: estimator for the trip mass (default: the model's default).
-        min_segment_valid_s: segments with less valid driving are merged into the fit but
-            not reported.
+        min_segment_valid_s: segments with less valid driving are in the fit but not
+            reported (their driving time is counted in ``unreported_driving_s``).
+        prior_std_kg: see :func:`segment_masses` (default None: no shrinkage).
 
     Returns:
         ``{"source", "mass_kg", "uncertainty_kg", "method", "valid_s", "time_weighted_kg",
-        "removed", "segments": [{"start_s", "end_s", "valid_s", "mass_kg"}]}``.
+        "time_weighted_se_kg", "driving_s", "unreported_driving_s", "removed",
+        "segments": [{"start_s", "end_s", "valid_s", "driving_s", "mass_kg", "se_kg"}]}``;
+        ``time_weighted_kg`` is the mean of the reported segments weighted by their driving
+        time, ``driving_s`` the trip's whole driving time.
     """
     prep = log if isinstance(log, Prepared) else preprocess(log, model.spec)
     est = model.predict(prep, method)
-    seg = segment_masses(prep)
+    seg = segment_masses(prep, prior_std_kg)
     w = seg["weights"]
     wmean = float(np.sum(w * seg["mass_kg"]) / np.sum(w))
     scale = est.mass_kg / wmean
     masses = seg["mass_kg"] * scale
+    se = seg["se_kg"] * abs(scale)
     keep = seg["valid_s"] >= min_segment_valid_s
-    # time weights: from the start of a segment to the start of the next one
-    nxt = np.r_[seg["start_s"][1:], seg["end_s"][-1]]
-    dur = np.maximum(nxt - seg["start_s"], seg["end_s"] - seg["start_s"])
-    tw = float(np.sum(dur * masses) / np.sum(dur))
+    if not keep.any():
+        keep = seg["valid_s"] == seg["valid_s"].max()
+    dur = seg["driving_s"]
+    tw = float(np.sum(dur[keep] * masses[keep]) / np.sum(dur[keep]))
+    tw_se = float(np.sqrt(np.sum((dur[keep] * se[keep]) ** 2)) / np.sum(dur[keep]))
+    total_driving = (float(np.sum(prep.segment_driving_s)) if prep.segment_driving_s is not None
+                     else float(np.sum(dur)))
     segments = [
-        {"start_s": float(a), "end_s": float(b), "valid_s": float(v), "mass_kg": float(m)}
-        for a, b, v, m, k in zip(
-            seg["start_s"], seg["end_s"], seg["valid_s"], masses, keep, strict=True
+        {"start_s": float(a), "end_s": float(b), "valid_s": float(v), "driving_s": float(d),
+         "mass_kg": float(m), "se_kg": float(s)}
+        for a, b, v, d, m, s, k in zip(
+            seg["start_s"], seg["end_s"], seg["valid_s"], dur, masses, se, keep, strict=True
         )
         if k
     ]
@@ -104,6 +168,9 @@ def trip_estimate(
         "method": est.method,
         "valid_s": est.valid_s,
         "time_weighted_kg": tw,
+        "time_weighted_se_kg": tw_se,
+        "driving_s": total_driving,
+        "unreported_driving_s": max(0.0, total_driving - float(np.sum(dur[keep]))),
         "removed": est.removed,
         "segments": segments,
     }

@@ -271,6 +271,8 @@ class Prepared:
         x_s, y_s: smoothed design matrix (k, 4) and target (k,), smoothed per valid run.
         run_id: id of the contiguous valid run each sample belongs to.
         segment_id: id of the stop-to-stop segment (split at standstills and gaps).
+        segment_driving_s: (max segment id + 1,) seconds of driving (moving samples, braking
+            included) of every segment id, indexed by id (0 where a segment has none).
         sample_period_s: the log's nominal sample period.
         removed: samples removed per rule.
         n_total: samples in the log.
@@ -296,6 +298,7 @@ class Prepared:
     mass_timeline_kg: np.ndarray | None = None
     source: str = "<memory>"
     label_kg: float | None = None
+    segment_driving_s: np.ndarray | None = None
 
     @property
     def valid_s(self) -> float:
@@ -380,7 +383,9 @@ def preprocess(
     run = run[~short]
     # stop-to-stop segments: a new segment after every standstill sample or gap
     seg_brk = np.r_[True, standstill[:-1] | (block[1:] != block[:-1])]
-    segment = np.cumsum(seg_brk)[vi]
+    seg_all = np.cumsum(seg_brk)
+    segment = seg_all[vi]
+    driving_s = np.bincount(seg_all[~standstill], minlength=int(seg_all[-1]) + 1) * period
     valid_s = vi.size * period
     if valid_s < min_valid_s:
         raise ValueError(
@@ -416,6 +421,7 @@ def preprocess(
         mass_timeline_kg=mt,
         source=log.source,
         label_kg=log.true_mean_mass_kg(),
+        segment_driving_s=driving_s.astype(float),
     )
 
 

@@ -77,6 +77,7 @@ def simulate_batch(
     gap_fraction: float = 0.02,
     fe_rms_n: float = 60.0,
     sensor_noise: bool = True,
+    stop_masses_kg: list[np.ndarray] | None = None,
 ) -> SimResult:
     """Simulate B logs at once.
 
@@ -92,6 +93,9 @@ def simulate_batch(
         gap_fraction: fraction of rows removed as gaps (telematics only).
         fe_rms_n: rms of the unmodelled force F_e in N.
         sensor_noise: add noise and quantisation (False: exact sensors, still integer torque).
+        stop_masses_kg: telematics only: per bus the mass in kg after each of its stops, in
+            order (the last value holds after the list ends), instead of random boarding and
+            alighting (see :mod:`busuq.estimation.service`).
 
     Returns:
         A :class:`SimResult`.
@@ -111,6 +115,17 @@ def simulate_batch(
         raise ValueError(f"rate_hz={rate_hz} Hz must divide {SIM_RATE_HZ} Hz (e.g. 50, 10, 5, 1)")
     dec = int(round(dec))
     B = m.size
+    if stop_masses_kg is not None:
+        if mode != "telematics":
+            raise ValueError("stop_masses_kg needs mode='telematics' (road tests keep their mass)")
+        if len(stop_masses_kg) != B:
+            raise ValueError(f"stop_masses_kg must have {B} entries, got {len(stop_masses_kg)}")
+        sched = [np.asarray(v, dtype=float).ravel() for v in stop_masses_kg]
+        for b, v in enumerate(sched):
+            if v.size == 0 or np.any(~np.isfinite(v)) or np.any((v < 5000) | (v > 40000)):
+                raise ValueError(f"stop_masses_kg[{b}] must be a non-empty list of masses in "
+                                 "the allowed range [5000, 40000] kg")
+        n_stops = np.zeros(B, int)
     var = variations or [BusVariation() for _ in range(B)]
     cond = conditions or [TripConditions() for _ in range(B)]
     if len(var) != B or len(cond) != B:
@@ -240,7 +255,11 @@ def simulate_batch(
             phase = np.where(to_dwell, _DWELL, phase)
             k = int(to_dwell.sum())
             dwell[to_dwell] = rng.uniform(8.0, 45.0, k) if telem else rng.uniform(3.0, 15.0, k)
-            if telem:
+            if telem and stop_masses_kg is not None:
+                for b in np.flatnonzero(to_dwell):
+                    m[b] = sched[b][min(n_stops[b], sched[b].size - 1)]
+                    n_stops[b] += 1
+            elif telem:
                 board = rng.poisson(rng.uniform(0.0, 12.0, k))
                 alight = rng.poisson(rng.uniform(0.0, 12.0, k))
                 m[to_dwell] = np.clip(

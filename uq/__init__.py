@@ -18,6 +18,13 @@ from busuq.uq.campaign import (
     run_campaign,
     sample_seeds,
 )
+from busuq.uq.deconvolution import (
+    DECONVOLUTION_KINDS,
+    DeconvolutionResult,
+    DeconvolvedFit,
+    fit_deconvolved,
+    marginal_pit,
+)
 from busuq.uq.distributions import (
     KDE,
     BoundedKDE,
@@ -35,13 +42,6 @@ from busuq.uq.distributions import (
     as_rng,
     check_density_values,
     restrict,
-)
-from busuq.uq.deconvolution import (
-    DECONVOLUTION_KINDS,
-    DeconvolutionResult,
-    DeconvolvedFit,
-    fit_deconvolved,
-    marginal_pit,
 )
 from busuq.uq.io import (
     BUILTIN_NAMES,
