@@ -22,8 +22,8 @@ over bounded families (every fit puts all its probability inside ``[lower, upper
 ``g_j`` is linear in the probabilities of the bins of a fine grid of the range (inside a bin
 the density is taken as uniform: the bin-averaged normal density, exact for a histogram)
 plus the atom's column ``phi_{se_j}(x_j - atom)``; the optimiser is
-:func:`scipy.optimize.minimize` (SLSQP for the mixture weights, L-BFGS-B for the skew
-normal).
+:func:`scipy.optimize.minimize` (truncated Newton with bounds for the mixture weights,
+L-BFGS-B for the skew normal).
 
 Model choice: the weighted held-out marginal log-likelihood of a K-fold cross-validation
 whose folds are drawn over ``groups`` (measurements of one group, e.g. one trip, may share
@@ -198,38 +198,32 @@ def _fit_simplex(cols: np.ndarray, w: np.ndarray) -> np.ndarray:
     """Maximise ``sum_j w_j log(cols_j @ p)`` over probability vectors ``p`` (``w`` sums to 1).
 
     Solved as ``min -sum_j w_j log(cols_j @ p) + sum_k p_k`` over ``p >= 0``, whose optimum
-    has ``sum p = 1`` (multiply the optimality conditions by ``p_k`` and sum), with
-    SLSQP (dense quasi-Newton with bounds: the columns are strongly collinear, which
-    limited-memory methods handle poorly); columns are scaled to a maximum of 1.
+    has ``sum p = 1`` (multiply the optimality conditions by ``p_k`` and sum), in the
+    variables ``q = K p`` (order 1), by scipy's truncated Newton with bounds (TNC; L-BFGS-B
+    if it fails). A column that explains no measurement gets probability 0.
     """
     k = cols.shape[1]
-    sc = np.maximum(cols.max(axis=0), _TINY)
-    c = cols / sc
+    colmax = cols.max(axis=0)
+    live = np.flatnonzero(colmax > 1e-12 * colmax.max())
+    kl = live.size
+    c = cols[:, live] / kl
 
     def f(q):
         g = np.maximum(c @ q, _TINY)
-        return -float(w @ np.log(g)) + float(q @ (1.0 / sc)) - 1.0, -(c.T @ (w / g)) + 1.0 / sc
+        return -float(w @ np.log(g)) + float(q.sum()) / kl, -(c.T @ (w / g)) + 1.0 / kl
 
-    res = optimize.minimize(f, sc / k, jac=True, method="SLSQP", bounds=[(0.0, None)] * k,
-                            options={"maxiter": 3000, "ftol": 1e-12})
-    p = np.maximum(np.nan_to_num(res.x), 0.0) / sc
-    if p.sum() > 0.0 and np.isfinite(res.fun):
-        p = p / p.sum()
-        if math.isfinite(float(w @ np.log(np.maximum(cols @ p, _TINY)))):
-            return p
-
-    # SLSQP failed (rare): softmax weights with L-BFGS-B, slower on collinear columns
-    def fs(theta):
-        e = np.exp(theta - theta.max())
-        q = e / e.sum()
-        g = np.maximum(cols @ q, _TINY)
-        d = -(cols.T @ (w / g))
-        return -float(w @ np.log(g)), q * (d - q @ d)
-
-    res = optimize.minimize(fs, np.zeros(k), jac=True, method="L-BFGS-B",
-                            options={"maxiter": 5000, "ftol": 1e-13, "gtol": 1e-9})
-    e = np.exp(res.x - res.x.max())
-    return e / e.sum()
+    q0 = np.ones(kl)
+    bounds = [(0.0, None)] * kl
+    res = optimize.minimize(f, q0, jac=True, method="TNC", bounds=bounds,
+                            options={"maxfun": 100_000, "ftol": 1e-12, "gtol": 1e-10})
+    if not res.success or not np.all(np.isfinite(res.x)):
+        res = optimize.minimize(f, q0, jac=True, method="L-BFGS-B", bounds=bounds,
+                                options={"maxiter": 20_000, "ftol": 1e-15, "gtol": 1e-12})
+    p = np.zeros(k)
+    p[live] = np.maximum(np.nan_to_num(res.x), 0.0)
+    if not p.sum() > 0.0:
+        raise ValueError("the deconvolution did not converge (all weights zero)")
+    return p / p.sum()
 
 
 def _weighted_loglik(g: np.ndarray, w: np.ndarray) -> float:
@@ -249,11 +243,22 @@ class _Problem:
     edges: np.ndarray
     L: np.ndarray  # (n, B) fine-bin densities
     La: np.ndarray | None  # (n,) atom density
+    idx: np.ndarray | None = None  # rows of the root problem (None: this is the root)
+    root: _Problem | None = None
+    cache: dict = field(default_factory=dict)
 
     def rows(self, idx: np.ndarray) -> _Problem:
         return _Problem(self.x[idx], self.se[idx], self.w[idx], self.lower, self.upper,
                         self.atom, self.edges, self.L[idx],
-                        None if self.La is None else self.La[idx])
+                        None if self.La is None else self.La[idx], idx=idx, root=self)
+
+    def columns(self, key: Any, make: Any) -> np.ndarray:
+        """``make(root)`` computed once on the root problem, sliced to these rows."""
+        if self.root is not None:
+            return self.root.columns(key, make)[self.idx]
+        if key not in self.cache:
+            self.cache[key] = make(self)
+        return self.cache[key]
 
 
 class _Family:
@@ -310,11 +315,8 @@ class _HistogramFamily(_Family):
         return np.linspace(pb.lower, pb.upper, int(k) + 1)
 
     def columns(self, pb, k):
-        key = ("hist", int(k))
-        cache = pb.__dict__.setdefault("_cache", {})
-        if key not in cache:
-            cache[key] = _bin_density(pb.x, pb.se, self._edges(pb, k))
-        return cache[key]
+        return pb.columns(("hist", int(k)),
+                          lambda r: _bin_density(r.x, r.se, self._edges(r, k)))
 
     def hyper_info(self, state):
         return {"bins": int(state[0])}
@@ -338,13 +340,11 @@ class _KDEFamily(_Family):
         return BoundedKDE(centres, h, pb.lower, pb.upper)
 
     def columns(self, pb, frac):
-        key = ("kde", float(frac))
-        cache = pb.__dict__.setdefault("_cache", {})
-        if key not in cache:
-            kern = self._kernels(pb, frac)
-            km = np.diff(kern.kernel_cdfs(pb.edges), axis=0)  # (B, K) bin probabilities
-            cache[key] = pb.L @ km
-        return cache[key]
+        def make(r):
+            km = np.diff(self._kernels(r, frac).kernel_cdfs(r.edges), axis=0)  # (B, K)
+            return r.L @ km
+
+        return pb.columns(("kde", float(frac)), make)
 
     def hyper_info(self, state):
         return {"bandwidth_fraction": float(state[0])}
