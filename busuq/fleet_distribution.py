@@ -11,7 +11,7 @@ Composes :mod:`busuq.estimation.fleet` (per stop-segment masses with their error
    ``"trip"`` every trip's driving-time mean once;
 3. bounded families on the bus's physical range (empty to fully laden), with a point mass
    at the empty mass, fitted to the *true* masses by maximum marginal likelihood and
-   compared by cross-validated likelihood over trips (:func:`busuq.uq.fit_deconvolved`);
+   compared by cross-validated marginal likelihood (:func:`busuq.uq.fit_deconvolved`);
    the best is the main distribution unless the caller fixes it.
 """
 
@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
@@ -120,7 +119,11 @@ def fit_fleet_distribution(
             [k + "+atom" for k in uq.DECONVOLUTION_KINDS] if atom else [])
     if main is not None and main not in kinds:
         raise ValueError(f"main={main!r} is not one of the fitted kinds {kinds}")
-    res = uq.fit_deconvolved(x, se, lower=lo, upper=hi, weights=w, groups=grp, kinds=kinds,
+    # folds over single measurements, not trips: the target is the distribution of *these*
+    # trips' masses (their time-weighted truth), not of a new trip's, and the segment errors
+    # are independent given the masses; folds over trips would favour the smoothest family
+    # whenever trips differ (rush hour vs off-peak), whatever its fit to these trips.
+    res = uq.fit_deconvolved(x, se, lower=lo, upper=hi, weights=w, kinds=kinds,
                              atom=lo if any("+atom" in k for k in kinds) else None, rng=seed)
     kind = main or res.best_kind
     notes = []

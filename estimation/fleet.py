@@ -5,7 +5,8 @@ gaps, see :func:`busuq.estimation.logs.preprocess`) gets its own mass ``m_j`` in
 least-squares fit of the sign-pooled Eq. 14 rows ``y' = m_j phi + c_sign`` (a slope per
 segment, the offsets shared by the trip). Nothing pulls a segment towards the trip mean:
 each estimate is the segment's mass plus an error whose standard deviation ``se_kg`` comes
-with it (the fit's covariance, the residuals' autocorrelation within a valid run included),
+with it (the fit's covariance, the residuals' autocorrelation within a valid run included,
+and the error of the trip estimate the segments are scaled to),
 so the fleet distribution can be fitted to the *true* masses by deconvolution
 (:func:`busuq.uq.fit_deconvolved`) instead of to the scattered or shrunk point estimates.
 
@@ -133,9 +134,12 @@ def trip_estimate(
     Returns:
         ``{"source", "mass_kg", "uncertainty_kg", "method", "valid_s", "time_weighted_kg",
         "time_weighted_se_kg", "driving_s", "unreported_driving_s", "removed",
-        "segments": [{"start_s", "end_s", "valid_s", "driving_s", "mass_kg", "se_kg"}]}``;
-        ``time_weighted_kg`` is the mean of the reported segments weighted by their driving
-        time, ``driving_s`` the trip's whole driving time.
+        "trip_noise_rel", "segments": [{"start_s", "end_s", "valid_s", "driving_s",
+        "mass_kg", "se_kg"}]}``; ``se_kg`` combines the segment fit's error with the trip
+        estimate's per-trip error (``trip_noise_rel``, relative; the estimator's uncertainty
+        without the part common to every trip of the bus); ``time_weighted_kg`` is the mean
+        of the reported segments weighted by their driving time, ``driving_s`` the trip's
+        whole driving time.
     """
     prep = log if isinstance(log, Prepared) else preprocess(log, model.spec)
     est = model.predict(prep, method)
@@ -144,13 +148,18 @@ def trip_estimate(
     wmean = float(np.sum(w * seg["mass_kg"]) / np.sum(w))
     scale = est.mass_kg / wmean
     masses = seg["mass_kg"] * scale
-    se = seg["se_kg"] * abs(scale)
+    # the trip estimate's own error moves every segment of the trip (the part of its
+    # uncertainty common to all trips of the bus, the gain / offset prior, is not noise)
+    common = float(getattr(model.estimator(method), "extra_var_", 0.0))
+    trip_rel = float(np.sqrt(max(est.uncertainty_kg**2 / est.mass_kg**2 - common, 0.0)))
+    se = np.sqrt((seg["se_kg"] * scale) ** 2 + (masses * trip_rel) ** 2)
     keep = seg["valid_s"] >= min_segment_valid_s
     if not keep.any():
         keep = seg["valid_s"] == seg["valid_s"].max()
     dur = seg["driving_s"]
     tw = float(np.sum(dur[keep] * masses[keep]) / np.sum(dur[keep]))
-    tw_se = float(np.sqrt(np.sum((dur[keep] * se[keep]) ** 2)) / np.sum(dur[keep]))
+    dk = dur[keep] / np.sum(dur[keep])
+    tw_se = float(np.sqrt(np.sum((dk * seg["se_kg"][keep] * scale) ** 2) + (tw * trip_rel) ** 2))
     total_driving = (float(np.sum(prep.segment_driving_s)) if prep.segment_driving_s is not None
                      else float(np.sum(dur)))
     segments = [
@@ -171,6 +180,7 @@ def trip_estimate(
         "time_weighted_se_kg": tw_se,
         "driving_s": total_driving,
         "unreported_driving_s": max(0.0, total_driving - float(np.sum(dur[keep]))),
+        "trip_noise_rel": trip_rel,
         "removed": est.removed,
         "segments": segments,
     }

@@ -301,7 +301,7 @@ class _Family:
 
     def _with_atom(self, cont: Distribution, state: Any, meta: dict) -> Distribution:
         p0 = self.atom_probability(state)
-        if not self.atom or p0 <= 0.0:
+        if not self.atom or p0 <= 1e-9:
             return cont
         return Mixture([PointMass(meta["atom"], unit=meta["unit"]), cont], [p0, 1.0 - p0],
                        name=meta.get("name"), unit=meta["unit"])
@@ -324,7 +324,7 @@ class _HistogramFamily(_Family):
     def dist(self, pb: _Problem, state: Any, meta: dict) -> Distribution:
         k, p = state
         pc = p[:-1] if self.atom else p
-        cont = Histogram(self._edges(pb, k), np.maximum(pc, 0.0) + 1e-300, unit=meta["unit"])
+        cont = Histogram(self._edges(pb, k), np.maximum(pc, 0.0), unit=meta["unit"])
         return self._with_atom(cont, state, meta)
 
 
@@ -354,7 +354,7 @@ class _KDEFamily(_Family):
         kern = self._kernels(pb, frac)
         pc = p[:-1] if self.atom else p
         cont = BoundedKDE(kern.points, kern.bandwidth, pb.lower, pb.upper,
-                          weights=np.maximum(pc, 0.0) + 1e-300, unit=meta["unit"])
+                          weights=np.maximum(pc, 0.0), unit=meta["unit"])
         return self._with_atom(cont, state, meta)
 
 
@@ -622,5 +622,8 @@ def fit_deconvolved(
             hyper={**fam.hyper_info(state), "atom_probability": fam.atom_probability(state)},
             cv_by_hyper=cv_by if len(fam.hypers) > 1 else {},
             ks_statistic=d_ks, ks_pvalue=float(stats.kstwo.sf(d_ks, max(1, round(n_eff)))))
-    best = max(fits, key=lambda k: fits[k].cv_log_likelihood)
+    top = max(f.cv_log_likelihood for f in fits.values())
+    # ties (an atom fitted at probability 0 is its family without it): fewest parameters
+    best = min((k for k, f in fits.items() if f.cv_log_likelihood >= top - 1e-9),
+               key=lambda k: fits[k].n_params)
     return DeconvolutionResult(fits, best, int(xs.size), n_eff, n_folds, outside=outside)

@@ -1066,6 +1066,11 @@ class Mixture(Distribution):
         return {"components": [c.to_dict() for c in self.components],
                 "weights": [float(v) for v in self.weights]}
 
+    def __repr__(self) -> str:
+        parts = ", ".join(f"{w:.4g} {type(c).__name__}" for c, w in
+                          zip(self.components, self.weights, strict=True))
+        return f"Mixture({parts}, name={self.name!r}, unit={self.unit!r})"
+
 
 class Joint:
     """Independent joint distribution of several 1-D distributions (the inputs of a model).

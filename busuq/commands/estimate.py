@@ -3,8 +3,9 @@
 * ``train --logs DIR --out MODEL_DIR``: calibrate the pretrained model to one bus from its
   labelled road tests (CSV with ``mass_kg``).
 * ``predict --csv F`` (or ``--logs DIR`` for a batch table): the mass of one log.
-* ``fleet --logs DIR --out FILE``: telematics trips -> fleet mass distribution (busuq.uq
-  JSON format, usable as ``--dist FILE``).
+* ``fleet --logs DIR --out FILE``: telematics trips -> the distribution of the mass over
+  driving time on the bus's physical range, fitted to the true masses behind the noisy
+  segment estimates (busuq.uq JSON format, usable as ``--dist FILE``).
 * ``table --logs DIR``: Table-2 analogue (true mass, DNN, RLS, errors) for labelled logs.
 * ``simulate --out DIR``: simulated logs in the same CSV format (for trying the above).
 """
@@ -21,6 +22,15 @@ from pathlib import Path
 from busuq.atomic import atomic_open, atomic_path
 
 METHOD_CHOICES = ("dnn", "rls", "ls", "paper-dnn")
+#: Families of ``busuq estimate fleet --main`` (busuq.uq.fit_deconvolved kinds).
+FLEET_KINDS = (
+    "histogram",
+    "bounded_kde",
+    "truncated_skewnorm",
+    "histogram+atom",
+    "bounded_kde+atom",
+    "truncated_skewnorm+atom",
+)
 
 
 def _atomic_write(path: Path, text: str) -> Path:
@@ -95,22 +105,43 @@ def register(sub: argparse._SubParsersAction) -> None:
     pr.add_argument("--json", action="store_true", help="print one JSON object")
     pr.set_defaults(func=run_predict)
 
-    fl = es.add_parser("fleet", help="telematics trips -> fleet mass distribution file")
+    fl = es.add_parser(
+        "fleet",
+        help="telematics trips -> fleet mass distribution file (time-weighted, deconvolved)",
+        description="Estimate every stop-to-stop segment of every trip (mass and its error), "
+        "then fit the distribution of the true mass over driving time on the bus's physical "
+        "range (empty to fully laden) by maximum marginal likelihood, and write it with the "
+        "other fitted families and their criterion values. Calibrate first (busuq estimate "
+        "train on the bus's weighed road tests) and pass --model.",
+    )
     common(fl)
     fl.add_argument("--out", required=True, help="distribution JSON file (busuq.uq format)")
     fl.add_argument("--method", choices=METHOD_CHOICES, default=None, help="trip estimator")
     fl.add_argument(
         "--samples",
-        choices=("segment", "trip"),
-        default="segment",
-        help="fit the distribution to stop-segment (default) or trip masses",
+        choices=("time", "segment", "trip"),
+        default="time",
+        help="time (default): the mass over driving time (segments weighted by driving "
+        "time); segment: every stop segment once; trip: every trip's mean once",
     )
     fl.add_argument(
         "--main",
-        choices=("skewnorm", "normal", "kde"),
-        default="skewnorm",
-        help="main distribution of the file (default skewnorm)",
+        choices=("auto", *FLEET_KINDS),
+        default="auto",
+        help="main distribution of the file (default auto: the best by cross-validated "
+        "marginal likelihood)",
     )
+    fl.add_argument(
+        "--mass-range",
+        default=None,
+        metavar="LO:HI",
+        help="support of the distribution in kg (default: the Table 1 bus's empty to fully "
+        "laden mass, 12200:20000)",
+    )
+    fl.add_argument(
+        "--no-atom", action="store_true", help="no point mass at the empty mass in any family"
+    )
+    fl.add_argument("--seed", type=int, default=0, help="seed of the cross-validation folds")
     fl.add_argument("--plot", default=None, help="write a Figure-9-style PNG")
     fl.add_argument("--json", action="store_true", help="print a JSON summary")
     fl.set_defaults(func=run_fleet)
@@ -266,88 +297,160 @@ def run_table(args: argparse.Namespace) -> int:
     return 0
 
 
-def run_fleet(args: argparse.Namespace) -> int:
-    import numpy as np
+def parse_mass_range(text: str | None, option: str = "--mass-range") -> tuple[float, float]:
+    """``LO:HI`` in kg -> the validated range; None -> the Table 1 bus's physical range."""
+    from busuq.envs.mass_range import physical_mass_range
 
+    if text is None:
+        return physical_mass_range()
+    parts = str(text).split(":")
+    if len(parts) != 2:
+        raise ValueError(f"{option} {text!r}: expected LO:HI in kg, e.g. 12200:20000")
+    try:
+        lo, hi = float(parts[0]), float(parts[1])
+    except ValueError:
+        raise ValueError(f"{option} {text!r}: LO and HI must be numbers in kg") from None
+    return physical_mass_range((lo, hi), name=option)
+
+
+def run_fleet(args: argparse.Namespace) -> int:
     import busuq.uq as uq
     from busuq.estimation.fleet import trip_estimate
     from busuq.estimation.logs import read_log
+    from busuq.fleet_distribution import fit_fleet_distribution, quantile_summary
 
+    mass_range = parse_mass_range(args.mass_range)
+    main_kind = None if args.main == "auto" else args.main
+    if args.no_atom and main_kind and main_kind.endswith("+atom"):
+        raise ValueError(f"--main {main_kind} needs the atom: drop --no-atom")
     files = _csv_files(args.logs)
     model = _load(args)
-    trips, seg_m = [], []
+    calibrated = model.report.get("kind") == "calibrated"
+    if not calibrated:
+        print(
+            "busuq estimate fleet: warning: the model is not calibrated to this bus "
+            f"({model.report.get('kind', 'unknown')} model): on a bus that differs from the "
+            "nominal spec its masses are off by the bus's torque gain (a few per cent); "
+            "run busuq estimate train on its weighed road tests and pass --model",
+            file=sys.stderr,
+        )
+    trips = []
     for f in files:
         tr = trip_estimate(model, read_log(f), args.method)
         tr["source"] = str(f)
         trips.append(tr)
-        seg_m.extend(s["mass_kg"] for s in tr["segments"])
-    trip_m = np.array([t["time_weighted_kg"] for t in trips])
-    samples = np.array(seg_m) if args.samples == "segment" else trip_m
-    if samples.size < 5:
-        raise ValueError(
-            f"--logs {args.logs}: only {samples.size} {args.samples} estimates, "
-            "at least 5 needed to fit a distribution"
-        )
-    fits, gof = {}, {}
-    for kind in ("normal", "skewnorm", "kde", "histogram"):
-        fits[kind] = uq.fit_distribution(samples, kind)
-        gof[kind] = uq.goodness_of_fit(fits[kind], samples)
-    main = fits[args.main]
-    alternatives = {k: v for k, v in fits.items() if k != args.main}
+    fd = fit_fleet_distribution(
+        trips,
+        mass_range,
+        samples=args.samples,
+        main=main_kind,
+        atom=not args.no_atom,
+        seed=args.seed,
+    )
+    for note in fd.notes:
+        print(f"busuq estimate fleet: warning: {note}", file=sys.stderr)
+    table = fd.result.table()
+    main = fd.main
+    n_segments = sum(len(t["segments"]) for t in trips)
+    driving = float(sum(t["driving_s"] for t in trips))
+    unreported = float(sum(t["unreported_driving_s"] for t in trips))
+    what = {"time": "stop-segment masses weighted by driving time",
+            "segment": "stop-segment masses, one weight each",
+            "trip": "trip mean masses, one weight each"}[args.samples]
+    main.name = main.name or "fleet"
+    main.provenance = (
+        f"busuq estimate fleet: {what} of {len(trips)} telematics trips in {args.logs} "
+        f"({trips[0]['method']} estimator, {'calibrated' if calibrated else 'uncalibrated'} "
+        f"model {args.model or 'pretrained'}); the distribution of the true masses on "
+        f"[{mass_range[0]:g}, {mass_range[1]:g}] kg by maximum marginal likelihood "
+        f"(deconvolution of the estimates' errors); family {fd.main_kind} "
+        f"chosen by {fd.selected_by}."
+    )
+    alternatives = {k: f.distribution for k, f in fd.result.fits.items() if k != fd.main_kind}
     extra = {
         "source": "busuq estimate fleet",
         "logs": str(args.logs),
         "n_trips": len(trips),
-        "n_segments": len(seg_m),
+        "n_segments": n_segments,
         "samples": args.samples,
         "method": trips[0]["method"],
         "model": str(args.model or "pretrained"),
-        "goodness_of_fit": gof,
-        "trip_masses_kg": trip_m.tolist(),
+        "calibrated": calibrated,
+        "mass_range_kg": list(mass_range),
+        "main_kind": fd.main_kind,
+        "selected_by": fd.selected_by,
+        "criterion": "cv_log_likelihood: held-out weighted marginal log-likelihood per unit "
+        f"weight ({fd.result.folds}-fold); higher is better",
+        "criteria": table,
+        "measurements": fd.measurement_summary(),
+        "driving_s": driving,
+        "unreported_driving_s": unreported,
+        "outside_range_estimates": fd.result.outside,
+        "trip_masses_kg": [t["time_weighted_kg"] for t in trips],
+        "main_summary": quantile_summary(main),
     }
-    main.provenance = (
-        f"busuq estimate fleet: {args.samples} masses of {len(trips)} telematics "
-        f"trips in {args.logs}, {trips[0]['method']} estimator"
-    )
     out = uq.save_distribution(
-        main, args.out, alternatives=alternatives, extra=extra, goodness_of_fit=gof[args.main]
+        main, args.out, alternatives=alternatives, extra=extra,
+        goodness_of_fit=table[fd.main_kind],
     )
     if args.plot:
-        _plot(samples, fits, Path(args.plot))
+        _plot(fd, Path(args.plot))
+    summ = quantile_summary(main)
     summary = {
         "out": str(out),
         "n_trips": len(trips),
-        "n_segments": len(seg_m),
-        "mean_kg": float(samples.mean()),
-        "std_kg": float(samples.std(ddof=1)),
-        "goodness_of_fit": gof,
+        "n_segments": n_segments,
+        "samples": args.samples,
+        "main_kind": fd.main_kind,
+        "selected_by": fd.selected_by,
+        "calibrated": calibrated,
+        "mass_range_kg": list(mass_range),
+        **summ,
+        "atom_probability": float(sum(p for _, p in main.atoms)),
+        "measurements": fd.measurement_summary(),
+        "criteria": {k: v["cv_log_likelihood"] for k, v in table.items()},
     }
     if args.json:
         print(json.dumps(summary, default=float))
     else:
         print(
-            f"wrote {out}: {samples.size} {args.samples} masses, mean {samples.mean():,.0f} kg, "
-            f"std {samples.std(ddof=1):,.0f} kg",
-            file=sys.stdout,
+            f"wrote {out}: {fd.main_kind} ({fd.selected_by}) of {fd.x_kg.size} "
+            f"{args.samples} masses from {len(trips)} trips: mean {summ['mean_kg']:,.0f} kg, "
+            f"std {summ['std_kg']:,.0f} kg, 1 % / 99 % quantiles {summ['q01_kg']:,.0f} / "
+            f"{summ['q99_kg']:,.0f} kg, support [{mass_range[0]:,.0f}, {mass_range[1]:,.0f}] kg"
         )
+        for k, v in sorted(table.items(), key=lambda kv: -kv[1]["cv_log_likelihood"]):
+            print(f"  {k:<24} cv log-likelihood {v['cv_log_likelihood']:.5f}  "
+                  f"KS p {v['ks_pvalue']:.3g}")
     return 0
 
 
-def _plot(samples, fits, path: Path) -> None:
+def _plot(fd, path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
+    lo, hi = fd.mass_range_kg
     fig, ax = plt.subplots(figsize=(7, 4))
-    ax.hist(samples, bins="auto", density=True, alpha=0.4, color="0.5", label="estimated masses")
-    x = np.linspace(samples.min() - 500, samples.max() + 500, 400)
-    for kind, style in (("normal", "--"), ("skewnorm", "-"), ("kde", ":")):
-        ax.plot(x, fits[kind].pdf(x), style, label=kind)
+    ax.hist(fd.x_kg, bins=np.histogram_bin_edges(fd.x_kg, "auto"), weights=fd.weights,
+            density=True, alpha=0.35, color="0.5",
+            label=f"estimated masses ({fd.samples})")
+    x = np.linspace(lo, hi, 600)
+    for kind, f in fd.result.fits.items():
+        if kind.endswith("+atom") and not f.distribution.atoms:
+            continue
+        style = "-" if kind == fd.main_kind else ":"
+        ax.plot(x, f.distribution.pdf(x), style, lw=2 if kind == fd.main_kind else 1,
+                label=kind + (" (main)" if kind == fd.main_kind else ""))
+    for v, p in fd.main.atoms:
+        ax.axvline(v, color="k", lw=1)
+        ax.annotate(f"{p:.1%} at {v:,.0f} kg", (v, ax.get_ylim()[1] * 0.9), xytext=(5, 0),
+                    textcoords="offset points", fontsize=8)
     ax.set_xlabel("total mass (kg)")
     ax.set_ylabel("probability density (1/kg)")
-    ax.legend()
+    ax.legend(fontsize=8)
     fig.tight_layout()
     try:
         with atomic_path(path, suffix=".png") as tmp:
