@@ -32,6 +32,7 @@ from busuq.uq_study import (
     RESPONSES,
     UQRun,
     frf_bundle,
+    mass_input,
     run_uq,
     table4,
 )
@@ -222,7 +223,8 @@ def _jsonable(obj: Any) -> Any:
 
 def run_paper_study(out_dir: str | os.PathLike, *, params: BusParams | None = None,
                     samples: int = 500, pce_evaluations: int = 20, seed: int = 2023,
-                    progress: bool = True) -> dict[str, Any]:
+                    progress: bool = True,
+                    mass_range_kg: tuple[float, float] | None = None) -> dict[str, Any]:
     """Run the whole study and write figures, ``results.json`` and ``report.md``.
 
     Args:
@@ -231,6 +233,9 @@ def run_paper_study(out_dir: str | os.PathLike, *, params: BusParams | None = No
         samples: rejection-sampled masses per distribution (bundles, PDFs, envelopes, FRFs).
         pce_evaluations: model evaluations of each PCE (Table 4).
         seed: seed of every random draw; each distribution gets its own child seed.
+        mass_range_kg: truncate every distribution to ``(lo, hi)`` kg (default: as given,
+            as the paper did); the probability each puts outside the bus's physical range
+            is reported either way.
 
     Returns:
         The JSON-able summary (also in ``results.json``).
@@ -253,12 +258,12 @@ def run_paper_study(out_dir: str | os.PathLike, *, params: BusParams | None = No
         s_mc = int(seeds[2 * k].generate_state(1)[0])
         s_pce = int(seeds[2 * k + 1].generate_state(1)[0])
         mc[name] = run_uq(name, "mc", samples, seed=s_mc, road=road, duration_s=duration,
-                          params=params, sampler="rejection")
+                          params=params, sampler="rejection", mass_range_kg=mass_range_kg)
         steps.update()
         pce[name] = run_uq(name, "pce", pce_evaluations, seed=s_pce, road=road,
-                           duration_s=duration, params=params)
+                           duration_s=duration, params=params, mass_range_kg=mass_range_kg)
         steps.update()
-    dists = {name: uq.load_distribution(name) for name in DISTS}
+    dists = {name: mass_input(name, params, mass_range_kg)[0] for name in DISTS}
     figures = [_plot_mass_pdfs(dists, {n: r.masses_kg for n, r in mc.items()},
                                out / "fig09_10_mass_pdfs.png"),
                _plot_bundles(mc["real"], out / "fig12_response_bundles.png")]
@@ -284,8 +289,12 @@ def run_paper_study(out_dir: str | os.PathLike, *, params: BusParams | None = No
                                  "skewness": d.skewness(), "kind": d.kind,
                                  "acceptance_rate": mc[name].summary["mc"]["acceptance_rate"],
                                  "truncated_probability":
-                                     mc[name].summary["mass_kg"]["truncated_probability"]}
+                                     mc[name].summary["mass_kg"]["truncated_probability"],
+                                 **{k: mc[name].summary["mass_kg"][k] for k in
+                                    ("physical_range_kg", "outside_physical_range_probability",
+                                     "mass_range_kg")}}
                           for name, d in dists.items()},
+        "mass_range_kg": None if mass_range_kg is None else list(mass_range_kg),
         "table4_pce": t4_pce, "table4_mc": t4_mc,
         "pce": {name: r.summary["pce"] for name, r in pce.items()},
         "paper_table4": PAPER_TABLE4,
@@ -318,13 +327,23 @@ def _write_report(s: dict[str, Any], path: Path) -> None:
               f"{s['samples_per_distribution']} rejection-sampled masses and a "
               f"{s['pce_evaluations']}-evaluation PCE per distribution; seed {s['seed']}; "
               f"wall time {s['wall_time_s']:.0f} s.", ""]
+    rng_kg = s.get("mass_range_kg")
+    cut_to = (f"{rng_kg[0]:,.0f}-{rng_kg[1]:,.0f}" if rng_kg else "5,000-40,000")
+    phys = next(iter(s["distributions"].values()))["physical_range_kg"]
     lines += ["## Mass distributions (Figs. 9-10)", "",
+              ("Propagated as given, as the paper did" if not rng_kg else
+               f"Truncated to {cut_to} kg (`--mass-range`)")
+              + f"; the last column is the probability each distribution (as given) puts on "
+              f"buses outside the physical range {phys[0]:,.0f}-{phys[1]:,.0f} kg (empty to "
+              "fully laden).", "",
               "| | mean (kg) | std (kg) | skewness | rejection acceptance | truncated to "
-              "5,000-40,000 kg |", "|---|---|---|---|---|---|"]
+              f"{cut_to} kg | outside {phys[0]:,.0f}-{phys[1]:,.0f} kg |",
+              "|---|---|---|---|---|---|---|"]
     for name, d in s["distributions"].items():
         lines.append(f"| {LABELS[name]} | {d['mean_kg']:,.0f} | {d['std_kg']:,.0f} | "
                      f"{d['skewness']:+.3f} | {d['acceptance_rate']:.3f} | "
-                     f"{d['truncated_probability']:.2e} |")
+                     f"{d['truncated_probability']:.2e} | "
+                     f"{d['outside_physical_range_probability']:.2%} |")
     lines += ["", "![mass pdfs](fig09_10_mass_pdfs.png)", ""]
     lines += ["## Table 4 analogue (PCE; MVR = max over t of |mean|, MMR = max over t of "
               "variance)", "",

@@ -8,8 +8,12 @@ dynamic wheel load (the paper's Figures 12-14, Table 4), simulated in batches.
 
 Masses outside the model's valid range (5,000-40,000 kg) have no physical meaning; an input
 distribution whose support extends beyond it (a normal) is truncated to it, and the truncated
-probability is reported (1.6e-4 for ``ass2``). The PCE then uses a standard normal germ mapped
-by the truncated distribution's inverse CDF, so every Gauss node is a valid mass.
+probability is reported (1.6e-4 for ``ass2``). Like the paper, the study propagates a
+distribution as given otherwise; ``mass_range_kg`` truncates it to a range (e.g. the bus's
+physical one, empty to fully laden), and every summary reports the probability the
+distribution puts outside that physical range (``real`` 3.6 %, ``ass2`` 22 %). The PCE
+then uses a standard normal germ mapped by the truncated distribution's inverse CDF, so
+every Gauss node is a valid mass.
 """
 
 from __future__ import annotations
@@ -67,6 +71,38 @@ def physical_mass_distribution(dist: uq.Distribution) -> tuple[uq.Distribution, 
                      provenance=f"{dist.name or 'distribution'} truncated to the model's mass "
                                 f"range [{lo:g}, {hi:g}] kg")
     return t, cut
+
+
+def mass_input(dist_name: str, params: BusParams | None = None,
+               mass_range_kg: Sequence[float] | None = None
+               ) -> tuple[uq.Distribution, float, dict[str, Any]]:
+    """The mass distribution a study propagates, and what it puts outside the bus's range.
+
+    ``mass_range_kg`` None: the distribution as given (as the paper did), only cut to the
+    model's valid range (:func:`physical_mass_distribution`); a pair ``(lo, hi)`` in kg:
+    truncated to it (inside the model's range; an error if it holds no probability).
+
+    Returns:
+        ``(distribution, cut probability, info)``; ``info`` has ``physical_range_kg`` (the
+        bus's empty to fully laden mass), ``outside_physical_range_probability`` (of the
+        distribution as given) and ``mass_range_kg`` (the truncation asked for, or None).
+    """
+    from busuq.envs.mass_range import outside_probability, physical_mass_range, restrict_mass
+
+    params = params or BusParams()
+    raw = uq.load_distribution(dist_name)
+    phys = params.mass_range_kg
+    info: dict[str, Any] = {"physical_range_kg": [float(phys[0]), float(phys[1])],
+                            "outside_physical_range_probability":
+                                outside_probability(raw, *phys),
+                            "mass_range_kg": None}
+    if mass_range_kg is None:
+        dist, cut = physical_mass_distribution(raw)
+    else:
+        rng_kg = physical_mass_range(mass_range_kg, params)
+        dist, cut = restrict_mass(raw, rng_kg, f"distribution {dist_name!r}")
+        info["mass_range_kg"] = [rng_kg[0], rng_kg[1]]
+    return dist, cut, info
 
 
 @dataclass
@@ -166,11 +202,14 @@ class UQRun:
 def run_uq(dist_name: str, method: str, samples: int, *, seed: int, road: Any,
            duration_s: float, params: BusParams | None = None, degree: int | None = None,
            sampler: str = "inverse", fit: str = "quadrature", nthread: int | None = None,
-           progress: bool = False) -> UQRun:
+           progress: bool = False, mass_range_kg: Sequence[float] | None = None) -> UQRun:
     """Propagate a mass distribution through the bus model.
 
     Args:
         dist_name: ``"real"``, ``"ass1"``, ``"ass2"`` or a distribution JSON file.
+        mass_range_kg: truncate the distribution to ``(lo, hi)`` kg (default: as given; see
+            :func:`mass_input`; the summary reports the probability outside the bus's
+            physical range either way).
         method: ``"mc"``, ``"qmc"`` (Sobol) or ``"pce"``.
         samples: MC/QMC sample count, or the PCE's number of model evaluations.
         seed: seed of every random draw (SPEC 7).
@@ -190,8 +229,8 @@ def run_uq(dist_name: str, method: str, samples: int, *, seed: int, road: Any,
         raise ValueError(f"--samples={samples!r} must be an integer >= 1")
     if method in ("mc", "qmc") and samples < 2:
         raise ValueError(f"--samples={samples} must be >= 2 for {method} (a variance needs 2)")
-    dist, cut = physical_mass_distribution(uq.load_distribution(dist_name))
     params = params or BusParams()
+    dist, cut, range_info = mass_input(dist_name, params, mass_range_kg)
     model = BusResponseModel(road, duration_s, params, nthread=nthread, progress=progress)
     rng = np.random.default_rng(seed)
     info: dict[str, Any] = {}
@@ -217,7 +256,7 @@ def run_uq(dist_name: str, method: str, samples: int, *, seed: int, road: Any,
         "n_evaluations": int(model.n_calls), "seed": int(seed),
         "sampler": sampler if method == "mc" else None,
         "mass_kg": {"mean": float(dist.mean()), "std": float(dist.std()),
-                    "truncated_probability": cut,
+                    "truncated_probability": cut, **range_info,
                     "sample_mean": float(np.mean(masses)), "sample_min": float(np.min(masses)),
                     "sample_max": float(np.max(masses))},
         "road": road.describe() if hasattr(road, "describe") else {},
@@ -233,8 +272,11 @@ def run_uq(dist_name: str, method: str, samples: int, *, seed: int, road: Any,
 def run_sobol(dist_name: str, samples: int, *, seed: int, road: Any, duration_s: float,
               params: BusParams | None = None, cv: dict[str, float] | None = None,
               degree: int | None = None, nthread: int | None = None,
-              progress: bool = False) -> dict[str, Any]:
+              progress: bool = False,
+              mass_range_kg: Sequence[float] | None = None) -> dict[str, Any]:
     """Sobol indices of the responses to the mass and three suspension parameters.
+
+    ``mass_range_kg`` truncates the mass distribution as in :func:`run_uq`.
 
     Inputs (independent): the sprung mass from ``dist_name`` and normal variations of the
     damper coefficient, the tyre stiffness and the air springs' free pressure about their
@@ -260,7 +302,7 @@ def run_sobol(dist_name: str, samples: int, *, seed: int, road: Any, duration_s:
             raise ValueError(f"cv[{name!r}]={cv[name]!r} must be in (0, 0.3]")
     if not isinstance(samples, int) or samples < 10:
         raise ValueError(f"--samples={samples!r} must be an integer >= 10")
-    mass, cut = physical_mass_distribution(uq.load_distribution(dist_name))
+    mass, cut, range_info = mass_input(dist_name, params, mass_range_kg)
     marginals = [mass] + [uq.Truncated(uq.Normal(nominal[n], cv[n] * nominal[n]),
                                        0.5 * nominal[n], 1.5 * nominal[n], name=n, unit="")
                           for n in names]
@@ -290,7 +332,7 @@ def run_sobol(dist_name: str, samples: int, *, seed: int, road: Any, duration_s:
                                                                       pooled_loo(res),
                                                                       strict=True)),
             "inputs": {"mass_kg": {"dist": dist_name, "mean": mass.mean(), "std": mass.std(),
-                                   "truncated_probability": cut},
+                                   "truncated_probability": cut, **range_info},
                        **{n: {"mean": nominal[n], "cv": cv[n], "truncated_to": [0.5, 1.5]}
                           for n in names}},
             "road": road.describe() if hasattr(road, "describe") else {},

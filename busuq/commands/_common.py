@@ -129,3 +129,28 @@ def emit_json(obj: Any) -> None:
     """Print one JSON object on stdout."""
     json.dump(obj, sys.stdout, indent=2, allow_nan=False)
     sys.stdout.write("\n")
+
+
+def add_mass_range_argument(parser: argparse.ArgumentParser, default_help: str) -> None:
+    """``--mass-range LO:HI`` (kg)."""
+    parser.add_argument("--mass-range", default=None, metavar="LO:HI",
+                        help=f"mass range in kg, e.g. 12200:20000 ({default_help})")
+
+
+def parse_mass_range(text: str | None, option: str = "--mass-range",
+                     params: Any = None) -> tuple[float, float] | None:
+    """``LO:HI`` in kg -> the validated range (inside the model's 5,000-40,000 kg); None ->
+    None. ``params`` is only used for the message."""
+    if text is None:
+        return None
+    from busuq.envs.mass_range import physical_mass_range
+
+    parts = str(text).split(":")
+    if len(parts) != 2:
+        raise ValueError(f"{option} {text!r}: expected LO:HI in kg, e.g. 12200:20000")
+    try:
+        lo, hi = float(parts[0]), float(parts[1])
+    except ValueError:
+        raise ValueError(f"{option} {text!r}: LO and HI must be numbers in kg") from None
+    return physical_mass_range((lo, hi), params, name=option)
+

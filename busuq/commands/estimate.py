@@ -297,29 +297,15 @@ def run_table(args: argparse.Namespace) -> int:
     return 0
 
 
-def parse_mass_range(text: str | None, option: str = "--mass-range") -> tuple[float, float]:
-    """``LO:HI`` in kg -> the validated range; None -> the Table 1 bus's physical range."""
-    from busuq.envs.mass_range import physical_mass_range
-
-    if text is None:
-        return physical_mass_range()
-    parts = str(text).split(":")
-    if len(parts) != 2:
-        raise ValueError(f"{option} {text!r}: expected LO:HI in kg, e.g. 12200:20000")
-    try:
-        lo, hi = float(parts[0]), float(parts[1])
-    except ValueError:
-        raise ValueError(f"{option} {text!r}: LO and HI must be numbers in kg") from None
-    return physical_mass_range((lo, hi), name=option)
-
-
 def run_fleet(args: argparse.Namespace) -> int:
     import busuq.uq as uq
+    from busuq.commands._common import parse_mass_range
+    from busuq.envs.mass_range import physical_mass_range
     from busuq.estimation.fleet import trip_estimate
     from busuq.estimation.logs import read_log
     from busuq.fleet_distribution import fit_fleet_distribution, quantile_summary
 
-    mass_range = parse_mass_range(args.mass_range)
+    mass_range = parse_mass_range(args.mass_range) or physical_mass_range()
     main_kind = None if args.main == "auto" else args.main
     if args.no_atom and main_kind and main_kind.endswith("+atom"):
         raise ValueError(f"--main {main_kind} needs the atom: drop --no-atom")

@@ -9,11 +9,13 @@ from pathlib import Path
 import numpy as np
 
 from busuq.commands._common import (
+    add_mass_range_argument,
     add_params_arguments,
     add_road_arguments,
     check_writable,
     emit_json,
     params_from_args,
+    parse_mass_range,
     positive,
     road_from_args,
 )
@@ -41,6 +43,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--duration-s", type=float, default=5.0, help="simulated time, s (default 5)")
     add_road_arguments(r)
     add_params_arguments(r)
+    add_mass_range_argument(r, "truncate the distribution to it; default: as given")
     r.add_argument("--out", default=None,
                    help="folder for the time-series statistics (.npz, .json) and plots")
     r.add_argument("--rrd", default=None, help="also write a rerun recording of the samples")
@@ -81,6 +84,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     sb.add_argument("--duration-s", type=float, default=5.0, help="simulated time, s")
     add_road_arguments(sb)
     add_params_arguments(sb)
+    add_mass_range_argument(sb, "truncate the mass distribution to it; default: as given")
     sb.add_argument("--no-progress", action="store_true", help="no progress bar")
     sb.add_argument("--json", action="store_true", help="print one JSON object")
     sb.set_defaults(func=sobol_cmd)
@@ -93,6 +97,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                     help="PCE model evaluations per distribution for Table 4 (default 20)")
     pp.add_argument("--seed", type=int, default=2023, help="seed (default 2023)")
     add_params_arguments(pp)
+    add_mass_range_argument(pp, "truncate all three distributions to it; default: as given, "
+                                "as the paper did")
     pp.add_argument("--no-progress", action="store_true", help="no progress bar")
     pp.add_argument("--json", action="store_true", help="print the summary JSON")
     pp.set_defaults(func=paper_cmd)
@@ -139,7 +145,8 @@ def run_cmd(args: argparse.Namespace) -> int:
     else:
         res = run_uq(args.dist, args.method, args.samples, seed=args.seed, road=road,
                      duration_s=args.duration_s, params=params, degree=args.degree,
-                     sampler=args.sampler, fit=args.fit, progress=not args.no_progress)
+                     sampler=args.sampler, fit=args.fit, progress=not args.no_progress,
+                     mass_range_kg=parse_mass_range(args.mass_range, params=params))
         summary = res.summary
         if out_dir:
             summary["files"] = write_run_outputs(res, out_dir)
@@ -156,6 +163,12 @@ def _print_summary(summary: dict) -> None:
     m = summary["mass_kg"]
     print(f"{summary['dist']} ({summary['method']}, {summary['n_evaluations']} evaluations): "
           f"mass mean {m['mean']:.0f} kg, std {m['std']:.0f} kg")
+    if "outside_physical_range_probability" in m:
+        lo, hi = m["physical_range_kg"]
+        cut = (f"; truncated to {m['mass_range_kg'][0]:g}-{m['mass_range_kg'][1]:g} kg"
+               if m.get("mass_range_kg") else "; propagated as given")
+        print(f"probability outside the bus's physical range {lo:g}-{hi:g} kg: "
+              f"{m['outside_physical_range_probability']:.4f}{cut}")
     print(f"{'response (FL corner)':<22} {'MVR max|mean|':>15} {'at s':>7} {'MMR max var':>15}"
           f" {'at s':>7}")
     for name, r in summary["responses"].items():
@@ -204,9 +217,9 @@ def _campaign(args: argparse.Namespace, params, road) -> dict:
     from busuq import uq
     from busuq.envs import roads
     from busuq.envs.simulate import simulate
-    from busuq.uq_study import RESPONSES, physical_mass_distribution, response_summary
+    from busuq.uq_study import RESPONSES, mass_input, response_summary
 
-    dist, cut = physical_mass_distribution(uq.load_distribution(args.dist))
+    dist, cut, range_info = mass_input(args.dist, params, parse_mass_range(args.mass_range))
     method = "random" if args.method == "mc" else "sobol"
     x = uq.campaign_inputs([dist], args.samples, seed=args.seed, method=method)
     road_seeds = uq.sample_seeds(args.seed, args.samples) if args.road_per_sample else None
@@ -249,7 +262,7 @@ def _campaign(args: argparse.Namespace, params, road) -> dict:
         "dist": args.dist, "method": args.method, "samples": args.samples,
         "n_evaluations": args.samples, "seed": args.seed,
         "mass_kg": {"mean": float(dist.mean()), "std": float(dist.std()),
-                    "truncated_probability": cut},
+                    "truncated_probability": cut, **range_info},
         "road": road_desc, "road_per_sample": road_seeds is not None,
         "duration_s": duration, "corner": "fl",
         "responses": response_summary(t, mean, var),
@@ -277,7 +290,8 @@ def sobol_cmd(args: argparse.Namespace) -> int:
                     cv={"damping_n_s_per_m": args.cv_damping,
                         "tyre_stiffness_n_per_m": args.cv_tyre,
                         "free_pressure_pa": args.cv_pressure},
-                    progress=not args.no_progress)
+                    progress=not args.no_progress,
+                    mass_range_kg=parse_mass_range(args.mass_range, params=params))
     if args.json:
         emit_json(out)
         return 0
@@ -304,7 +318,8 @@ def paper_cmd(args: argparse.Namespace) -> int:
     params = params_from_args(args)
     summary = run_paper_study(out, params=params, samples=args.samples,
                               pce_evaluations=args.pce_evaluations, seed=args.seed,
-                              progress=not args.no_progress)
+                              progress=not args.no_progress,
+                              mass_range_kg=parse_mass_range(args.mass_range, params=params))
     if args.json:
         emit_json(summary)
     else:
