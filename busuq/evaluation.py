@@ -235,6 +235,9 @@ def robustness_study(out_dir: str | Path, *, policies: Sequence[str] | None = No
                      progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Compare controllers over the real distribution's mass deciles and Ass1/Ass2/Real.
 
+    The deciles are those of ``real`` truncated to the env's mass range (the bus's physical
+    range unless ``env_overrides`` set ``mass_range_kg``), the distribution the env draws.
+
     Args:
         out_dir: folder for ``robustness.json``, ``robustness.md``, ``deciles.png``,
             ``distributions.png``.
@@ -276,7 +279,11 @@ def robustness_study(out_dir: str | Path, *, policies: Sequence[str] | None = No
     if ass1_policy is not None and ass1_policy not in pols:
         pols.append(ass1_policy)
     label = {p: ("trained on Ass1" if p == ass1_policy else p) for p in pols}
-    real = load_distribution("real")
+    from busuq.envs.mass_range import physical_mass_range, restrict_mass
+
+    # the deciles of the distribution the env draws from: real on the bus's physical range
+    real, _ = restrict_mass(load_distribution("real"),
+                            physical_mass_range(over.get("mass_range_kg"), over.get("params")))
     rng = np.random.default_rng(seed)
     masses = decile_masses(real, per_decile, rng)
     seeds = [EVAL_SEED_BASE + 500_000 + 1000 * seed + j for j in range(masses.size)]

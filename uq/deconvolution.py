@@ -367,13 +367,13 @@ class _SkewNormalFamily(_Family):
     def _cdf_and_grad(self, pb: _Problem, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Standard skew-normal CDF at the grid edges and its gradient (3, B+1) in theta.
 
-        With z = (e - loc)/scale: dF/dz = 2 phi(z) Phi(a z), dz/dtheta0 = -r/scale,
+        F(z) = Phi(z) - 2 T(z, a) (Owen's T). With z = (e - loc)/scale: dF/dz = 2 phi(z) Phi(a z), dz/dtheta0 = -r/scale,
         dz/dtheta1 = -z, and dF/da = -exp(-z^2 (1 + a^2)/2) / (pi (1 + a^2)) (Owen's T).
         """
         ref, r = 0.5 * (pb.lower + pb.upper), 0.25 * (pb.upper - pb.lower)
         loc, scale, a = ref + r * theta[0], r * math.exp(theta[1]), theta[2]
         z = (pb.edges - loc) / scale
-        c = stats.skewnorm.cdf(z, a)
+        c = np.clip(special.ndtr(z) - 2.0 * special.owens_t(z, a), 0.0, 1.0)
         dz = 2.0 * np.exp(-0.5 * z * z) / math.sqrt(2.0 * math.pi) * special.ndtr(a * z)
         da = -np.exp(-0.5 * z * z * (1.0 + a * a)) / (math.pi * (1.0 + a * a))
         return c, np.stack([dz * (-r / scale), dz * (-z), da])
@@ -411,14 +411,14 @@ class _SkewNormalFamily(_Family):
             g = np.maximum(g, _TINY)
             return -float(w @ np.log(g)), -(dg.T @ (w / g))
 
-        bounds = [(-20, 20), (-8, 4), (-50, 50)] + ([(-30, 30)] if self.atom else [])
+        bounds = [(-8, 8), (-6, 2.5), (-20, 20)] + ([(-30, 30)] if self.atom else [])
         best = None
         for skew in (float(np.clip(g1, -0.9, 0.9)), 0.0):
             sn = SkewNormal.from_moments(m, math.sqrt(v), skew)
             th0 = np.array([(sn.loc - ref) / r, math.log(sn.scale / r), sn.shape]
                            + ([-3.0] if self.atom else []))
             res = optimize.minimize(nll, th0, jac=True, method="L-BFGS-B", bounds=bounds,
-                                    options={"maxiter": 2000, "ftol": 1e-14, "gtol": 1e-10})
+                                    options={"maxiter": 500, "ftol": 1e-13, "gtol": 1e-9})
             if best is None or res.fun < best.fun:
                 best = res
         return (None, best.x)
