@@ -367,8 +367,9 @@ class _SkewNormalFamily(_Family):
     def _cdf_and_grad(self, pb: _Problem, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Standard skew-normal CDF at the grid edges and its gradient (3, B+1) in theta.
 
-        F(z) = Phi(z) - 2 T(z, a) (Owen's T). With z = (e - loc)/scale: dF/dz = 2 phi(z) Phi(a z), dz/dtheta0 = -r/scale,
-        dz/dtheta1 = -z, and dF/da = -exp(-z^2 (1 + a^2)/2) / (pi (1 + a^2)) (Owen's T).
+        F(z) = Phi(z) - 2 T(z, a) (Owen's T). With z = (e - loc)/scale:
+        dF/dz = 2 phi(z) Phi(a z), dz/dtheta0 = -r/scale, dz/dtheta1 = -z, and
+        dF/da = -exp(-z^2 (1 + a^2)/2) / (pi (1 + a^2)).
         """
         ref, r = 0.5 * (pb.lower + pb.upper), 0.25 * (pb.upper - pb.lower)
         loc, scale, a = ref + r * theta[0], r * math.exp(theta[1]), theta[2]

@@ -127,33 +127,57 @@ def test_fleet_writes_uq_distribution(trip_dir, tmp_path, capsys):
 
     out = tmp_path / "fleet.json"
     png = tmp_path / "fig9.png"
-    assert (
-        main(
-            [
-                "estimate",
-                "fleet",
-                "--logs",
-                str(trip_dir),
-                "--out",
-                str(out),
-                "--plot",
-                str(png),
-                "--json",
-            ]
-        )
-        == 0
-    )
-    summ = _json(capsys)
-    assert summ["n_trips"] == 3 and summ["n_segments"] >= 5
+    argv = ["estimate", "fleet", "--logs", str(trip_dir), "--out", str(out), "--plot", str(png)]
+    assert main(argv + ["--json"]) == 0
+    cap = capsys.readouterr()
+    assert "not calibrated" in cap.err  # the pretrained model: the user is told
+    summ = json.loads(cap.out.strip())
+    assert summ["n_trips"] == 3 and summ["n_segments"] >= 5 and summ["samples"] == "time"
+    assert summ["mass_range_kg"] == [12_200.0, 20_000.0] and summ["calibrated"] is False
     obj = json.loads(out.read_text())
-    assert obj["format"] == "busuq.distribution" and obj["kind"] == "skewnorm"
-    assert set(obj["alternatives"]) == {"normal", "kde", "histogram"}
+    assert obj["format"] == "busuq.distribution"
+    kinds = {"histogram", "bounded_kde", "truncated_skewnorm", "histogram+atom",
+             "bounded_kde+atom", "truncated_skewnorm+atom"}
+    main_kind = obj["extra"]["main_kind"]
+    assert set(obj["alternatives"]) == kinds - {main_kind}
+    # the file says why: the criterion of every family, the main one the best
+    crit = obj["extra"]["criteria"]
+    assert set(crit) == kinds
+    assert crit[main_kind]["cv_log_likelihood"] == max(v["cv_log_likelihood"]
+                                                      for v in crit.values())
+    assert obj["goodness_of_fit"]["kind"] == main_kind
     d = uq.load_distribution(str(out))
-    assert 12_000 < d.mean() < 20_000
-    assert uq.load_distribution(str(out), kind="normal").mean() == pytest.approx(
-        summ["mean_kg"], rel=1e-9
-    )
+    assert d.mean() == pytest.approx(summ["mean_kg"]) and d.support[0] >= 12_200.0
+    assert float(d.cdf(12_199.999)) == 0.0 and d.support[1] <= 20_000.0
+    for k in kinds - {main_kind}:
+        alt = uq.load_distribution(str(out), kind=k)
+        assert alt.support[0] >= 12_200.0 and alt.support[1] <= 20_000.0
     assert png.stat().st_size > 1000
+    # the user fixes the family; one weight per segment; another range
+    assert main(argv + ["--main", "truncated_skewnorm", "--samples", "segment", "--json",
+                        "--mass-range", "12000:21000"]) == 0
+    summ2 = json.loads(capsys.readouterr().out.strip())
+    obj2 = json.loads(out.read_text())
+    assert obj2["kind"] == "truncated" and summ2["selected_by"] == "user (--main)"
+    assert obj2["extra"]["samples"] == "segment" and obj2["support"] == [12_000.0, 21_000.0]
+    # three trips are too few trip means: a one-line error
+    assert main(argv + ["--samples", "trip"]) == 2
+    assert "only 3 trip mass estimates" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("extra, match", [
+    (["--mass-range", "20000:12200"], "lower bound must be below"),
+    (["--mass-range", "1000:20000"], r"--mass-range\[0\]=1000.0 kg is outside the allowed"),
+    (["--mass-range", "12200"], "expected LO:HI"),
+    (["--no-atom", "--main", "histogram+atom"], "needs the atom"),
+])
+def test_fleet_option_errors_exit_2(trip_dir, tmp_path, capsys, extra, match):
+    import re
+
+    out = tmp_path / "f.json"
+    assert main(["estimate", "fleet", "--logs", str(trip_dir), "--out", str(out)] + extra) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and re.search(match, err[0]) and not out.exists()
 
 
 def test_bad_log_is_one_line_exit_2(tmp_path, capsys):

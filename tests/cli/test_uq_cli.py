@@ -71,7 +71,31 @@ def test_uq_run_rejection_sampler_and_outputs(capsys, tmp_path) -> None:
     assert (tmp_path / "o" / "envelopes.png").stat().st_size > 10_000
 
 
+def test_uq_run_reports_the_physical_range_and_truncates_on_request(capsys) -> None:
+    from scipy import special, stats
+
+    base = ["uq", "run", "--dist", "ass1", "--method", "pce", "--samples", "6", *SHORT]
+    given = run_json(capsys, base)
+    m = given["mass_kg"]
+    outside = (special.ndtr((12_200 - 15_100) / 1510)
+               + special.ndtr(-(20_000 - 15_100) / 1510))
+    assert m["physical_range_kg"] == [12_200.0, 20_000.0] and m["mass_range_kg"] is None
+    assert m["outside_physical_range_probability"] == pytest.approx(outside, rel=1e-9)
+    assert m["mean"] == pytest.approx(15_100.0)  # propagated as given
+    cut = run_json(capsys, base + ["--mass-range", "12200:20000"])
+    tn = stats.truncnorm((12_200 - 15_100) / 1510, (20_000 - 15_100) / 1510, 15_100, 1510)
+    c = cut["mass_kg"]
+    assert c["mass_range_kg"] == [12_200.0, 20_000.0]
+    assert c["truncated_probability"] == pytest.approx(outside, rel=1e-9)
+    assert (c["mean"], c["std"]) == pytest.approx((tn.mean(), tn.std()), rel=1e-9)
+    assert c["sample_min"] >= 12_200.0 and c["sample_max"] <= 20_000.0
+    assert cut["responses"] != given["responses"]
+
+
 @pytest.mark.parametrize(("argv", "needle"), [
+    (["--mass-range", "1000:20000"], "--mass-range[0]=1000.0 kg is outside the allowed range"),
+    (["--mass-range", "30000:40000", "--dist", "ass1"], "no probability in the range"),
+    (["--mass-range", "a:b"], "must be numbers"),
     (["--dist", "nope"], "nope"),
     (["--method", "pce", "--samples", "4", "--degree", "9"], "degree"),
     (["--samples", "0"], "--samples=0"),
@@ -121,6 +145,9 @@ def test_uq_paper_writes_every_artifact(capsys, tmp_path) -> None:
                                / t4["wheel_load_n"]["real"]["mvr"])
     report = (tmp_path / "report.md").read_text()
     assert "cannot be reproduced" in report and "Table 4" in report
+    real = results["distributions"]["real"]
+    assert real["outside_physical_range_probability"] == pytest.approx(0.0356, abs=1e-4)
+    assert "outside 12,200-20,000 kg" in report and "as the paper did" in report
 
 
 def test_uq_sobol_contract_and_invariants(capsys) -> None:

@@ -187,13 +187,54 @@ def test_mass_drawn_per_episode_and_model_reparameterised():
         assert np.abs(env.data.qacc).max() < 1e-6
         assert 8.0 <= info["speed_mps"] <= 20.0 and info["road_class"] in ("A", "B", "C")
     m = np.array(masses)
-    # Ass1 = N(15,100, 1,510^2): the sample mean lies within 4 standard errors
-    assert abs(m.mean() - 15_100) < 4 * 1510 / np.sqrt(m.size)
-    assert 0.75 * 1510 < m.std() < 1.25 * 1510
+    # Ass1 = N(15,100, 1,510^2) truncated to the bus's 12,200-20,000 kg: the sample mean lies
+    # within 4 standard errors of the truncated normal's
+    from scipy import stats
+
+    tn = stats.truncnorm((12_200 - 15_100) / 1510, (20_000 - 15_100) / 1510, 15_100, 1510)
+    assert abs(m.mean() - tn.mean()) < 4 * tn.std() / np.sqrt(m.size)
+    assert 0.75 * tn.std() < m.std() < 1.25 * tn.std()
+    assert m.min() >= 12_200 and m.max() <= 20_000
     fixed = BusAirSuspensionEnv(mass_dist=20_000.0)
     assert fixed.reset(seed=1)[1]["mass_kg"] == 20_000.0
     opt = env.reset(seed=3, options={"mass_kg": 18_000.0, "road_class": "D"})[1]
     assert opt["mass_kg"] == 18_000.0 and opt["road_class"] == "D"
+
+
+def test_episodes_draw_the_distribution_truncated_to_the_physical_range():
+    from scipy import special, stats
+
+    from busuq.envs.params import BusParams, with_overrides
+
+    env = BusAirSuspensionEnv(mass_dist="ass2")  # N(15,100, 3,020^2): 22 % outside
+    src = env.core.mass_source
+    out = special.ndtr((12_200 - 15_100) / 3020) + special.ndtr(-(20_000 - 15_100) / 3020)
+    assert src.mass_range_kg == (12_200.0, 20_000.0)
+    assert src.outside_probability == pytest.approx(out, rel=1e-12)
+    env.reset(seed=0)
+    m = np.array([env.reset()[1]["mass_kg"] for _ in range(300)])
+    assert m.min() >= 12_200 and m.max() <= 20_000
+    tn = stats.truncnorm((12_200 - 15_100) / 3020, (20_000 - 15_100) / 3020, 15_100, 3020)
+    assert stats.kstest(m, tn.cdf).pvalue > 1e-3
+    # the model's range instead: the old behaviour, buses outside the physical range appear
+    wide = BusAirSuspensionEnv(mass_dist="ass2", mass_range_kg=(5_000.0, 40_000.0))
+    wide.reset(seed=0)
+    mw = np.array([wide.reset()[1]["mass_kg"] for _ in range(300)])
+    assert np.mean((mw < 12_200) | (mw > 20_000)) > 0.1
+    # another bus: its own laden mass bounds the draws
+    p = with_overrides(BusParams(), {"body.laden_mass_kg": 17_000.0})
+    own = BusAirSuspensionEnv(mass_dist="real", params=p)
+    own.reset(seed=1)
+    assert max(own.reset()[1]["mass_kg"] for _ in range(100)) <= 17_000.0
+    # a fixed mass is used as given
+    assert BusAirSuspensionEnv(mass_dist=25_000.0).reset(seed=0)[1]["mass_kg"] == 25_000.0
+    for kw, match in (({"mass_range_kg": (1_000.0, 20_000.0)}, r"mass_range_kg\[0\]=1000"),
+                      ({"mass_range_kg": (20_000.0, 15_000.0)}, "lower bound must be below"),
+                      ({"mass_range_kg": 15_000.0}, "must be a pair"),
+                      ({"mass_dist": "ass1", "mass_range_kg": (30_000.0, 40_000.0)},
+                       r"puts no probability in the range \[30000, 40000\] kg")):
+        with pytest.raises(ValueError, match=match):
+            BusAirSuspensionEnv(**kw)
 
 
 def test_wk_state_space_equals_streaming_filter():
