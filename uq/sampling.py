@@ -138,6 +138,10 @@ def rejection_sample(
         raise ValueError(f"n_cells={n_cells} must be >= 1 and points_per_cell="
                          f"{points_per_cell} >= 2")
     dist = density if isinstance(density, Distribution) else None
+    if dist is not None and dist.atoms:
+        raise ValueError(f"density {type(dist).__name__} has point masses "
+                         f"{[v for v, _ in dist.atoms]}: acceptance-rejection on its density "
+                         "would drop them; sample it by inverse CDF (dist.sample / ppf)")
     f = dist.pdf if dist is not None else density
     if not callable(f):
         raise ValueError(f"density={density!r} is neither callable nor a Distribution")

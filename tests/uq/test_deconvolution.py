@@ -91,6 +91,10 @@ def test_point_mass_and_mixture_with_an_atom():
     assert mix.ppf(0.0700001) > LO
     u = np.linspace(0.08, 1.0, 30)
     np.testing.assert_allclose(mix.cdf(mix.ppf(u)), u, atol=1e-9)
+    from busuq.uq import rejection_sample
+
+    with pytest.raises(ValueError, match="point masses"):
+        rejection_sample(mix, 10, 0)  # its density alone would drop the atom
     x = mix.sample(20_000, 3)
     assert np.mean(x == LO) == pytest.approx(0.07, abs=0.006)
     assert x.min() >= LO and x.max() <= HI
