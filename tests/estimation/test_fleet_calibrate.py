@@ -30,6 +30,13 @@ def test_segment_masses_follow_passenger_changes():
     err = seg["mass_kg"][big] / true[big] - 1
     assert np.max(np.abs(err)) < 0.03
     assert np.corrcoef(seg["mass_kg"][big], true[big])[0, 1] > 0.9
+    # no prior (the default): every segment from its own rows, at least as close
+    free = segment_masses(prep)
+    err_free = free["mass_kg"][big] / true[big] - 1
+    assert np.max(np.abs(err_free)) < 0.03
+    assert np.all(free["se_kg"] > 0) and np.all(free["driving_s"] >= free["valid_s"])
+    # exact sensors, no unmodelled force: the errors are a small fraction of the mass
+    assert np.all(free["se_kg"][big] < 0.01 * true[big])
 
 
 def test_trip_estimate_contract(telem_sim):
