@@ -27,10 +27,11 @@ L-BFGS-B for the skew normal).
 
 Model choice: the weighted held-out marginal log-likelihood of a K-fold cross-validation
 whose folds are drawn over ``groups`` (measurements of one group, e.g. one trip, may share
-errors and stay together). It chooses the bins and bandwidths within a family and the
-family. Goodness of fit: under the fitted model the PIT values ``u_j = G_j(x_j)`` are
-uniform; the weighted Kolmogorov-Smirnov distance and its p-value at Kish's effective
-sample size ``n_eff = (sum w)^2 / sum w^2`` are reported.
+errors and stay together). Within a family it chooses the smoothest bin count / bandwidth
+whose held-out log-likelihood is within one (paired) standard error of the best one's; the
+family with the highest value is the best. Goodness of fit: under the fitted model the PIT
+values ``u_j = G_j(x_j)`` are uniform; the weighted Kolmogorov-Smirnov distance and its
+p-value at Kish's effective sample size ``n_eff = (sum w)^2 / sum w^2`` are reported.
 
 Example:
     >>> import numpy as np
@@ -266,6 +267,7 @@ class _Family:
 
     name = ""
     hypers: tuple = (None,)
+    smoothest_first = True  # hypers are ordered from the smoothest fit to the roughest
 
     def __init__(self, atom: bool):
         self.atom = atom
@@ -331,6 +333,7 @@ class _HistogramFamily(_Family):
 class _KDEFamily(_Family):
     name = "bounded_kde"
     hypers = KDE_BANDWIDTHS
+    smoothest_first = False  # the widest kernels are the smoothest
 
     def _kernels(self, pb: _Problem, frac: float) -> BoundedKDE:
         span = pb.upper - pb.lower
@@ -487,6 +490,22 @@ def _weighted_ks(u: np.ndarray, w: np.ndarray) -> float:
     return float(max(np.max(np.abs(cw - us)), np.max(np.abs(cw - ws - us))))
 
 
+def _one_se_choice(hypers: tuple, smoothest_first: bool, held: dict[Any, np.ndarray],
+                   w: np.ndarray) -> tuple[Any, float]:
+    """The smoothest hyperparameter whose held-out log-likelihood is within one (paired)
+    standard error of the best one's, and its cross-validated log-likelihood."""
+    cv = {h: float(w @ ll / w.sum()) for h, ll in held.items()}
+    best = max(cv, key=cv.get)
+    order = list(hypers) if smoothest_first else list(hypers)[::-1]
+    for h in order:
+        d = held[best] - held[h]
+        m = float(w @ d / w.sum())
+        se = float(np.sqrt(np.sum(w**2 * (d - m) ** 2)) / w.sum())
+        if m <= se:
+            return h, cv[h]
+    return best, cv[best]  # pragma: no cover - the best is within 0 of itself
+
+
 # ------------------------------------------------------------------------------- main entry
 def _as_measurements(x, se, weights, groups):
     x = np.asarray(x, dtype=float).ravel()
@@ -601,16 +620,15 @@ def fit_deconvolved(
     fits: dict[str, DeconvolvedFit] = {}
     for fam in fams:
         cv_by: dict[str, float] = {}
-        best_h, best_cv = None, -math.inf
+        held: dict[Any, np.ndarray] = {}
         for h in fam.hypers:
-            tot = 0.0
-            for tr, te in sub:
+            ll = np.empty(xs.size)
+            for (tr, te), (_, te_idx) in zip(sub, splits, strict=True):
                 st = fam.fit(tr, h)
-                tot += float(te.w @ np.log(np.maximum(fam.g(te, st), _TINY)))
-            cv = tot / float(w.sum())
-            cv_by[str(h)] = cv
-            if cv > best_cv:
-                best_h, best_cv = h, cv
+                ll[te_idx] = np.log(np.maximum(fam.g(te, st), _TINY))
+            held[h] = ll
+            cv_by[str(h)] = float(w @ ll / w.sum())
+        best_h, best_cv = _one_se_choice(fam.hypers, fam.smoothest_first, held, w)
         state = fam.fit(pb, best_h)
         g = fam.g(pb, state)
         dist = fam.dist(pb, state, meta)

@@ -1037,7 +1037,8 @@ class Mixture(Distribution):
         out = np.zeros(np.shape(x))
         for i in self._live:
             out = out + self.weights[i] * self.components[i].cdf(x)
-        return np.clip(out, 0.0, 1.0)
+        lo, hi = self.support
+        return np.where(x >= hi, 1.0, np.where(x < lo, 0.0, np.clip(out, 0.0, 1.0)))
 
     def _ppf(self, u):
         u = np.asarray(u, dtype=float)
