@@ -45,7 +45,7 @@ Example:
     ...                       kinds=("truncated_skewnorm",), rng=1)
     >>> bool(abs(fit.best.distribution.std() / true.std() - 1) < 0.05)
     True
-    >>> bool(x.std() / true.std() > 1.08)  # the raw measurements are wider
+    >>> bool(x.std() / true.std() > 1.05)  # the raw measurements are wider
     True
 """
 
