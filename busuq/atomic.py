@@ -17,6 +17,7 @@ Example:
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import tempfile
 from collections.abc import Iterator
@@ -40,25 +41,64 @@ def _umask() -> int:
     return mask
 
 
+#: errnos of a failed write that names no file (``write``/``flush``/``close`` of the data).
+_WRITE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EIO})
+
+
+def _as_target_error(exc: OSError, target: Path, tmp: str | None = None) -> OSError:
+    """``exc`` re-addressed to the file the caller asked for instead of the temporary one.
+
+    The temporary name (``.x.csv.ab12cd.tmp``) means nothing to the user who gave ``x.csv``:
+    an error that names it is re-raised, same class and errno, naming ``target``. With
+    ``tmp`` given (the caller's block ran), an error that names no file is re-addressed only
+    if it is a failure to write data (disk full, quota, file too large, read-only, I/O
+    error), and an error about any other file (a writer that also reads an input) is
+    returned unchanged.
+    """
+    names = {n if isinstance(n, (int, str)) else os.fsdecode(n)
+             for n in (exc.filename, exc.filename2) if n is not None}
+    if tmp is not None:
+        if names and not names <= {tmp, str(target)}:
+            return exc
+        if not names and exc.errno not in _WRITE_ERRNOS:
+            return exc
+    return type(exc)(exc.errno, exc.strerror or str(exc), str(target))
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, *, suffix: str = ".tmp") -> Iterator[Path]:
     """Yield a temporary path next to ``path``; rename it onto ``path`` on success.
 
     Use it with writers that take a file name (``savefig``, ``np.savez``, ``torch.save``).
-    The folder of ``path`` is created if missing.
+    The folder of ``path`` is created if missing. An ``OSError`` about the temporary file
+    (the folder is not writable, the disk is full, the rename fails) names ``path``, the
+    file the caller gave, not the temporary name.
 
     Args:
         path: the final file.
         suffix: suffix of the temporary name (some writers choose a format by suffix).
+
+    Raises:
+        OSError: (the same subclass and errno as the failure) naming ``path``.
     """
     target = Path(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=suffix)
-    os.close(fd)
+    target.parent.mkdir(parents=True, exist_ok=True)  # an error names the user's folder
+    try:  # the only file involved here is the temporary one
+        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.",
+                                   suffix=suffix)
+        os.close(fd)
+    except OSError as exc:
+        raise _as_target_error(exc, target) from None
     try:
-        yield Path(tmp)
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, target)
+        try:
+            yield Path(tmp)
+            os.chmod(tmp, 0o666 & ~_umask())
+            os.replace(tmp, target)
+        except OSError as exc:
+            err = _as_target_error(exc, target, tmp)
+            if err is exc:
+                raise
+            raise err from None
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)

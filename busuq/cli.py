@@ -1,15 +1,20 @@
 """The ``busuq`` command line: a thin front end over importable functions.
 
 Every sub-command lives in :mod:`busuq.commands` and is listed in :data:`COMMANDS`.
-Bad input (a ``ValueError`` or ``FileNotFoundError`` raised anywhere below) is reported
-as one line on stderr with exit code 2, and nothing is written. A diverging simulation
-(:class:`busuq.envs.model.SimulationDiverged`) is one line with exit code 3.
+Bad input (a ``ValueError`` or an ``OSError`` such as ``FileNotFoundError`` or an
+unwritable output file, raised anywhere below) is reported as one line on stderr with exit
+code 2, and nothing is written. A diverging simulation
+(:class:`busuq.envs.model.SimulationDiverged`) is one line with exit code 3. A reader that
+closes the pipe early (``busuq model --json | head -1``) ends the command quietly with exit
+code 141 (128 + SIGPIPE, what a shell reports for a process ended by a closed pipe).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import signal
 import sys
 from collections.abc import Sequence
 
@@ -26,6 +31,10 @@ COMMANDS: tuple[str, ...] = (
     "train",
     "evaluate",
 )
+
+
+#: Exit code when stdout is a pipe that the reader closed: 128 + SIGPIPE, as a shell reports.
+EXIT_BROKEN_PIPE = 128 + int(signal.SIGPIPE)
 
 
 class CliError(Exception):
@@ -50,11 +59,41 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``busuq`` console script. Returns the exit code."""
+    try:
+        try:
+            return _dispatch(argv)
+        finally:  # a closed pipe shows here, not as a traceback at interpreter exit
+            sys.stdout.flush()
+    except BrokenPipeError:
+        _stdout_to_devnull()
+        return EXIT_BROKEN_PIPE
+
+
+def _stdout_to_devnull() -> None:
+    """Point stdout at /dev/null, so the interpreter's last flush has nowhere to fail.
+
+    The recipe of the Python documentation (``signal``: note on SIGPIPE). A stdout without a
+    file descriptor (a test's capture buffer) is left as it is.
+    """
+    try:
+        fd = sys.stdout.fileno()
+    except (AttributeError, OSError, ValueError):
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, fd)
+    finally:
+        os.close(devnull)
+
+
+def _dispatch(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (CliError, ValueError, FileNotFoundError, PermissionError, IsADirectoryError) as exc:
+    except BrokenPipeError:
+        raise
+    except (CliError, ValueError, OSError) as exc:
         msg = str(exc).replace("\n", " ").strip() or type(exc).__name__
         print(f"busuq {args.command}: error: {msg}", file=sys.stderr)
         return 2

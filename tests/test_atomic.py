@@ -43,3 +43,42 @@ def test_written_file_has_the_umask_permissions_not_a_temp_files(tmp_path) -> No
         assert (tmp_path / "fig.png").stat().st_mode & 0o777 == 0o640
     finally:
         os.umask(old)
+
+
+def test_errors_name_the_path_given_not_the_temporary_file(tmp_path, monkeypatch) -> None:
+    import errno
+    import os
+
+    target = tmp_path / "out.csv"
+
+    def cross_device(src, dst):  # what os.replace raises: both names
+        raise OSError(errno.EXDEV, os.strerror(errno.EXDEV), src, None, dst)
+
+    monkeypatch.setattr(os, "replace", cross_device)
+    with pytest.raises(OSError) as info, atomic_open(target) as fh:
+        fh.write("x")
+    assert info.value.errno == errno.EXDEV and info.value.filename == str(target)
+    assert info.value.filename2 is None and ".tmp" not in str(info.value)
+    assert list(tmp_path.iterdir()) == []  # the temporary file is gone
+    monkeypatch.undo()
+
+    def disk_full(self, data):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    with pytest.raises(OSError) as info, atomic_path(target) as tmp:
+        monkeypatch.setattr(type(tmp), "write_bytes", disk_full)
+        tmp.write_bytes(b"x")
+    monkeypatch.undo()
+    assert info.value.errno == errno.ENOSPC and info.value.filename == str(target)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_an_error_about_another_file_is_left_alone(tmp_path) -> None:
+    missing = tmp_path / "input.txt"
+    with pytest.raises(FileNotFoundError) as info, atomic_open(tmp_path / "out.txt") as fh:
+        fh.write(missing.read_text())
+    assert info.value.filename == str(missing)
+    with pytest.raises(ConnectionResetError) as info, atomic_open(tmp_path / "out.txt"):
+        raise ConnectionResetError("peer gone")  # names no file, is no write failure
+    assert info.value.filename is None and str(info.value) == "peer gone"
+    assert list(tmp_path.iterdir()) == []
