@@ -1,12 +1,13 @@
 # busuq: two commands do all the set-up on a fresh machine.
 #   make demo   - create .venv (first use), run the paper's UQ study, write out/paper/
 #   make test   - create .venv (first use), run the test suite
+#   make check-wheel - build the wheel, install it (not editable) into a fresh venv, run the CLI
 PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.busuq-installed
 
-.PHONY: demo test lint bench clean-venv
+.PHONY: demo test check-wheel lint bench clean-venv
 
 $(STAMP): pyproject.toml constraints.txt setup.py envs/_airspring.c envs/_episode.c
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -21,6 +22,9 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q
+
+check-wheel:
+	PYTHON=$(PYTHON) .ci/check_wheel.sh
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
