@@ -25,7 +25,6 @@ Semi-active coefficients are clipped to the env's damping range and mapped to ac
 
 from __future__ import annotations
 
-import json
 from abc import ABC, abstractmethod
 from pathlib import Path
 from typing import Any
@@ -33,6 +32,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from busuq.textio import read_json
 from busuq.validation import check_number
 
 __all__ = ["BASELINES", "Controller", "Groundhook", "Hybrid", "LQR", "Passive", "SB3Policy",
@@ -360,7 +360,7 @@ class SB3Policy:
             raise FileNotFoundError(f"no SB3 model at {zip_path}")
         if not cfg_path.exists():
             raise FileNotFoundError(f"no training config at {cfg_path}")
-        config = json.loads(cfg_path.read_text())
+        config = read_json(cfg_path)
         algo = config.get("algo", "sac").lower()
         import stable_baselines3 as sb3
 

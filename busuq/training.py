@@ -14,6 +14,7 @@ are disjoint from training roads.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import time
 from collections.abc import Callable
@@ -23,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from busuq.atomic import atomic_open, atomic_path
+from busuq.textio import read_text
 
 __all__ = ["ALGOS", "DEFAULT_TRAIN_ENV_KWARGS", "OBS_SCALE", "obs_scale_for", "train"]
 
@@ -186,7 +188,7 @@ def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int
 
     rows: list[tuple] = []
     if resume_from is not None and log_path.exists():
-        with open(log_path, newline="") as fh:
+        with io.StringIO(read_text(log_path), newline="") as fh:
             rows = [tuple(r) for r in list(csv.reader(fh))[1:]
                     if r and int(r[0]) <= done_before]
 

@@ -24,7 +24,8 @@ Conventions (see ``docs/roads.md``):
   generated lazily in chunks whose noise depends only on (seed, track, chunk index), so the
   values never depend on the order or the grid of the queries.
 
-Pure numpy/scipy; from busuq only the shared number validator is imported.
+Pure numpy/scipy; from busuq only the shared number validator and the UTF-8 text reader are
+imported.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from __future__ import annotations
 import csv
 import functools
 import inspect
+import io
 import math
 import os
 from abc import ABC, abstractmethod
@@ -43,6 +45,7 @@ import numpy as np
 from scipy import fft as sp_fft
 from scipy import signal
 
+from busuq.textio import read_text
 from busuq.validation import check_number
 
 __all__ = [
@@ -917,7 +920,7 @@ class CsvRoad(Road):
 def _read_profile_csv(path: str) -> tuple[str, np.ndarray, np.ndarray]:
     """Parse and validate a profile CSV; returns (abscissa name, u (K,), heights (tracks, K))."""
     allowed = [",".join((a, *h)) for a in _CSV_ABSCISSAE for h in _CSV_HEIGHTS]
-    with open(path, newline="") as fh:
+    with io.StringIO(read_text(path), newline="") as fh:  # UTF-8; else names file and row
         rows = list(csv.reader(fh))
     if not rows:
         raise ValueError(f"{path}: empty file; expected a header, one of {allowed}")
@@ -995,9 +998,9 @@ def csv_road(
         rear_delay_s: rear lag in s, in [0, 60].
 
     Raises:
-        ValueError: wrong header, column count, non-number, NaN/inf, negative or
-            non-increasing abscissa, fewer than 2 rows (message names file, row, column,
-            value).
+        ValueError: not UTF-8 text, wrong header, column count, non-number, NaN/inf,
+            negative or non-increasing abscissa, fewer than 2 rows (message names file, row,
+            column or byte, value).
         FileNotFoundError: no such file.
     """
     return CsvRoad(path, speed_mps=speed_mps, wheelbase_m=wheelbase_m, rear_delay_s=rear_delay_s)

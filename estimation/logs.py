@@ -9,6 +9,8 @@ periods is a *gap*), ``speed_mps`` >= 0, ``motor_torque_nm`` integer (negative i
 regeneration), ``brake`` 0/1, ``accel_mps2`` the longitudinal accelerometer, ``mass_kg``
 (optional, labelled logs) constant within a log.
 
+The file is UTF-8 text (a byte-order mark is accepted); a file in another encoding is a
+``ValueError`` naming the file, the row and the byte (:func:`busuq.textio.read_text`).
 Every validation error is a ``ValueError`` naming the file, row (1-based line number in the
 file, the header is row 1), column, value and rule.
 
@@ -26,6 +28,7 @@ Nothing is interpolated, and no derivative or filter spans a gap.
 from __future__ import annotations
 
 import csv
+import io
 import math
 import os
 from dataclasses import dataclass, field
@@ -41,6 +44,7 @@ from busuq.estimation.bus import (
     rolling_coefficient,
     tractive_force_n,
 )
+from busuq.textio import read_text
 
 HEADER = ("time_s", "speed_mps", "motor_torque_nm", "brake", "accel_mps2")
 MASS_COLUMN = "mass_kg"
@@ -103,13 +107,14 @@ def read_log(path: str | os.PathLike) -> Log:
 
     Raises:
         FileNotFoundError: if the file does not exist.
-        ValueError: header mismatch, non-numeric or non-finite cell, time not strictly
-            increasing, negative speed, non-integer torque, brake not 0/1, mass not constant
-            or out of range, too few rows; the message names file, row, column, value, rule.
+        ValueError: not UTF-8 text, header mismatch, non-numeric or non-finite cell, time not
+            strictly increasing, negative speed, non-integer torque, brake not 0/1, mass not
+            constant or out of range, too few rows; the message names file, row, column (or
+            byte), value, rule.
     """
     p = Path(path)
     src = str(p)
-    with open(p, newline="") as fh:
+    with io.StringIO(read_text(p), newline="") as fh:
         reader = csv.reader(fh)
         try:
             header = next(reader)

@@ -28,6 +28,7 @@ from busuq.estimation.dnn import PaperDNN, PhysicsDNN
 from busuq.estimation.logs import Log, Prepared
 from busuq.estimation.physics import LSEstimator
 from busuq.estimation.rls import RLSEstimator
+from busuq.textio import read_json
 
 FORMAT = "busuq.estimation.model"
 VERSION = 1
@@ -132,7 +133,7 @@ def load_model(path: str | os.PathLike | None = None) -> MassModel:
     for name in ("config.json", "normaliser.json", "weights.pt"):
         if not (d / name).is_file():
             raise FileNotFoundError(f"model directory {d}: missing {name}")
-    cfg = json.loads((d / "config.json").read_text())
+    cfg = read_json(d / "config.json")
     if cfg.get("format") != FORMAT:
         raise ValueError(
             f"{d / 'config.json'}: key format={cfg.get('format')!r}, expected {FORMAT!r}"
@@ -141,7 +142,7 @@ def load_model(path: str | os.PathLike | None = None) -> MassModel:
         raise ValueError(
             f"{d / 'config.json'}: key version={cfg.get('version')!r}, expected {VERSION}"
         )
-    norm = json.loads((d / "normaliser.json").read_text())
+    norm = read_json(d / "normaliser.json")
     state = torch.load(d / "weights.pt", weights_only=True)
     spec = BusSpec.from_dict(cfg["spec"])
     dnn = PhysicsDNN.from_config(
@@ -157,5 +158,5 @@ def load_model(path: str | os.PathLike | None = None) -> MassModel:
     rls = RLSEstimator.from_config(cfg["rls"], spec)
     ls = LSEstimator(spec)
     ls.scale_ = float(cfg["ls"]["scale"])
-    report = json.loads((d / "report.json").read_text()) if (d / "report.json").is_file() else {}
+    report = read_json(d / "report.json") if (d / "report.json").is_file() else {}
     return MassModel(dnn, paper, rls, ls, cfg["default_method"], spec, report)

@@ -7,11 +7,12 @@ import doctest
 import pytest
 
 import busuq.atomic
+import busuq.textio
 import busuq.validation
 from busuq.validation import check_number
 
 
-@pytest.mark.parametrize("module", [busuq.atomic, busuq.validation])
+@pytest.mark.parametrize("module", [busuq.atomic, busuq.textio, busuq.validation])
 def test_doctests(module) -> None:
     result = doctest.testmod(module)
     assert result.attempted > 0 and result.failed == 0

@@ -33,6 +33,7 @@ import numpy as np
 from scipy import stats
 
 from busuq.atomic import atomic_open
+from busuq.textio import read_text
 from busuq.uq.distributions import (
     KDE,
     Distribution,
@@ -158,7 +159,7 @@ def from_dict(obj: dict[str, Any], where: str = "distribution") -> Distribution:
 
 def _read(path: Path) -> dict[str, Any]:
     try:
-        text = path.read_text(encoding="utf-8")
+        text = read_text(path, line_word="line")  # not UTF-8: names file, line and byte
     except FileNotFoundError:
         raise FileNotFoundError(f"distribution file not found: {path}") from None
     try:

@@ -389,6 +389,15 @@ def test_csv_errors_name_file_row_column_value(tmp_path, text, msg):
     assert str(p) in str(exc.value)
 
 
+def test_csv_not_utf8_names_file_row_and_byte(tmp_path):
+    p = tmp_path / "latin1.csv"
+    p.write_bytes(b"time_s,height_m\n0,0\n1,0.01\n2,0.02 \xb5m\n")  # latin-1 micro sign
+    with pytest.raises(ValueError) as exc:
+        R.csv_road(p)
+    assert str(exc.value) == (f"{p}: row 4, byte 8: not UTF-8 text (byte 0xb5: invalid start "
+                              "byte); save the file as UTF-8")
+
+
 def test_csv_missing_file(tmp_path):
     with pytest.raises(FileNotFoundError):
         R.csv_road(tmp_path / "absent.csv")

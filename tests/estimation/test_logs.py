@@ -161,3 +161,25 @@ def test_row_numbers_count_blank_lines(tmp_path):
     p = _write(tmp_path, GOOD + "\n0.0,5.0,100,0,0.1\n\n0.1,5.0,100,0,0.1\n0.05,5,1,0,0\n")
     with pytest.raises(ValueError, match=r"row 5, column time_s, value 0.05"):
         read_log(p)
+
+
+def test_a_log_that_is_not_utf8_names_file_row_and_byte(tmp_path):
+    """A log saved as Windows-1252 (0x9e is 'ž' there, no UTF-8 start byte)."""
+    text = GOOD + "\n" + _rows(3) + "\n0.3,5.0,100,0,0.1 Stra\x9ee\n"
+    p = tmp_path / "cp1252.csv"
+    p.write_bytes(text.encode("latin-1"))
+    with pytest.raises(ValueError) as info:
+        read_log(p)
+    line = text.split("\n")[4]
+    assert str(info.value) == (f"{p}: row 5, byte {line.index(chr(0x9e)) + 1}: not UTF-8 text "
+                               "(byte 0x9e: invalid start byte); save the file as UTF-8")
+
+
+def test_a_utf8_byte_order_mark_is_accepted(tmp_path):
+    """Spreadsheet programs write UTF-8 with a BOM; the header still matches."""
+    plain = _write(tmp_path, GOOD + "\n" + _rows() + "\n", "plain.csv")
+    bom = tmp_path / "bom.csv"
+    bom.write_bytes(b"\xef\xbb\xbf" + plain.read_bytes())
+    a, b = read_log(plain), read_log(bom)
+    np.testing.assert_array_equal(a.time_s, b.time_s)
+    np.testing.assert_array_equal(a.accel_mps2, b.accel_mps2)

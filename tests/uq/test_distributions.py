@@ -143,6 +143,18 @@ def test_bad_files_name_file_and_key(tmp_path):
         with pytest.raises(ValueError, match=match) as info:
             load_distribution(p)
         assert str(p) in str(info.value)
+    p = tmp_path / "latin1.json"
+    p.write_bytes(json.dumps({**good, "name": "Stra\xdfe"}, ensure_ascii=False,
+                             indent=1).encode("latin-1"))
+    with pytest.raises(ValueError) as info:
+        load_distribution(p)
+    line = [i for i, t in enumerate(p.read_bytes().split(b"\n")) if b"\xdf" in t][0] + 1
+    assert str(info.value).startswith(f"{p}: line {line}, byte ")
+    assert "not UTF-8 text (byte 0xdf: invalid continuation byte)" in str(info.value)
+    p = tmp_path / "broken.json"
+    p.write_text('{"format": "busuq.distribution",\n "version": 1,,}')
+    with pytest.raises(ValueError, match=rf"{p}: not valid JSON \(.*line 2 column 15"):
+        load_distribution(p)
     with pytest.raises(ValueError, match="unknown"):
         load_distribution("nosuchname")
     with pytest.raises(FileNotFoundError):
