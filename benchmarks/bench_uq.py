@@ -5,7 +5,9 @@ MMR (max over time of the variance) of the three responses (CG acceleration, FL 
 FL wheel load) from a PCE (Gauss-Hermite quadrature on a standard normal germ) and from plain
 Monte Carlo, side by side with their wall times, measured in the same run. Goal: PCE within
 0.5 % (MVR) and 2 % (MMR) of MC. MC's own standard error on a variance is about
-sqrt(2/n) = 1.4 % for n = 10,000, which bounds what the comparison can resolve.
+sqrt(2/n) = 1.4 % for n = 10,000, which bounds what the comparison can resolve. The PCE's
+wall time includes its 20 independent validation evaluations (the reported
+``validation_error``, the relative generalisation error estimate); both counts are printed.
 
     python benchmarks/bench_uq.py [--dist real ass1 ass2] [--mc-samples 10000]
                                   [--pce-evaluations 20] [--seed 0] [--json]
@@ -48,9 +50,10 @@ def main() -> None:
                 "mvr_rel_diff": a["max_abs_mean"] / b["max_abs_mean"] - 1,
                 "pce_mmr": a["max_var"], "mc_mmr": b["max_var"],
                 "mmr_rel_diff": a["max_var"] / b["max_var"] - 1,
-                "pce_loo": pce.summary["pce"]["loo_error"][name],
+                "pce_validation_error": pce.summary["pce"]["validation_error"][name],
             }
-        report[dist] = {"pce_evaluations": pce.summary["n_evaluations"],
+        report[dist] = {"pce_evaluations": pce.summary["pce"]["n_fit_evaluations"],
+                        "pce_validation_evaluations": pce.summary["pce"]["n_validation"],
                         "pce_degree": pce.summary["pce"]["degree"],
                         "mc_samples": mc.summary["n_evaluations"],
                         "pce_wall_s": t_pce, "mc_wall_s": t_mc,
@@ -59,15 +62,16 @@ def main() -> None:
         print(json.dumps(report, indent=2))
         return
     for dist, r in report.items():
-        print(f"\n{dist}: PCE {r['pce_evaluations']} evaluations (degree {r['pce_degree']}) "
+        print(f"\n{dist}: PCE {r['pce_evaluations']} + {r['pce_validation_evaluations']} "
+              f"validation evaluations (degree {r['pce_degree']}) "
               f"{r['pce_wall_s']:.1f} s  vs  MC {r['mc_samples']} samples {r['mc_wall_s']:.1f} s"
               f"  ({r['speedup']:.0f}x)")
         print(f"  {'response':<15} {'PCE MVR':>12} {'MC MVR':>12} {'diff':>8} {'PCE MMR':>12}"
-              f" {'MC MMR':>12} {'diff':>8}")
+              f" {'MC MMR':>12} {'diff':>8} {'PCE val. err':>12}")
         for name, x in r["responses"].items():
             print(f"  {name:<15} {x['pce_mvr']:>12.5g} {x['mc_mvr']:>12.5g}"
                   f" {100 * x['mvr_rel_diff']:>+7.2f}% {x['pce_mmr']:>12.5g} {x['mc_mmr']:>12.5g}"
-                  f" {100 * x['mmr_rel_diff']:>+7.2f}%")
+                  f" {100 * x['mmr_rel_diff']:>+7.2f}% {x['pce_validation_error']:>12.2g}")
     print("\ngoal: |MVR diff| <= 0.5 %, |MMR diff| <= 2 % (MC's own error on a variance ~1.4 %)")
 
 

@@ -344,9 +344,14 @@ def _write_report(s: dict[str, Any], path: Path) -> None:
     for resp, row in s["table4_mc"].items():
         lines.append(f"| {resp} | " + " | ".join(
             f"{row[n]['mvr']:.4g} | {row[n]['mmr']:.4g}" for n in DISTS) + " |")
-    lines += ["", "PCE leave-one-out errors (pooled over time): " + "; ".join(
-        f"{LABELS[n]} " + ", ".join(f"{k} {v:.1e}" for k, v in p["loo_error"].items())
-        for n, p in s["pce"].items()), ""]
+    n_val = {p["n_validation"] for p in s["pce"].values()}
+    lines += ["", "PCE validation error: the relative generalisation error "
+              "E[(y - y_PCE)^2] / Var[y], estimated from "
+              f"{'/'.join(map(str, sorted(n_val)))} independent simulations at masses drawn "
+              "from each distribution (not used by the fit), pooled over time per response: "
+              + "; ".join(f"{LABELS[n]} " + ", ".join(
+                  f"{k} {v:.1e}" for k, v in p["validation_error"].items())
+                  for n, p in s["pce"].items()), ""]
     lines += ["## Figures", "",
               "![bundles](fig12_response_bundles.png)", "",
               "![pdfs at instants](fig13_pdfs_at_instants.png)", "",

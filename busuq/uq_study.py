@@ -6,10 +6,18 @@ Composes :mod:`busuq.uq` (distributions, sampling, MC/QMC/PCE, statistics) with
 grid, the three responses being the CG vertical acceleration and the front-left deflection and
 dynamic wheel load (the paper's Figures 12-14, Table 4), simulated in batches.
 
-Masses outside the model's valid range (5,000-40,000 kg) have no physical meaning; an input
-distribution whose support extends beyond it (a normal) is truncated to it, and the truncated
-probability is reported (1.6e-4 for ``ass2``). The PCE then uses a standard normal germ mapped
+Masses outside the model's valid range (:data:`~busuq.envs.params.MASS_RANGE_KG`) have no
+physical meaning; an input distribution whose support extends beyond it (a normal) is
+truncated to it, and the truncated probability is reported (``truncated_probability``, computed
+by :func:`physical_mass_distribution`; for ``ass2`` it is Phi((5,000 - 15,100) / 3,020), the
+probability below 5,000 kg, see the example). The PCE then uses a standard normal germ mapped
 by the truncated distribution's inverse CDF, so every Gauss node is a valid mass.
+
+Example:
+    >>> from busuq import uq
+    >>> _, cut = physical_mass_distribution(uq.load_distribution("ass2"))
+    >>> f"{cut:.2e}"
+    '4.12e-04'
 """
 
 from __future__ import annotations
@@ -166,7 +174,7 @@ class UQRun:
 def run_uq(dist_name: str, method: str, samples: int, *, seed: int, road: Any,
            duration_s: float, params: BusParams | None = None, degree: int | None = None,
            sampler: str = "inverse", fit: str = "quadrature", nthread: int | None = None,
-           progress: bool = False) -> UQRun:
+           progress: bool = False, n_validation: int | None = None) -> UQRun:
     """Propagate a mass distribution through the bus model.
 
     Args:
@@ -178,6 +186,9 @@ def run_uq(dist_name: str, method: str, samples: int, *, seed: int, road: Any,
         degree: PCE total degree (default: from ``samples``).
         sampler: MC masses by ``"inverse"`` CDF or ``"rejection"`` sampling (the paper's).
         fit: PCE ``"quadrature"`` (Gauss-Hermite) or ``"regression"`` (Sobol points).
+        n_validation: PCE: independent evaluations behind the reported validation error
+            (default: :func:`busuq.uq.pce`'s, 20 for quadrature, the corrected
+            leave-one-out error for regression); they count in ``n_evaluations``.
 
     Raises:
         ValueError: unknown distribution/method/sampler, a bad count, a PCE degree too high.
@@ -207,11 +218,12 @@ def run_uq(dist_name: str, method: str, samples: int, *, seed: int, road: Any,
         masses, y = result.inputs[:, 0], result.outputs
         mean, var = result.mean, result.variance
     else:
-        result = uq.pce(model, dist, n=samples, degree=degree, fit=fit, rng=rng)
+        result = uq.pce(model, dist, n=samples, degree=degree, fit=fit, rng=rng,
+                        n_validation=n_validation)
         masses, y = result.inputs[:, 0], None
         mean, var = result.mean, result.variance
         info = {"degree": int(result.degree), "fit": fit, "germ": result.germ,
-                "loo_error": dict(zip(RESPONSES, pooled_loo(result), strict=True))}
+                "n_fit_evaluations": result.n_evaluations, **pce_errors(result)}
     summary = {
         "dist": dist_name, "method": method, "samples": int(samples),
         "n_evaluations": int(model.n_calls), "seed": int(seed),
@@ -286,9 +298,7 @@ def run_sobol(dist_name: str, samples: int, *, seed: int, road: Any, duration_s:
                                          strict=True)),
         }
     return {"dist": dist_name, "samples": samples, "seed": seed, "degree": int(res.degree),
-            "n_evaluations": int(model.n_calls), "loo_error": dict(zip(RESPONSES,
-                                                                      pooled_loo(res),
-                                                                      strict=True)),
+            "n_evaluations": int(model.n_calls), **pce_errors(res),
             "inputs": {"mass_kg": {"dist": dist_name, "mean": mass.mean(), "std": mass.std(),
                                    "truncated_probability": cut},
                        **{n: {"mean": nominal[n], "cv": cv[n], "truncated_to": [0.5, 1.5]}
@@ -297,22 +307,48 @@ def run_sobol(dist_name: str, samples: int, *, seed: int, road: Any, duration_s:
             "duration_s": float(model.time_s[-1]), "corner": "fl", "responses": out}
 
 
-def pooled_loo(result: Any) -> list[float]:
-    """Relative leave-one-out error of a PCE per response, pooled over time.
+def pooled_over_time(result: Any, per_output: Any) -> list[float]:
+    """A PCE's relative error per response, pooled over time, from its per-instant values.
 
-    ``sum_t LOO_t var_t / sum_t var_t`` over the instants whose variance exceeds 1e-12 of the
-    response's peak variance: instants with (numerically) zero variance, such as the rest
-    start, carry no weight instead of an undefined ratio. A non-finite LOO error at an instant
-    that does carry weight is reported as infinite.
+    ``sum_t e_t var_t / sum_t var_t`` (``var_t`` the expansion's variance) over the instants
+    whose variance exceeds 1e-12 of the response's peak variance: instants with
+    (numerically) zero variance, such as the rest start, carry no weight instead of an
+    undefined ratio. A non-finite error at an instant that does carry weight is reported as
+    infinite.
+
+    Args:
+        result: a :class:`busuq.uq.PCEResult` with outputs ``(n, T, responses)``.
+        per_output: relative errors per instant and response, shape ``(T, responses)``.
     """
     var = np.maximum(np.asarray(result.variance, float), 0.0)
-    loo = np.asarray(result.loo_error_output, float)
+    err = np.asarray(per_output, float)
     weight = np.where(var > 1e-12 * var.max(axis=0, keepdims=True), var, 0.0)
-    bad = (weight > 0) & ~np.isfinite(loo)
-    num = np.where(weight > 0, np.where(np.isfinite(loo), loo, 0.0) * weight, 0.0).sum(axis=0)
+    bad = (weight > 0) & ~np.isfinite(err)
+    num = np.where(weight > 0, np.where(np.isfinite(err), err, 0.0) * weight, 0.0).sum(axis=0)
     den = weight.sum(axis=0)
     return [math.inf if b.any() else (float(a / d) if d > 0 else 0.0)
             for a, d, b in zip(num, den, bad.T, strict=True)]
+
+
+def pce_errors(result: Any) -> dict[str, Any]:
+    """The error figures of a bus-response PCE, per response pooled over time.
+
+    ``validation_error`` (the relative generalisation error estimate,
+    :attr:`busuq.uq.PCEResult.validation_error`), how it was estimated
+    (``validation_method``, ``n_validation``), and for a regression fit the standard and the
+    corrected leave-one-out errors (``loo_error``, ``corrected_loo_error``).
+    """
+    out: dict[str, Any] = {
+        "validation_error": dict(zip(RESPONSES, pooled_over_time(
+            result, result.validation_error_output), strict=True)),
+        "validation_method": result.validation_method,
+        "n_validation": result.n_validation,
+    }
+    if result.loo_error_output is not None:
+        for key in ("loo_error", "corrected_loo_error"):
+            out[key] = dict(zip(RESPONSES, pooled_over_time(result, getattr(
+                result, f"{key}_output")), strict=True))
+    return out
 
 
 def frf_bundle(params: BusParams, masses_kg: NDArray, freqs_hz: NDArray, *,

@@ -10,6 +10,10 @@ U(-1, 1) (Legendre) per input, mapped to the physical input by the inverse CDF
 (x = F^-1(Phi(xi)) resp. F^-1((xi + 1)/2)). Building the expansion directly on inputs near
 15,000 kg is numerically useless; on the germ it is exact to round-off for smooth models.
 
+Every expansion reports one honest error figure, :attr:`PCEResult.validation_error`: an
+estimate of the relative generalisation error E[(y - y_hat)^2] / Var[y] over the input
+distribution (see :func:`pce` for how it is estimated per fit, and why).
+
 Example:
     >>> import numpy as np
     >>> from busuq.uq import Normal, pce, monte_carlo
@@ -18,8 +22,10 @@ Example:
     >>> r.degree, r.n_evaluations
     (8, 9)
     >>> exact = np.exp(0.5 + 0.5 * 0.1 ** 2)
-    >>> bool(abs(r.mean / exact - 1) < 1e-12), bool(r.loo_error < 1e-8)
+    >>> bool(abs(r.mean / exact - 1) < 1e-12), bool(r.validation_error < 1e-8)
     (True, True)
+    >>> r.validation_method, r.n_validation, r.loo_error is None  # 20 independent points
+    ('independent', 20, True)
 """
 
 from __future__ import annotations
@@ -31,6 +37,7 @@ from typing import Any
 
 import chaospy
 import numpy as np
+from scipy.linalg import solve_triangular
 
 from busuq.uq.distributions import Joint, as_joint, as_rng
 from busuq.uq.sampling import uniform_points
@@ -45,7 +52,9 @@ __all__ = [
     "to_chaospy",
     "from_chaospy",
     "n_terms",
+    "loo_errors",
     "PROPAGATION_METHODS",
+    "DEFAULT_N_VALIDATION",
 ]
 
 #: methods of :func:`propagate`.
@@ -159,6 +168,8 @@ def quasi_monte_carlo(model: Model, dists: Any, n: int, rng: Any = None,
 # ----------------------------------------------------------------------------------------
 _GERMS = ("normal", "uniform")
 _FITS = ("quadrature", "regression")
+#: Independent evaluations behind a quadrature fit's ``validation_error`` by default.
+DEFAULT_N_VALIDATION = 20
 
 
 def _germ_dist(germ: str):
@@ -195,22 +206,47 @@ def _basis_matrix(xi: np.ndarray, multi: np.ndarray, germ: str) -> np.ndarray:
     return out
 
 
-def _loo(phi: np.ndarray, y2: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, int]:
-    """Leave-one-out residuals (n, k) of least squares of ``y2`` on ``phi``.
+def _relative(mse: np.ndarray, var: np.ndarray) -> tuple[np.ndarray, float]:
+    """Per output ``mse / var`` (0/0 = 0, x/0 = inf) and the pooled ``sum mse / sum var``."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        per = np.where(var > 0, mse / var, np.where(mse > 0, np.inf, 0.0))
+    tot_var, tot_mse = float(var.sum()), float(mse.sum())
+    pooled = tot_mse / tot_var if tot_var > 0 else (0.0 if tot_mse == 0 else math.inf)
+    return per, pooled
 
-    When the basis interpolates (P >= n), the largest graded sub-basis with n - 1 terms is
-    used instead. Returns the residuals and the basis size used.
+
+def loo_errors(phi: np.ndarray, y2: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                          np.ndarray, float]:
+    """Leave-one-out statistics of the least-squares fit of ``y2`` (n, k) on ``phi`` (n, P).
+
+    The LOO residual of sample i is ``(y_i - y_hat_i) / (1 - h_i)`` with ``h_i`` the i-th
+    diagonal element of the hat matrix ``phi (phi^T phi)^-1 phi^T`` (exact, no refit).
+
+    - standard relative LOO error (Blatman & Sudret 2010):
+      ``eps_LOO = mean_i(residual_i^2) / var(y)`` (variance with ddof = 1);
+    - corrected LOO error (Chapelle, Vapnik & Bengio 2002; Blatman 2009, the variant
+      OpenTURNS reports): ``eps_LOO * T`` with
+      ``T = n / (n - P) * (1 + tr(C^-1) / n)``, ``C = phi^T phi / n`` the empirical Gram
+      matrix of the basis, which corrects the optimism of the LOO estimate when n is not
+      much larger than P (T -> 1 as n / P grows).
+
+    Requires n > P. Returns (MSE of the LOO residuals per output (k,), output variances (k,),
+    standard relative LOO per output, corrected per output, the correction factor T).
     """
     n, p = phi.shape
-    if p >= n:
-        p = n - 1
-        phi = phi[:, :p]
-    q, _ = np.linalg.qr(phi)
-    h = np.sum(q * q, axis=1)
-    coef, *_ = np.linalg.lstsq(phi, y2, rcond=None)
-    res = y2 - phi @ coef
-    h = np.minimum(h, 1.0 - 1e-12)
-    return res / (1.0 - h)[:, None], p
+    if n <= p:
+        raise ValueError(f"leave-one-out needs more samples than basis terms; n={n}, P={p}")
+    q, r = np.linalg.qr(phi)
+    h = np.minimum(np.sum(q * q, axis=1), 1.0 - 1e-12)
+    coef = solve_triangular(r, q.T @ y2)
+    res = (y2 - phi @ coef) / (1.0 - h)[:, None]
+    mse = np.mean(res**2, axis=0)
+    var = np.var(y2, axis=0, ddof=1)
+    r_inv = solve_triangular(r, np.eye(p))
+    trace_c_inv_over_n = float(np.sum(r_inv**2))  # tr((phi^T phi)^-1) = tr(C^-1) / n
+    t = n / (n - p) * (1.0 + trace_c_inv_over_n)
+    per, _ = _relative(mse, var)
+    return mse, var, per, per * t, t
 
 
 @dataclass
@@ -229,10 +265,26 @@ class PCEResult:
         weights: node weights (quadrature weights, or 1/n), shape ``(n,)``.
         mean: c_0, shape ``(...)``.
         variance: sum of c_k^2 over k >= 1, shape ``(...)``.
-        loo_error: pooled relative leave-one-out error: sum over outputs of the weighted mean
-            squared LOO residual divided by the sum of the weighted output variances.
-        loo_error_output: the same per output, shape ``(...)``.
-        loo_basis_size: number of basis terms of the LOO fit (P, or n - 1 if interpolating).
+        validation_error: the relative generalisation error estimate, pooled over outputs
+            (``sum of mean squared errors / sum of output variances``): how far the surrogate
+            is from the model on inputs drawn from the input distribution, relative to the
+            output's variance (0 = exact, 1 = no better than the mean). Estimated as said by
+            ``validation_method``.
+        validation_error_output: the same per output, shape ``(...)``.
+        validation_method: ``"independent"`` (mean squared error at ``n_validation`` fresh
+            model evaluations at inputs drawn from the input distribution with the fit's
+            ``rng``, relative to their sample variance) or ``"corrected_loo"`` (regression:
+            :attr:`corrected_loo_error`, no extra evaluations).
+        validation_inputs, validation_outputs: the independent evaluations, shapes
+            ``(m, d)`` and ``(m, ...)`` (``None`` for ``"corrected_loo"``).
+        loo_error: the standard relative leave-one-out error of a regression fit (Blatman &
+            Sudret 2010), pooled over outputs; ``None`` for a quadrature fit, whose
+            pseudo-spectral projection is no least-squares fit with a leave-one-out formula.
+        loo_error_output: the same per output, shape ``(...)``, or ``None``.
+        corrected_loo_error: the small-sample corrected leave-one-out error (Chapelle et al.
+            2002 / Blatman 2009, as OpenTURNS reports it) of a regression fit, pooled;
+            ``None`` for quadrature. See :func:`loo_errors`.
+        corrected_loo_error_output: the same per output, or ``None``.
         sobol_first, sobol_total: first-order and total Sobol indices, shape ``(d, ...)``
             (0 where the variance is 0).
         joint: input distribution.
@@ -247,10 +299,16 @@ class PCEResult:
     inputs: np.ndarray
     outputs: np.ndarray
     weights: np.ndarray
-    loo_error: float
-    loo_error_output: np.ndarray
-    loo_basis_size: int
+    validation_error: float
+    validation_error_output: np.ndarray
+    validation_method: str
     joint: Joint
+    validation_inputs: np.ndarray | None = None
+    validation_outputs: np.ndarray | None = None
+    loo_error: float | None = None
+    loo_error_output: np.ndarray | None = None
+    corrected_loo_error: float | None = None
+    corrected_loo_error_output: np.ndarray | None = None
     mean: np.ndarray = field(init=False)
     variance: np.ndarray = field(init=False)
     sobol_first: np.ndarray = field(init=False)
@@ -281,8 +339,14 @@ class PCEResult:
 
     @property
     def n_evaluations(self) -> int:
-        """Number of model evaluations used."""
+        """Number of model evaluations of the fit (the validation points not included)."""
         return int(self.inputs.shape[0])
+
+    @property
+    def n_validation(self) -> int:
+        """Number of independent model evaluations behind :attr:`validation_error` (0 for a
+        corrected leave-one-out estimate)."""
+        return 0 if self.validation_inputs is None else int(self.validation_inputs.shape[0])
 
     @property
     def n_terms(self) -> int:
@@ -326,8 +390,9 @@ def pce(
     sampler: str = "sobol",
     oversampling: float = 2.0,
     sparse: bool = False,
+    n_validation: int | None = None,
 ) -> PCEResult:
-    """Polynomial chaos expansion of ``model`` on a standard germ.
+    """Polynomial chaos expansion of ``model`` on a standard germ, with an honest error figure.
 
     Degree and evaluations:
 
@@ -340,15 +405,43 @@ def pce(
       the largest p with ``oversampling`` x P(p) <= n; a ``degree`` needs n > P(p) =
       C(p + d, d).
 
+    The error figure, :attr:`PCEResult.validation_error`, estimates the relative
+    generalisation error ``E[(y - y_hat)^2] / Var[y]`` over the input distribution:
+
+    - quadrature: from ``n_validation`` (default 20) *independent* model evaluations at
+      inputs drawn from the input distribution with ``rng`` (after any regression points),
+      ``sum (y_i - y_hat_i)^2 / sum (y_i - mean y)^2``. This costs evaluations beyond the
+      ``n`` of the fit, but it is the estimate that is honest here: a Gauss rule puts its
+      outer nodes where the input has almost no probability (a 20-node Gauss-Hermite rule
+      reaches 7.6 sigma with weights of 1e-13), so a leave-one-out average over the nodes is
+      either weighted by the quadrature weights (then blind to the nodes where the fit is
+      poor) or unweighted (then dominated by extrapolation to 7 sigma); and the change from
+      degree p to p + 1 needs a whole new rule (Gauss nodes do not nest), as expensive as
+      validation points, while it underestimates slowly converging expansions. The estimate
+      is unbiased, its spread shrinks as 1 / sqrt(m): with the default 20 points it is
+      within about a factor 3 of the truth where the error is spread over the inputs, but
+      an error confined to a region the points rarely visit (beyond 3 sigma of a normal
+      input, a narrow kink) is underestimated: raise ``n_validation`` there.
+    - regression: the corrected leave-one-out error (:func:`loo_errors`, free: no extra
+      evaluations); the standard relative LOO error is reported beside it as
+      :attr:`PCEResult.loo_error`. With ``n_validation > 0``, the independent estimate as
+      for quadrature instead (both LOO figures are still reported). On a bounded (uniform)
+      germ the corrected LOO is within a factor 2 of the truth in busuq's tests; on a
+      normal germ the regression points do not reach the tails where a high-degree
+      least-squares fit may diverge, and no leave-one-out estimate can see that (prefer
+      quadrature or a low degree there).
+
     Args:
         model: ``(n, d) -> (n, ...)``.
         dists: a Distribution, a sequence of them, or a Joint.
-        n: evaluation budget (required for regression).
+        n: evaluation budget of the fit (required for regression).
         degree: total degree (>= 0); default from ``n``.
         fit, germ, rng, sampler, oversampling, sparse: see above.
+        n_validation: independent evaluations for ``validation_error`` (quadrature: >= 2,
+            default 20; regression: default 0, the corrected LOO, or >= 2).
 
     Returns:
-        A :class:`PCEResult` (mean, variance, LOO error, Sobol indices, surrogate).
+        A :class:`PCEResult` (mean, variance, validation error, Sobol indices, surrogate).
 
     Raises:
         ValueError: degree too high for the sample count, bad options.
@@ -362,6 +455,14 @@ def pce(
     if degree is not None and (isinstance(degree, bool) or not isinstance(
             degree, (int, np.integer)) or degree < 0):
         raise ValueError(f"degree={degree!r} is outside the allowed range [0, inf)")
+    if n_validation is None:
+        n_validation = DEFAULT_N_VALIDATION if fit == "quadrature" else 0
+    lowest = 2 if fit == "quadrature" else 0
+    if (isinstance(n_validation, bool) or not isinstance(n_validation, (int, np.integer))
+            or n_validation < lowest or n_validation == 1):
+        raise ValueError(f"n_validation={n_validation!r} evaluations is outside the allowed "
+                         f"range {'[2' if lowest else '0 or [2'}, inf) for fit={fit!r}")
+    g = as_rng(rng)
     gd = chaospy.Iid(_germ_dist(germ), d) if d > 1 else _germ_dist(germ)
 
     if fit == "quadrature":
@@ -396,7 +497,7 @@ def pce(
                 f"regression needs n > P evaluations, got n={n} (allowed degree <= "
                 f"{_auto_regression_degree(n, d, 1.0)})"
             )
-        xi = _germ_inv(germ, uniform_points(n, d, sampler, rng))
+        xi = _germ_inv(germ, uniform_points(n, d, sampler, g))
         w = np.full(n, 1.0 / n)
 
     multi = np.asarray(chaospy.glexindex(0, int(degree) + 1, d, graded=True, reverse=True),
@@ -410,20 +511,33 @@ def pce(
         coef = phi.T @ (w[:, None] * y2)
     else:
         coef, *_ = np.linalg.lstsq(phi, y2, rcond=None)
-    loo_res, p_loo = _loo(phi, y2, w)
-    wn = w / w.sum()
-    ybar = wn @ y2
-    var_nodes = wn @ (y2 - ybar) ** 2
-    mse = wn @ loo_res**2
-    with np.errstate(divide="ignore", invalid="ignore"):
-        per = np.where(var_nodes > 0, mse / var_nodes, np.where(mse > 0, np.inf, 0.0))
-    tot_var = float(var_nodes.sum())
-    pooled = float(mse.sum() / tot_var) if tot_var > 0 else (0.0 if mse.sum() == 0 else math.inf)
+    coefficients = coef.reshape((multi.shape[0], *out_shape))
+    loo: dict[str, Any] = {}
+    if fit == "regression":
+        loo_mse, loo_var, per, per_c, t = loo_errors(phi, y2)
+        loo = {"loo_error": _relative(loo_mse, loo_var)[1],
+               "loo_error_output": per.reshape(out_shape),
+               "corrected_loo_error": _relative(loo_mse * t, loo_var)[1],
+               "corrected_loo_error_output": per_c.reshape(out_shape)}
+    if n_validation:
+        xi_v = _germ_inv(germ, g.random((int(n_validation), d)))
+        x_v = _germ_to_physical(j, germ, xi_v)
+        y_v = _evaluate(model, x_v)
+        yv2 = y_v.reshape(y_v.shape[0], -1)
+        pred = _basis_matrix(xi_v, multi, germ) @ coef
+        per_v, pooled_v = _relative(np.mean((yv2 - pred) ** 2, axis=0),
+                                    np.var(yv2, axis=0, ddof=1))
+        validation = {"validation_error": pooled_v,
+                      "validation_error_output": per_v.reshape(out_shape),
+                      "validation_method": "independent", "validation_inputs": x_v,
+                      "validation_outputs": y_v}
+    else:
+        validation = {"validation_error": loo["corrected_loo_error"],
+                      "validation_error_output": loo["corrected_loo_error_output"],
+                      "validation_method": "corrected_loo"}
     return PCEResult(
-        fit=fit, germ=germ, degree=int(degree), multi_indices=multi,
-        coefficients=coef.reshape((multi.shape[0], *out_shape)), germ_nodes=xi, inputs=x,
-        outputs=y, weights=w, loo_error=pooled, loo_error_output=per.reshape(out_shape),
-        loo_basis_size=p_loo, joint=j,
+        fit=fit, germ=germ, degree=int(degree), multi_indices=multi, coefficients=coefficients,
+        germ_nodes=xi, inputs=x, outputs=y, weights=w, joint=j, **validation, **loo,
     )
 
 

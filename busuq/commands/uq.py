@@ -35,6 +35,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="PCE total degree (default: from --samples)")
     r.add_argument("--fit", choices=("quadrature", "regression"), default="quadrature",
                    help="PCE coefficients by Gauss quadrature or least squares on Sobol points")
+    r.add_argument("--validation-samples", type=int, default=None,
+                   help="PCE: independent model evaluations (masses drawn from --dist with "
+                        "--seed) behind the reported validation_error, the relative "
+                        "generalisation error estimate (default: 20 for quadrature; 0 for "
+                        "regression = its corrected leave-one-out error)")
     r.add_argument("--sampler", choices=("inverse", "rejection"), default="inverse",
                    help="MC masses by inverse CDF or acceptance-rejection (default inverse)")
     r.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
@@ -104,6 +109,8 @@ def _validate_run(args: argparse.Namespace) -> None:
         raise ValueError(f"--samples={args.samples} must be >= 1")
     if args.degree is not None and args.degree < 0:
         raise ValueError(f"--degree={args.degree} must be >= 0")
+    if args.validation_samples is not None and args.method != "pce":
+        raise ValueError("--validation-samples is for --method pce")
     campaign = args.workers is not None or args.scheduler or args.campaign_dir
     if campaign and args.method == "pce":
         raise ValueError("--method pce needs only a few evaluations: run it without "
@@ -139,7 +146,8 @@ def run_cmd(args: argparse.Namespace) -> int:
     else:
         res = run_uq(args.dist, args.method, args.samples, seed=args.seed, road=road,
                      duration_s=args.duration_s, params=params, degree=args.degree,
-                     sampler=args.sampler, fit=args.fit, progress=not args.no_progress)
+                     sampler=args.sampler, fit=args.fit, progress=not args.no_progress,
+                     n_validation=args.validation_samples)
         summary = res.summary
         if out_dir:
             summary["files"] = write_run_outputs(res, out_dir)
@@ -161,6 +169,13 @@ def _print_summary(summary: dict) -> None:
     for name, r in summary["responses"].items():
         print(f"{name:<22} {r['max_abs_mean']:>15.6g} {r['t_max_abs_mean_s']:>7.3f}"
               f" {r['max_var']:>15.6g} {r['t_max_var_s']:>7.3f}")
+    if "pce" in summary:
+        p = summary["pce"]
+        how = (f"{p['n_validation']} independent evaluations" if p["n_validation"]
+               else "corrected leave-one-out")
+        print(f"PCE degree {p['degree']} ({p['fit']}, {p['n_fit_evaluations']} evaluations); "
+              f"validation error (relative generalisation error estimate, {how}): "
+              + ", ".join(f"{k} {v:.2g}" for k, v in p["validation_error"].items()))
 
 
 def write_run_outputs(res, out_dir: Path) -> dict[str, str]:

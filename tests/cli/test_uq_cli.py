@@ -50,14 +50,17 @@ def test_pce_reproduces_monte_carlo_on_the_bus(capsys) -> None:
                              "24", *SHORT])
     qmc = run_json(capsys, ["uq", "run", "--dist", "real", "--method", "qmc", "--samples",
                             "4096", *SHORT])
-    assert pce["n_evaluations"] == 12 and pce["pce"]["degree"] == 11
+    assert pce["pce"]["degree"] == 11 and pce["pce"]["n_fit_evaluations"] == 12
+    assert pce["pce"]["validation_method"] == "independent"
+    assert pce["n_evaluations"] == 12 + pce["pce"]["n_validation"] == 32
     for name in pce["responses"]:
         a, b, c = pce["responses"][name], qmc["responses"][name], fine["responses"][name]
         assert a["max_abs_mean"] == pytest.approx(b["max_abs_mean"], rel=1e-3), name
         assert a["max_var"] == pytest.approx(b["max_var"], rel=2e-2), name
         assert a["max_abs_mean"] == pytest.approx(c["max_abs_mean"], rel=1e-4), name
         assert a["max_var"] == pytest.approx(c["max_var"], rel=1e-3), name
-        assert pce["pce"]["loo_error"][name] < 1e-3
+        assert pce["pce"]["validation_error"][name] < 1e-3
+        assert "loo_error" not in pce["pce"]  # no standard LOO for a quadrature fit
 
 
 def test_uq_run_rejection_sampler_and_outputs(capsys, tmp_path) -> None:
@@ -141,12 +144,16 @@ def test_uq_sobol_contract_and_invariants(capsys) -> None:
 
 def test_uq_sobol_nearly_fixed_parameters_leave_the_mass_alone(capsys) -> None:
     """With the other inputs (nearly) fixed, the variance is the mass's alone: a check that
-    the PCE does not leak variance into inputs that have none (needs a fit whose LOO error
-    is small: 80 points, degree 3)."""
+    the PCE does not leak variance into inputs that have none (needs a fit whose corrected
+    leave-one-out error is small: 80 points, degree 3)."""
     out = run_json(capsys, ["uq", "sobol", "--samples", "80", "--duration-s", "1.0",
                             "--cv-damping", "0.001", "--cv-tyre", "0.001", "--cv-pressure",
                             "0.001", "--no-progress", "--json"])
-    assert max(out["loo_error"].values()) < 0.01
+    assert max(out["validation_error"].values()) < 0.05  # corrected LOO; standard ~5x lower
+    assert out["validation_method"] == "corrected_loo"
+    assert out["validation_error"] == out["corrected_loo_error"]
+    for name, v in out["loo_error"].items():
+        assert 0 < v < out["corrected_loo_error"][name]
     for r in out["responses"].values():
         assert r["total_aggregated"]["mass_kg"] > 0.99
         assert r["first_order_aggregated"]["damping_n_s_per_m"] < 0.01

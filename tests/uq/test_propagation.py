@@ -13,6 +13,7 @@ from busuq.uq import (
     Normal,
     SkewNormal,
     from_chaospy,
+    loo_errors,
     monte_carlo,
     n_terms,
     pce,
@@ -48,13 +49,14 @@ def test_layout_helper_round_trip():
 
 def test_pce_lognormal_exact_in_nine_gauss_nodes():
     mu, sigma, a = 15100.0, 1510.0, 1.0 / 3000.0
-    r = pce(lambda x: np.exp(a * x[:, 0]), Normal(mu, sigma), n=9)
+    r = pce(lambda x: np.exp(a * x[:, 0]), Normal(mu, sigma), n=9, rng=0)
     mean = math.exp(a * mu + 0.5 * (a * sigma) ** 2)
     var = (math.exp((a * sigma) ** 2) - 1) * math.exp(2 * a * mu + (a * sigma) ** 2)
     assert (r.degree, r.n_evaluations, r.fit, r.germ) == (8, 9, "quadrature", "normal")
     assert float(r.mean) == pytest.approx(mean, rel=1e-13)
     assert float(r.variance) == pytest.approx(var, rel=1e-9)
-    assert r.loo_error < 1e-6 and r.loo_basis_size == 8
+    assert r.validation_error < 1e-6 and r.validation_method == "independent"
+    assert r.n_validation == 20 and r.n_evaluations == 9 and r.loo_error is None
     assert r.sobol_first[0] == pytest.approx(1.0) and r.sobol_total[0] == pytest.approx(1.0)
     xs = np.array([[14000.0], [16000.0]])
     np.testing.assert_allclose(r.predict(xs), np.exp(a * xs[:, 0]), rtol=1e-5)
@@ -62,10 +64,10 @@ def test_pce_lognormal_exact_in_nine_gauss_nodes():
 
 def test_pce_skewnormal_input_through_inverse_cdf():
     s = SkewNormal(17424.4, 2444.2, -1.706)
-    r = pce(lambda x: x[:, 0], s, n=15)
+    r = pce(lambda x: x[:, 0], s, n=15, rng=0)
     assert float(r.mean) == pytest.approx(s.mean(), rel=1e-8)
     assert float(r.variance) == pytest.approx(s.var(), rel=2e-6)
-    assert r.loo_error < 1e-5
+    assert r.validation_error < 1e-5
 
 
 def test_vector_output_time_series():
@@ -77,11 +79,12 @@ def test_vector_output_time_series():
 
     mean = 2.0 * np.sin(t) + (1.0 + 0.09)
     var = 0.25 * np.sin(t) ** 2 + (2 * 0.3**4 + 4 * 1.0 * 0.3**2)  # Var(x2^2)
-    r = pce(model, dists, n=16)
+    r = pce(model, dists, n=16, rng=0)
     assert r.coefficients.shape == (n_terms(3, 2), 51) and r.mean.shape == (51,)
     np.testing.assert_allclose(r.mean, mean, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(r.variance, var, rtol=1e-10, atol=1e-12)
-    assert r.loo_error_output.shape == (51,) and r.loo_error < 1e-10
+    assert r.validation_error_output.shape == (51,) and r.validation_error < 1e-10
+    assert r.validation_outputs.shape == (20, 51) and r.validation_inputs.shape == (20, 2)
     rr = pce(model, dists, n=60, fit="regression", rng=1)
     np.testing.assert_allclose(rr.mean, mean, rtol=1e-10, atol=1e-10)
     mc = monte_carlo(model, dists, 20000, rng=2)
@@ -99,8 +102,8 @@ def test_ishigami_sobol_indices_regression_and_quadrature():
     assert float(r.variance) == pytest.approx(v, rel=5e-3)
     np.testing.assert_allclose(r.sobol_first, s1, atol=5e-3)
     np.testing.assert_allclose(r.sobol_total, st, atol=5e-3)
-    assert r.loo_error < 1e-4
-    q = pce(ishigami, UNIFORM_PI, degree=12, germ="uniform")
+    assert r.loo_error < 1e-4 and r.validation_error == r.corrected_loo_error < 1e-4
+    q = pce(ishigami, UNIFORM_PI, degree=12, germ="uniform", rng=0)
     assert q.n_evaluations == 13**3
     np.testing.assert_allclose(q.sobol_first, s1, atol=1e-4)
     np.testing.assert_allclose(q.sobol_total, st, atol=1e-4)
@@ -152,3 +155,102 @@ def test_germ_map_keeps_both_tails_and_high_degree_works():
     r = pce(lambda x: x[:, 0], s, n=60)  # Gauss-Hermite nodes reach |xi| ~ 10.2
     assert float(r.mean) == pytest.approx(s.mean(), rel=1e-12)
     assert float(r.variance) == pytest.approx(s.var(), rel=1e-10)
+
+
+# ------------------------------------------------------------------------------------------
+# the error figure: validation_error against the true generalisation error
+# ------------------------------------------------------------------------------------------
+MASS = Normal(15_100.0, 1_510.0)
+MASS_RANGE = FromScipy(stats.uniform(12_200.0, 7_800.0))
+
+
+def _kink(x):  # |m - 15,500 kg| / 1,000 kg: no polynomial represents the kink
+    return np.abs(x[:, 0] - 15_500.0) / 1_000.0
+
+
+def _step(x):  # 1 above 16,000 kg: the worst case for a polynomial
+    return (x[:, 0] > 16_000.0).astype(float)
+
+
+def _smooth_step(x):  # arctan over +-1 std: smooth, but far from low degree
+    return np.arctan(4.0 * (x[:, 0] - 15_100.0) / 1_510.0)
+
+
+def _true_relative_error(r, f, dist, n=100_000, seed=12345):
+    x = dist.ppf(np.random.default_rng(seed).random(n))[:, None]
+    y = f(x)
+    return float(np.mean((y - r.predict(x)) ** 2) / np.var(y))
+
+
+@pytest.mark.parametrize(("f", "dist", "options"), [
+    (_smooth_step, MASS, {"n": 10}),  # quadrature, Gauss-Hermite, 20 independent points
+    (_kink, MASS, {"n": 8}),
+    (_step, MASS, {"n": 12}),
+    (_kink, MASS_RANGE, {"n": 8, "germ": "uniform"}),  # Gauss-Legendre
+    (_kink, MASS_RANGE, {"n": 60, "degree": 5, "fit": "regression", "germ": "uniform"}),
+    (_step, MASS_RANGE, {"n": 40, "degree": 3, "fit": "regression", "germ": "uniform"}),
+    (_smooth_step, MASS_RANGE, {"n": 30, "degree": 4, "fit": "regression", "germ": "uniform"}),
+], ids=["quad-hermite-arctan", "quad-hermite-kink", "quad-hermite-step", "quad-legendre-kink",
+        "regr-legendre-kink", "regr-legendre-step", "regr-legendre-arctan"])
+def test_validation_error_is_within_5x_of_the_true_generalisation_error(f, dist, options):
+    """On functions a low degree cannot represent, for five seeds each (no chosen seed)."""
+    for seed in range(5):
+        r = pce(f, dist, rng=seed, **options)
+        true = _true_relative_error(r, f, dist)
+        assert true > 1e-4  # the expansion really is poor here
+        assert true / 5 < r.validation_error < 5 * true, (seed, r.validation_error, true)
+        if r.fit == "regression":
+            assert r.validation_method == "corrected_loo" and r.n_validation == 0
+            assert r.validation_error == r.corrected_loo_error > r.loo_error
+        else:
+            assert r.validation_method == "independent" and r.n_validation == 20
+
+
+def test_loo_formula_equals_refitting_without_each_sample():
+    """The hat-matrix LOO and the correction factor against a brute-force computation."""
+    from busuq.uq.propagation import _basis_matrix
+
+    r = pce(_smooth_step, MASS_RANGE, n=25, degree=4, fit="regression", germ="uniform", rng=3)
+    phi = _basis_matrix(r.germ_nodes, r.multi_indices, "uniform")
+    y = np.column_stack([r.outputs, r.outputs**2])  # two outputs
+    n, p = phi.shape
+    res = np.empty_like(y)
+    for i in range(n):
+        keep = np.arange(n) != i
+        c, *_ = np.linalg.lstsq(phi[keep], y[keep], rcond=None)
+        res[i] = y[i] - phi[i] @ c
+    mse, var, per, per_c, t = loo_errors(phi, y)
+    np.testing.assert_allclose(mse, np.mean(res**2, axis=0), rtol=1e-10)
+    np.testing.assert_allclose(per, np.mean(res**2, axis=0) / np.var(y, axis=0, ddof=1),
+                               rtol=1e-10)
+    c_emp = phi.T @ phi / n
+    assert t == pytest.approx(n / (n - p) * (1 + np.trace(np.linalg.inv(c_emp)) / n), rel=1e-10)
+    np.testing.assert_allclose(per_c, per * t, rtol=1e-14)
+    assert r.loo_error == pytest.approx(per[0], rel=1e-10)
+    assert r.corrected_loo_error == pytest.approx(per_c[0], rel=1e-10)
+    # a large sample: the correction factor tends to 1
+    big = pce(_smooth_step, MASS_RANGE, n=4000, degree=4, fit="regression", germ="uniform",
+              rng=3)
+    assert big.corrected_loo_error / big.loo_error == pytest.approx(1.0, abs=5e-3)
+    with pytest.raises(ValueError, match="more samples than basis terms"):
+        loo_errors(phi[:5], y[:5])
+
+
+def test_validation_points_come_from_the_fits_rng_and_are_checked():
+    a, b = pce(_kink, MASS, n=8, rng=7), pce(_kink, MASS, n=8, rng=7)
+    assert a.validation_error == b.validation_error
+    np.testing.assert_array_equal(a.validation_inputs, b.validation_inputs)
+    c = pce(_kink, MASS, n=8, rng=8, n_validation=50)
+    assert c.n_validation == 50 and not np.array_equal(a.validation_inputs[:, 0],
+                                                       c.validation_inputs[:20, 0])
+    np.testing.assert_array_equal(a.coefficients, c.coefficients)  # the fit is deterministic
+    # the validation inputs follow the input distribution
+    big = pce(_kink, MASS, n=3, rng=1, n_validation=4000)
+    assert stats.kstest(big.validation_inputs[:, 0], MASS.cdf).pvalue > 1e-3
+    r = pce(_kink, MASS_RANGE, n=40, degree=3, fit="regression", germ="uniform", rng=0,
+            n_validation=30)
+    assert r.validation_method == "independent" and r.corrected_loo_error is not None
+    for bad, fit in ((1, "quadrature"), (0, "quadrature"), (1, "regression"), (-2, "regression"),
+                     (2.5, "quadrature"), (True, "quadrature")):
+        with pytest.raises(ValueError, match=f"n_validation={bad!r} evaluations"):
+            pce(_kink, MASS, n=20, fit=fit, rng=0, n_validation=bad)
