@@ -6,12 +6,27 @@ For each of the three mass distributions:
   simulated under the 0.05 m, 1 Hz sine for 5 s: response bundles (Fig. 12), KDE PDFs at
   1.4, 2.8 and 4.1 s (Fig. 13) and mean / quantile envelopes (Fig. 14);
 - a polynomial chaos expansion (Gauss-Hermite quadrature on a standard normal germ, 20 model
-  evaluations by default) for the Table 4 analogue (MVR = max over time of |mean|, MMR = max
-  over time of the variance), cross-checked against the sampled estimate;
+  evaluations by default, checked on 20 independent ones: its validation error) for the
+  Table 4 analogue (MVR = max over time of |mean|, MMR = max over time of the variance),
+  cross-checked against the sampled estimate;
+- the same Table 4 with the rear wheels delayed by wheelbase / speed (8.85 m at the paper's
+  16.67 m/s: 0.53 s), beside the paper's in-phase excitation, and the peak CG acceleration of
+  one bus at the Real mean mass under both;
 - the FRF uncertainty 0.1-30 Hz (Fig. 15) from the linearised model at every sampled mass and
   the PDFs of the peaks near the body and wheel-hop resonances (Fig. 16).
 
 Outputs in ``out_dir``: PNG figures, ``results.json`` (every number) and ``report.md``.
+
+Modelling assumptions that change the results (stated in the report):
+
+- the mass distributions are of the *total* bus mass (identified from telematics, paper
+  Sec. 3) and are used as the sprung mass m_s as they are, without subtracting the four
+  unsprung masses (4 x 435 kg in Table 1), as the paper does;
+- the paper's sine excites all four wheels in phase (the paper states no delay between the
+  axles), so Table 4 is for a bus whose body is shaken in pure heave; a bus driving over a
+  sinusoidal road profile meets it at the rear wheels wheelbase / speed later, which at
+  1 Hz and 16.67 m/s is nearly half a period: the body then pitches instead, and the CG
+  acceleration is several times smaller (the report's second table).
 """
 
 from __future__ import annotations
@@ -25,7 +40,7 @@ import numpy as np
 
 from busuq import uq
 from busuq.atomic import atomic_open, atomic_path
-from busuq.envs.params import BusParams
+from busuq.envs.params import MASS_RANGE_KG, BusParams
 from busuq.uq_study import (
     PAPER_INSTANTS_S,
     RESPONSE_LABELS,
@@ -237,18 +252,22 @@ def run_paper_study(out_dir: str | os.PathLike, *, params: BusParams | None = No
     """
     from tqdm.auto import tqdm
 
-    from busuq.envs.roads import sine_road
+    from busuq.envs.roads import PAPER_SPEED_MPS, rear_delay_s, sine_road
+    from busuq.envs.simulate import simulate
 
     t_start = time.perf_counter()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     params = params or BusParams()
     road = sine_road(0.05, 1.0)
+    delay_s = rear_delay_s(params.wheelbase_m, PAPER_SPEED_MPS)
+    delayed_road = sine_road(0.05, 1.0, rear_delay_s=delay_s)
     duration = 5.0
     seeds = np.random.SeedSequence(seed).spawn(2 * len(DISTS))
     mc: dict[str, UQRun] = {}
     pce: dict[str, UQRun] = {}
-    steps = tqdm(total=2 * len(DISTS) + 3, desc="busuq uq paper", disable=not progress)
+    pce_delayed: dict[str, UQRun] = {}
+    steps = tqdm(total=3 * len(DISTS) + 3, desc="busuq uq paper", disable=not progress)
     for k, name in enumerate(DISTS):
         s_mc = int(seeds[2 * k].generate_state(1)[0])
         s_pce = int(seeds[2 * k + 1].generate_state(1)[0])
@@ -257,6 +276,9 @@ def run_paper_study(out_dir: str | os.PathLike, *, params: BusParams | None = No
         steps.update()
         pce[name] = run_uq(name, "pce", pce_evaluations, seed=s_pce, road=road,
                            duration_s=duration, params=params)
+        steps.update()
+        pce_delayed[name] = run_uq(name, "pce", pce_evaluations, seed=s_pce,
+                                   road=delayed_road, duration_s=duration, params=params)
         steps.update()
     dists = {name: uq.load_distribution(name) for name in DISTS}
     figures = [_plot_mass_pdfs(dists, {n: r.masses_kg for n, r in mc.items()},
@@ -276,6 +298,10 @@ def run_paper_study(out_dir: str | os.PathLike, *, params: BusParams | None = No
     figures.append(_plot_peaks(peaks, out / "fig16_peak_pdfs.png"))
     steps.update()
     t4_pce, t4_mc = table4(pce), table4(mc)
+    one_mass = float(dists["real"].mean())
+    one_bus_peak = {label: float(np.max(np.abs(simulate(
+        np.array([one_mass]), r, duration, params=params)["cg_accel_mps2"])))
+        for label, r in (("in_phase", road), ("rear_delay", delayed_road))}
     summary = {
         "study": "busuq uq paper",
         "road": road.describe(), "duration_s": duration, "corner": "fl",
@@ -288,6 +314,21 @@ def run_paper_study(out_dir: str | os.PathLike, *, params: BusParams | None = No
                           for name, d in dists.items()},
         "table4_pce": t4_pce, "table4_mc": t4_mc,
         "pce": {name: r.summary["pce"] for name, r in pce.items()},
+        "assumptions": {
+            "sprung_mass": "the total bus mass of each distribution is used as the sprung "
+                           "mass, the unsprung masses are not subtracted (as the paper)",
+            "unsprung_mass_total_kg": 2 * (params.front.unsprung_mass_kg
+                                           + params.rear.unsprung_mass_kg),
+            "excitation": "Table 4 (table4_pce): all four wheels in phase, as the paper; "
+                          "rear_delay: the rear wheels wheelbase / speed later",
+        },
+        "rear_delay": {
+            "speed_mps": PAPER_SPEED_MPS, "wheelbase_m": params.wheelbase_m,
+            "delay_s": delay_s, "road": delayed_road.describe(),
+            "table4_pce": table4(pce_delayed),
+            "pce": {name: r.summary["pce"] for name, r in pce_delayed.items()},
+            "peak_cg_accel_mps2_at_real_mean": {"mass_kg": one_mass, **one_bus_peak},
+        },
         "paper_table4": PAPER_TABLE4,
         "pdfs_at_instants_s": list(PAPER_INSTANTS_S),
         "pdf_modes": {name: {resp: {str(t): float(p["grid"][k][np.argmax(p["pdf"][k])])
@@ -312,6 +353,32 @@ def run_paper_study(out_dir: str | os.PathLike, *, params: BusParams | None = No
     return summary
 
 
+def _table4_lines(t4: dict[str, Any]) -> list[str]:
+    lines = ["| response | Real MVR | Real MMR | Ass1 MVR (RE) | Ass1 MMR (RE) | Ass2 MVR (RE) "
+             "| Ass2 MMR (RE) |", "|---|---|---|---|---|---|---|"]
+    for resp, row in t4.items():
+        r = row["real"]
+        cells = [f"{r['mvr']:.4g}", f"{r['mmr']:.4g}"]
+        for name in ("ass1", "ass2"):
+            a = row[name]
+            cells += [f"{a['mvr']:.4g} ({100 * a['mvr_re']:+.1f} %)",
+                      f"{a['mmr']:.4g} ({100 * a['mmr_re']:+.1f} %)"]
+        lines.append(f"| {resp} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def _validation_line(studies: dict[str, dict[str, Any]]) -> str:
+    """One sentence: what the PCE validation error is, and its values per study and dist."""
+    n_val = sorted({p["n_validation"] for pce in studies.values() for p in pce.values()})
+    parts = [f"{label}: " + "; ".join(
+        f"{LABELS[n]} " + ", ".join(f"{k} {v:.1e}" for k, v in p["validation_error"].items())
+        for n, p in pce.items()) for label, pce in studies.items()]
+    return ("PCE validation error, the relative generalisation error E[(y - y_PCE)^2] / "
+            f"Var[y] estimated from {'/'.join(map(str, n_val))} independent simulations at "
+            "masses drawn from each distribution (not used by the fit), pooled over time per "
+            "response: " + ". ".join(parts) + ".")
+
+
 def _write_report(s: dict[str, Any], path: Path) -> None:
     lines = ["# busuq uq paper: Real vs Ass1 vs Ass2", ""]
     lines += [f"Road: {s['road']}, {s['duration_s']} s; responses at the front-left corner; "
@@ -320,38 +387,43 @@ def _write_report(s: dict[str, Any], path: Path) -> None:
               f"wall time {s['wall_time_s']:.0f} s.", ""]
     lines += ["## Mass distributions (Figs. 9-10)", "",
               "| | mean (kg) | std (kg) | skewness | rejection acceptance | truncated to "
-              "5,000-40,000 kg |", "|---|---|---|---|---|---|"]
+              f"{MASS_RANGE_KG[0]:,.0f}-{MASS_RANGE_KG[1]:,.0f} kg |", "|---|---|---|---|---|---|"]
     for name, d in s["distributions"].items():
         lines.append(f"| {LABELS[name]} | {d['mean_kg']:,.0f} | {d['std_kg']:,.0f} | "
                      f"{d['skewness']:+.3f} | {d['acceptance_rate']:.3f} | "
                      f"{d['truncated_probability']:.2e} |")
     lines += ["", "![mass pdfs](fig09_10_mass_pdfs.png)", ""]
+    d = s["rear_delay"]
+    pk = d["peak_cg_accel_mps2_at_real_mean"]
+    lines += ["## Assumptions that change the results", "",
+              "- **Sprung mass = total bus mass.** The distributions are of the total mass "
+              "identified from telematics (paper Sec. 3); like the paper, busuq uses them as the "
+              "sprung mass m_s without subtracting the four unsprung masses "
+              f"({s['assumptions']['unsprung_mass_total_kg']:,.0f} kg in all, Table 1), so "
+              "every sprung mass is that much heavier than the body of a bus of that total "
+              "mass.",
+              "- **In-phase excitation.** The paper's 0.05 m, 1 Hz sine drives all four wheels "
+              "in phase (it states no delay between the axles), so Table 4 below is for a body "
+              "shaken in pure heave. A bus driving over a sinusoidal road meets it at the rear "
+              f"wheels wheelbase / speed later ({d['wheelbase_m']:.3g} m at "
+              f"{d['speed_mps']:.4g} m/s: {d['delay_s']:.3f} s, about half a period at 1 Hz), "
+              "and the body then pitches instead: at the Real mean mass "
+              f"({pk['mass_kg']:,.0f} kg) the peak CG acceleration is "
+              f"{pk['in_phase']:.3g} m/s² in phase and {pk['rear_delay']:.3g} m/s² with the "
+              "delay. The second table below is the same study with the delay.", ""]
     lines += ["## Table 4 analogue (PCE; MVR = max over t of |mean|, MMR = max over t of "
-              "variance)", "",
-              "| response | Real MVR | Real MMR | Ass1 MVR (RE) | Ass1 MMR (RE) | Ass2 MVR (RE) "
-              "| Ass2 MMR (RE) |", "|---|---|---|---|---|---|---|"]
-    for resp, row in s["table4_pce"].items():
-        r = row["real"]
-        cells = [f"{r['mvr']:.4g}", f"{r['mmr']:.4g}"]
-        for name in ("ass1", "ass2"):
-            a = row[name]
-            cells += [f"{a['mvr']:.4g} ({100 * a['mvr_re']:+.1f} %)",
-                      f"{a['mmr']:.4g} ({100 * a['mmr_re']:+.1f} %)"]
-        lines.append(f"| {resp} | " + " | ".join(cells) + " |")
-    lines += ["", "Cross-check, the same from the rejection-sampled runs (sampling error "
-              "included):", "", "| response | Real MVR | Real MMR | Ass1 MVR | Ass1 MMR | "
+              "variance)", "", "All wheels in phase (the paper's excitation):", ""]
+    lines += _table4_lines(s["table4_pce"])
+    lines += ["", f"Rear wheels delayed by {d['delay_s']:.3f} s (wheelbase / "
+              f"{d['speed_mps']:.4g} m/s), the same PCE and seeds:", ""]
+    lines += _table4_lines(d["table4_pce"])
+    lines += ["", "Cross-check, the in-phase table from the rejection-sampled runs (sampling "
+              "error included):", "", "| response | Real MVR | Real MMR | Ass1 MVR | Ass1 MMR | "
               "Ass2 MVR | Ass2 MMR |", "|---|---|---|---|---|---|---|"]
     for resp, row in s["table4_mc"].items():
         lines.append(f"| {resp} | " + " | ".join(
             f"{row[n]['mvr']:.4g} | {row[n]['mmr']:.4g}" for n in DISTS) + " |")
-    n_val = {p["n_validation"] for p in s["pce"].values()}
-    lines += ["", "PCE validation error: the relative generalisation error "
-              "E[(y - y_PCE)^2] / Var[y], estimated from "
-              f"{'/'.join(map(str, sorted(n_val)))} independent simulations at masses drawn "
-              "from each distribution (not used by the fit), pooled over time per response: "
-              + "; ".join(f"{LABELS[n]} " + ", ".join(
-                  f"{k} {v:.1e}" for k, v in p["validation_error"].items())
-                  for n, p in s["pce"].items()), ""]
+    lines += ["", _validation_line({"in phase": s["pce"], "delayed": d["pce"]}), ""]
     lines += ["## Figures", "",
               "![bundles](fig12_response_bundles.png)", "",
               "![pdfs at instants](fig13_pdfs_at_instants.png)", "",

@@ -124,6 +124,27 @@ def test_uq_paper_writes_every_artifact(capsys, tmp_path) -> None:
                                / t4["wheel_load_n"]["real"]["mvr"])
     report = (tmp_path / "report.md").read_text()
     assert "cannot be reproduced" in report and "Table 4" in report
+    # the assumptions beside Table 4, and the delayed case computed by the study
+    assert "without subtracting the four unsprung masses (1,740 kg" in report
+    assert "drives all four wheels in phase" in report
+    delayed = results["rear_delay"]
+    assert delayed["delay_s"] == pytest.approx(8.85 / 16.67)
+    assert delayed["road"]["rear_delay_s"] == pytest.approx(8.85 / 16.67)
+    assert set(delayed["table4_pce"]) == set(t4)
+    for name in ("real", "ass1", "ass2"):  # the body pitches instead of heaving
+        assert (delayed["table4_pce"]["cg_accel_mps2"][name]["mvr"]
+                < t4["cg_accel_mps2"][name]["mvr"] / 3)
+    peak = delayed["peak_cg_accel_mps2_at_real_mean"]
+    from busuq.envs.roads import sine_road
+    from busuq.envs.simulate import simulate
+
+    for key, road in (("in_phase", sine_road(0.05, 1.0)),
+                      ("rear_delay", sine_road(0.05, 1.0, rear_delay_s=8.85 / 16.67))):
+        acc = simulate(np.array([peak["mass_kg"]]), road, 5.0)["cg_accel_mps2"]
+        assert peak[key] == pytest.approx(np.max(np.abs(acc)), rel=1e-9)
+        assert f"{peak[key]:.3g} m/s²" in report
+    assert "PCE validation error, the relative generalisation error" in report
+    assert "leave-one-out" not in report
 
 
 def test_uq_sobol_contract_and_invariants(capsys) -> None:
