@@ -60,7 +60,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--chunk-size", type=int, default=200, help="samples per chunk (default 200)")
     g.add_argument("--resume", action="store_true", help="skip chunks already on disk")
     g.add_argument("--record-every", type=int, default=10,
-                   help="campaigns store the responses every N physics steps (default 10)")
+                   help="campaigns store the responses every N physics steps (default 10, as "
+                        "float32); 1 stores every step in float64, and the statistics then "
+                        "equal the same run without --campaign-dir bit for bit")
     g.add_argument("--road-per-sample", action="store_true",
                    help="a random road (iso8608, paper-noise) of its own for every sample")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -215,7 +217,19 @@ def _record(res, args, params, road) -> str:
 
 
 def _campaign(args: argparse.Namespace, params, road) -> dict:
-    """MC/QMC over a chunked, resumable campaign (serial, local Dask or a scheduler)."""
+    """MC/QMC over a chunked, resumable campaign (serial, local Dask or a scheduler).
+
+    The masses (:func:`busuq.uq.campaign_inputs`) and every simulated response are the same
+    bits as in the run without a campaign (the simulation does not depend on the chunking or
+    the thread count). What a campaign stores may differ: by default the responses every
+    ``--record-every`` = 10 physics steps in float32, so 10^5-10^6 samples fit on disk; the
+    MVR / MMR of the summary are then maxima over that 10 ms grid of statistics of float32
+    values, which misses a peak between stored instants (a relative 5e-5 on the CG
+    acceleration's MVR for the 1 Hz sine) and rounds each value to 6e-8. With
+    ``--record-every 1`` the series are stored at every step in float64 and the summary's
+    statistics equal the run's bit for bit (tested). Per-sample peaks (``mean_of_max_abs``)
+    and W_k RMS are computed at the full rate in float64 either way.
+    """
     from busuq import uq
     from busuq.envs import roads
     from busuq.envs.simulate import simulate
@@ -226,6 +240,7 @@ def _campaign(args: argparse.Namespace, params, road) -> dict:
     x = uq.campaign_inputs([dist], args.samples, seed=args.seed, method=method)
     road_seeds = uq.sample_seeds(args.seed, args.samples) if args.road_per_sample else None
     every = args.record_every
+    series_dtype = np.float64 if every == 1 else np.float32
     duration = args.duration_s
     road_desc = road.describe()
 
@@ -243,14 +258,14 @@ def _campaign(args: argparse.Namespace, params, road) -> dict:
                        channels=sorted({c for c, _ in RESPONSES.values()}), nthread=1)
         full = np.stack([res[channel] if corner is None else res[channel][..., corner]
                          for channel, corner in RESPONSES.values()], axis=-1)
-        return {"series": full[:, ::every].astype(np.float32),  # stored every `every` steps
+        return {"series": full[:, ::every].astype(series_dtype),  # every `every` steps
                 "max_abs": np.max(np.abs(full), axis=1),  # peaks at the full 1 ms rate
                 "wk_rms_mps2": res.wk_rms()}
 
     inputs = np.column_stack([x, np.arange(args.samples, dtype=float)])
     settings = {"dist": args.dist, "method": args.method, "duration_s": duration,
-                "record_every": every, "road": road_desc, "road_per_sample": bool(road_seeds
-                                                                               is not None),
+                "record_every": every, "series_dtype": np.dtype(series_dtype).name,
+                "road": road_desc, "road_per_sample": bool(road_seeds is not None),
                 "params": params.to_dict()}
     camp = uq.run_campaign(fn, inputs, args.campaign_dir, chunk_size=args.chunk_size,
                            seed=args.seed, settings=json.loads(json.dumps(settings)),
@@ -264,14 +279,16 @@ def _campaign(args: argparse.Namespace, params, road) -> dict:
         "dist": args.dist, "method": args.method, "samples": args.samples,
         "n_evaluations": args.samples, "seed": args.seed,
         "mass_kg": {"mean": float(dist.mean()), "std": float(dist.std()),
-                    "truncated_probability": cut},
+                    "truncated_probability": cut, "sample_mean": float(np.mean(x[:, 0])),
+                    "sample_min": float(np.min(x[:, 0])),
+                    "sample_max": float(np.max(x[:, 0]))},
         "road": road_desc, "road_per_sample": road_seeds is not None,
         "duration_s": duration, "corner": "fl",
         "responses": response_summary(t, mean, var),
         "campaign": {"dir": str(camp.out_dir), "chunks": camp.n_chunks,
                      "computed": len(camp.computed), "skipped": len(camp.skipped),
                      "record_every_steps": every,
-                     "record_dt_s": dt * every},
+                     "record_dt_s": dt * every, "series_dtype": np.dtype(series_dtype).name},
         "mean_of_max_abs": {name: float(np.mean(camp.outputs["max_abs"][:, j]))
                             for j, name in enumerate(RESPONSES)},
         "wk_rms_mean_mps2": float(np.mean(camp.outputs["wk_rms_mps2"])),

@@ -185,3 +185,30 @@ def test_uq_sobol_errors(capsys) -> None:
     assert "cv['tyre_stiffness_n_per_m']=0.5 must be in (0, 0.3]" in capsys.readouterr().err
     assert main(["uq", "sobol", "--samples", "5", "--no-progress"]) == 2
     assert "--samples=5" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("method", ["mc", "qmc"])
+def test_full_rate_campaign_equals_the_run_without_one_bit_for_bit(capsys, tmp_path,
+                                                                     method) -> None:
+    """Same masses, same simulations (chunking and threads change nothing): with the series
+    stored at every step in float64 the campaign's statistics are the run's, bit for bit;
+    the default 10 ms float32 storage differs only by its grid and rounding."""
+    base = ["uq", "run", "--dist", "real", "--method", method, "--samples", "40", "--seed",
+            "5", *SHORT]
+    plain = run_json(capsys, base)
+    full = run_json(capsys, [*base, "--campaign-dir", str(tmp_path / "full"), "--chunk-size",
+                             "16", "--record-every", "1"])
+    assert full["campaign"]["chunks"] == 3 and full["campaign"]["series_dtype"] == "float64"
+    assert full["responses"] == plain["responses"]
+    assert full["mass_kg"] == plain["mass_kg"]
+    coarse = run_json(capsys, [*base, "--campaign-dir", str(tmp_path / "coarse"),
+                               "--chunk-size", "16"])
+    assert coarse["campaign"]["series_dtype"] == "float32"
+    assert coarse["campaign"]["record_dt_s"] == pytest.approx(0.01)
+    for name, r in plain["responses"].items():
+        c = coarse["responses"][name]
+        # a maximum over the coarser grid can only be lower (up to float32 rounding)
+        assert c["max_abs_mean"] <= r["max_abs_mean"] * (1 + 1e-6)
+        assert c["max_abs_mean"] == pytest.approx(r["max_abs_mean"], rel=2e-3)
+        assert round(c["t_max_abs_mean_s"] / 0.01) * 0.01 == pytest.approx(
+            c["t_max_abs_mean_s"])  # on the stored grid
