@@ -259,7 +259,8 @@ def make_bus(settings: EnvSettings, *, visual: bool = True) -> BusModel:
     The bus has no constraints (no contacts, limits or equalities: the tyres are springs),
     so disabling MuJoCo's constraint stage changes no number and saves its fixed cost; it
     has no passive springs or dampers either (air springs, dampers and tyres are
-    actuators), so the passive spring and damper stages are off too (7 % of ``mj_step``).
+    actuators), so the passive spring and damper stages are off too (what each saves:
+    docs/env.md, measured by ``benchmarks/bench_env.py``).
     In ``semi_active`` mode the four active force actuators (always zero force there) are
     put in :data:`ACTIVE_ACTUATOR_GROUP` and that group is disabled
     (``opt.disableactuator``), which again changes no number.
@@ -798,7 +799,7 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     | ``mass_dist`` | ``"real"`` | name, file, ``busuq.uq`` distribution or fixed mass (kg) |
     | ``action_mode`` | ``"semi_active"`` | ``"semi_active"`` or ``"active"`` |
     | ``control_period_s`` | 0.01 | control period (s), a multiple of ``timestep_s`` |
-    | ``timestep_s`` | 0.002 | physics step (s); sine maxima within 0.26 % at 2 ms |
+    | ``timestep_s`` | 0.002 | physics step (s); its accuracy: docs/model.md |
     | ``episode_duration_s`` | 10.0 | horizon (s) |
     | ``road_classes`` | ``("A", "B", "C")`` | ISO 8608 classes drawn uniformly |
     | ``speed_range_mps`` | (8, 20) | bus speed range (m/s), uniform |

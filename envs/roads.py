@@ -622,9 +622,12 @@ def iso8608_road(
     of spacing ``dx_m`` by inverse FFT: every bin gets the exact band power of G_d over
     [n_k - dn/2, n_k + dn/2] intersected with the band, as a cosine of random phase. Over one
     period the mean square is then exactly G_d(n0) n0^2 (1/n1 - 1/n2) (:func:`iso8608_rms_m`).
-    Between grid points the profile is interpolated linearly (amplitude loss at n_max is
-    below 0.1 % with the default dx = 1/(32 n_max)). The road repeats after ``length_m``
-    (120 s at 16.67 m/s with the default 2000 m) and is unbounded.
+    Between grid points the profile is interpolated linearly: a component at n keeps
+    sinc^2(n dx) of its amplitude, so with the default dx = 1/(32 n_max) the top frequency
+    n_max loses 1 - sinc^2(1/32) = 0.32 % of its amplitude (0.63 % of its mean square); the
+    whole band's mean square, most of it at low frequencies, loses 2.5e-5 (tested;
+    ``benchmarks/bench_roads.py`` prints both). The road repeats after ``length_m`` (120 s
+    at 16.67 m/s with the default 2000 m) and is unbounded.
 
     Front wheels are at x = v t, rear at x - wheelbase. The profile is faded in with
     0.5 (1 - cos(pi x / ramp_length_m)) for x < ramp_length_m, so it starts at 0.
@@ -679,9 +682,9 @@ def iso8608_roads(
     Road ``i`` is ``iso8608_road(iso_classes[i], speed_mps=speeds_mps[i],
     seed=seeds[i], ...)`` with the shared keyword arguments, bit for bit. The synthesis is
     batched (the complex exponentials of a chunk of roads in one call, one inverse FFT for
-    all its tracks; about 10 % faster than one road at a time) and the chunks run on
-    ``workers`` threads (the large NumPy and FFT calls release the GIL): 64 of the env's
-    roads take ~55 ms on two threads against ~120 ms one at a time.
+    all its tracks) and the chunks run on ``workers`` threads (the large NumPy and FFT calls
+    release the GIL). What that saves is measured by ``benchmarks/bench_roads.py``
+    (docs/roads.md), not stated here.
 
     Args:
         iso_classes: class of each road ("A" ... "H").

@@ -34,24 +34,39 @@ def _check_range(name: str, value: float, lo: float, hi: float, unit: str) -> No
 class BusSpec:
     """Nominal (public) specification of the city bus used in Eq. 14.
 
+    The paper names the terms of Eq. 14 but gives a value only for the driveline efficiency
+    (0.9, Sec. 3.1.1) and the mass range (Sec. 2.3.2, Table 1); every other constant is
+    *assumed*: a typical 12 m battery-electric city bus, the values busuq's simulator and
+    estimators are built around. A real operator's bus differs from them, which is what the
+    per-bus calibration (:mod:`busuq.estimation.calibrate`) learns.
+
     Attributes:
-        wheel_radius_m: tyre rolling radius r_w in m (issue 3 spec).
-        final_drive_ratio: main gearbox ratio i0, dimensionless (issue 3 spec).
-        driveline_efficiency: mechanical efficiency eta, dimensionless (paper: 0.9).
-        drag_coefficient: aerodynamic drag coefficient C_D, dimensionless (issue 3 spec).
-        frontal_area_m2: frontal area A_f in m^2 (issue 3 spec).
-        air_density_kg_per_m3: air density rho in kg/m^3 (issue 3 spec).
-        gravity_mps2: gravitational acceleration g in m/s^2.
-        rotational_mass_kg: equivalent rotating mass J_eq = sum(I_t)/r_w^2 in kg (issue 3 spec).
-        rolling_coeff_0: constant part of f(v), dimensionless (issue 3 spec).
-        rolling_coeff_per_kmh: speed part of f(v) in 1/(km/h) (issue 3 spec).
-        max_torque_nm: largest motor torque in N m (traction limit, issue 3 spec).
-        min_torque_nm: most negative motor torque in N m (regeneration limit, issue 3 spec).
+        wheel_radius_m: tyre rolling radius r_w in m (assumed: 0.478 m, a 275/70 R22.5 city
+            bus tyre).
+        final_drive_ratio: main gearbox ratio i0, dimensionless (assumed).
+        driveline_efficiency: mechanical efficiency eta, dimensionless (paper, Sec. 3.1.1:
+            0.9).
+        drag_coefficient: aerodynamic drag coefficient C_D, dimensionless (assumed: 0.65, a
+            box-shaped city bus).
+        frontal_area_m2: frontal area A_f in m^2 (assumed: 7.8 m^2, 2.55 m wide x ~3.1 m
+            high).
+        air_density_kg_per_m3: air density rho in kg/m^3 (assumed: 1.206, dry air at
+            20 degC and sea level).
+        gravity_mps2: gravitational acceleration g in m/s^2 (9.81, as the paper's Table 1).
+        rotational_mass_kg: equivalent rotating mass J_eq = sum(I_t)/r_w^2 in kg (assumed).
+        rolling_coeff_0: constant part of f(v), dimensionless (assumed: the empirical
+            f = 0.0076 + 0.000056 v_kmh of radial tyres on good asphalt; the paper names f
+            without a value).
+        rolling_coeff_per_kmh: speed part of f(v) in 1/(km/h) (assumed, as above).
+        max_torque_nm: largest motor torque in N m (traction limit; assumed).
+        min_torque_nm: most negative motor torque in N m (regeneration limit; assumed).
         max_power_w: motor power limit in W (assumed: 250 kW, a typical 12 m e-bus motor).
-        top_speed_mps: top speed in m/s (issue 3 spec: 70 km/h).
-        empty_mass_kg: curb mass in kg (issue 3 spec).
-        min_mass_kg: smallest total mass the estimators are built for, in kg.
-        max_mass_kg: largest total mass the estimators are built for, in kg.
+        top_speed_mps: top speed in m/s (assumed: 70 km/h, a city bus's limiter).
+        empty_mass_kg: curb mass in kg (paper, Table 1 and Sec. 2.3.2: 12,200 kg).
+        min_mass_kg: smallest total mass the estimators are built for, in kg (the lightest
+            test mass of the paper's Table 2, 12,000 kg).
+        max_mass_kg: largest total mass the estimators are built for, in kg (paper,
+            Sec. 2.3.2: 20,000 kg fully laden).
     """
 
     wheel_radius_m: float = 0.478
@@ -104,7 +119,7 @@ class BusSpec:
         return cls(**data)
 
 
-#: The spec of issue 3.
+#: The nominal bus: the paper's efficiency and masses, every other constant assumed.
 NOMINAL = BusSpec()
 
 

@@ -218,6 +218,25 @@ def test_iso_rms_exact_over_a_period_and_tracks():
     np.testing.assert_allclose(road.profile(x[:1000]), road.profile(x[:1000] + road.length_m))
 
 
+def test_iso_linear_interpolation_loss_at_the_top_frequency():
+    """The docstring's figure: with dx = 1/(32 n_max) the interpolation keeps sinc^2 of the
+    amplitude at n_max (loss 0.32 %) and (2 + cos theta)/3 of its mean square (0.63 %)."""
+    n_max = R.ISO8608_BAND_CPM[1]
+    road = R.iso8608_road("A", band_cpm=(0.999 * n_max, n_max), length_m=20000.0, seed=3,
+                          ramp_length_m=0.0)
+    k = np.arange(road.n_grid)
+    u = 0.5 + np.array([-0.5, 0.5]) / math.sqrt(3.0)  # Gauss points: exact for the quadratic
+    ms = np.mean(road.profile(((k[:, None] + u) * road.dx_m).ravel()) ** 2)
+    theta = 2 * math.pi * n_max * road.dx_m
+    assert ms / road.rms_m**2 == pytest.approx((2 + math.cos(theta)) / 3, abs=2e-5)
+    assert 1 - ms / road.rms_m**2 == pytest.approx(0.0063, abs=1e-4)
+    assert 1 - np.sinc(n_max * road.dx_m) ** 2 == pytest.approx(0.0032, abs=1e-4)
+    full = R.iso8608_road("A", seed=3, ramp_length_m=0.0)  # most power is at low frequency
+    k = np.arange(full.n_grid)
+    ms = np.mean(full.profile(((k[:, None] + u) * full.dx_m).ravel()) ** 2)
+    assert 1 - ms / full.rms_m**2 == pytest.approx(2.5e-5, abs=5e-6)
+
+
 def test_iso_generated_band_rms_for_custom_band():
     road = R.iso8608_road("C", band_cpm=(0.05, 1.0), length_m=1000.0, seed=1)
     x = road.length_m + np.arange(road.n_grid) * road.dx_m
