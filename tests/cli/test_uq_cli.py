@@ -212,3 +212,19 @@ def test_full_rate_campaign_equals_the_run_without_one_bit_for_bit(capsys, tmp_p
         assert c["max_abs_mean"] == pytest.approx(r["max_abs_mean"], rel=2e-3)
         assert round(c["t_max_abs_mean_s"] / 0.01) * 0.01 == pytest.approx(
             c["t_max_abs_mean_s"])  # on the stored grid
+
+
+def test_uq_study_doctest_computes_the_ass2_truncation() -> None:
+    """The module docstring's truncated probability of ass2 is computed, not quoted."""
+    import doctest
+    import math
+
+    import busuq.uq_study
+    from busuq import uq
+    from busuq.envs.params import MASS_RANGE_KG
+
+    result = doctest.testmod(busuq.uq_study)
+    assert result.attempted > 0 and result.failed == 0
+    _, cut = busuq.uq_study.physical_mass_distribution(uq.load_distribution("ass2"))
+    phi = 0.5 * math.erfc(-((MASS_RANGE_KG[0] - 15_100.0) / 3_020.0) / math.sqrt(2.0))
+    assert cut == pytest.approx(phi, rel=1e-6)  # all of it below the lower bound
