@@ -2,9 +2,10 @@
 
 MuJoCo calls ``mjcb_act_bias`` for every actuator with ``biastype="user"``. busuq installs a C
 function (through ctypes) rather than a Python one: it is faster (measured in docs/model.md),
-and it is the only kind ``mujoco.rollout`` and ``mujoco.batch.Batch`` accept. The callback is process-wide;
-it reads all its constants from the model (``actuator_biasprm``), so any number of bus models
-with different masses share it. Actuators of other models without busuq's tag get zero force.
+and it is the only kind ``mujoco.rollout`` and ``mujoco.batch.Batch`` accept. The callback is
+process-wide; it reads all its constants from the model (``actuator_biasprm``), so any number
+of bus models with different masses share it. Actuators of other models without busuq's tag
+get zero force.
 """
 
 from __future__ import annotations
