@@ -3,7 +3,8 @@
 # (tracked files plus untracked-but-not-ignored ones: what a clone holds, no .venv, no build
 # debris, no compiled extension), installs it NOT editable into a fresh venv pinned with
 # constraints.txt, and runs the commands from an unrelated folder, checking exit codes and
-# output. About 1.5-2 minutes, most of it the venv install.
+# output. 3-5 minutes on the shared 2-core machine: about 2 of them the venv install and up to
+# 2 the removal of the venv (torch) afterwards; the commands take under a minute.
 #
 #   .ci/check_wheel.sh            (PYTHON=python3.11 to choose the interpreter)
 set -euo pipefail
@@ -11,7 +12,7 @@ cd "$(dirname "$0")/.."
 ROOT=$PWD
 PYTHON=${PYTHON:-python3}
 TMP=$(mktemp -d "${TMPDIR:-/tmp}/busuq-wheel.XXXXXX")
-trap 'rm -rf "$TMP"' EXIT
+trap 'printf "\n== [%3d s] removing %s\n" "$SECONDS" "$TMP"; rm -rf "$TMP"' EXIT
 export MUJOCO_GL=${MUJOCO_GL:-egl}
 unset PYTHONPATH
 
@@ -54,7 +55,8 @@ jcheck() {
   "$VPY" - "$1.out" "$2" <<'EOF' || fail "$1: output check '$2'"
 import json, sys
 d = json.load(open(sys.argv[1]))
-if not eval("(" + sys.argv[2] + ")", {"d": d, "abs": abs, "len": len, "set": set}):
+if not eval("(" + sys.argv[2] + ")", {"d": d, "abs": abs, "len": len, "set": set,
+                                      "max": max}):
     print(json.dumps(d)[:2000], file=sys.stderr)
     sys.exit(1)
 EOF
@@ -87,8 +89,10 @@ jcheck simulate 'set(d["max_abs"]) == {"cg_accel_mps2", "deflection_m", "wheel_l
 [ "$(wc -l <run.csv)" -eq 2002 ] && [ -s run.png ] || fail "simulate: run.csv / run.png"
 
 run uq "$BUSUQ" uq run --dist real --method pce --samples 5 --duration-s 2 --no-progress --json
-jcheck uq 'd["n_evaluations"] == 5 and d["pce"]["degree"] == 4 and
+jcheck uq 'd["pce"]["n_fit_evaluations"] == 5 and d["pce"]["degree"] == 4 and
+  d["n_evaluations"] == 5 + d["pce"]["n_validation"] and d["pce"]["n_validation"] == 20 and
   set(d["pce"]["validation_error"]) == {"cg_accel_mps2", "deflection_m", "wheel_load_n"}
+  and max(d["pce"]["validation_error"].values()) < 1e-2
   and d["responses"]["cg_accel_mps2"]["max_abs_mean"] > 1'
 
 run evaluate "$BUSUQ" evaluate --policy default --episodes 2 --duration-s 2 --json
