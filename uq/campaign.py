@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from busuq.atomic import atomic_open
+from busuq.textio import read_json
 from busuq.uq.io import write_json_atomic
 from busuq.uq.sampling import sample_inputs
 
@@ -152,9 +153,9 @@ def _prepare_dir(out_dir: Path, manifest: dict[str, Any], resume: bool) -> None:
     chunks = [p for p in out_dir.iterdir() if _CHUNK_RE.match(p.name)]
     if mpath.exists():
         try:
-            old = json.loads(mpath.read_text())
-        except json.JSONDecodeError:
-            raise ValueError(f"{mpath}: not valid JSON; use another out_dir") from None
+            old = read_json(mpath)  # not UTF-8 / not JSON: names the file, line and byte
+        except ValueError as exc:
+            raise ValueError(f"{exc}; use another out_dir") from None
         diff = [k for k in _COMPARED if old.get(k) != manifest[k]]
         if old.get("format") != FORMAT or diff:
             detail = ", ".join(f"{k}: {old.get(k)!r} on disk vs {manifest[k]!r}" for k in diff)
@@ -307,7 +308,7 @@ def load_campaign(out_dir: str | os.PathLike) -> dict[str, np.ndarray]:
     mpath = out / MANIFEST
     if not mpath.exists():
         raise ValueError(f"{out}: no {MANIFEST}; not a campaign directory")
-    manifest = json.loads(mpath.read_text())
+    manifest = read_json(mpath)
     n, n_chunks = int(manifest["n_samples"]), int(manifest["n_chunks"])
     parts: list[dict[str, np.ndarray]] = []
     missing = []

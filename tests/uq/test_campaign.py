@@ -94,6 +94,17 @@ def test_serial_campaign_resume_and_refusal(tmp_path):
     (tmp_path / "c" / "chunk_000002.npz").unlink()
     with pytest.raises(ValueError, match="missing"):
         load_campaign(tmp_path / "c")
+    # a damaged manifest is an error naming the file and the place
+    mpath = tmp_path / "c" / "manifest.json"
+    mpath.write_bytes(b'{"format": "busuq.campaign",\n "seed": \xff}')
+    for call in (lambda: load_campaign(tmp_path / "c"),
+                 lambda: run_campaign(model, x, tmp_path / "c", chunk_size=16, seed=7,
+                                      resume=True)):
+        with pytest.raises(ValueError, match=rf"{mpath}: line 2, byte 10: not UTF-8 text"):
+            call()
+    mpath.write_text('{"format": "busuq.campaign",\n "seed": }')
+    with pytest.raises(ValueError, match=rf"{mpath}: line 2, column 10: not valid JSON"):
+        load_campaign(tmp_path / "c")
 
 
 def test_dask_two_workers_killed_worker_matches_serial(tmp_path):
