@@ -114,8 +114,19 @@ rc=0
 "$BUSUQ" model --mass-kg -3 >bad.out 2>bad.err || rc=$?
 [ "$rc" -eq 2 ] && [ "$(wc -l <bad.err)" -eq 1 ] && grep -q "mass_kg" bad.err ||
   fail "bad input: exit $rc, stderr '$(cat bad.err)'"
-first=$("$BUSUQ" uq run --method pce --samples 5 --duration-s 1 --no-progress --json \
-  2>pipe.err | head -1)
-[ "$first" = "{" ] && [ ! -s pipe.err ] || fail "closed pipe: stderr '$(cat pipe.err)'"
+set +e +o pipefail
+# head stops after one line: busuq exits 0 if it wrote everything first, else 141, quietly
+"$BUSUQ" uq run --method pce --samples 5 --duration-s 1 --no-progress --json 2>pipe.err |
+  head -1 >pipe.out
+rc_head=("${PIPESTATUS[@]}")
+# a reader that is gone before busuq writes (true exits at once): always 141, quietly
+"$BUSUQ" model --mass-kg 15000 --json 2>gone.err | true
+rc_gone=("${PIPESTATUS[@]}")
+set -e -o pipefail
+[ "$(cat pipe.out)" = "{" ] && [ ! -s pipe.err ] &&
+  { [ "${rc_head[0]}" -eq 0 ] || [ "${rc_head[0]}" -eq 141 ]; } ||
+  fail "| head -1: exit ${rc_head[0]}, stdout '$(cat pipe.out)', stderr '$(cat pipe.err)'"
+[ "${rc_gone[0]}" -eq 141 ] && [ ! -s gone.err ] ||
+  fail "| true: exit ${rc_gone[0]}, stderr '$(cat gone.err)'"
 
 step "the wheel works: $(basename "$WHEEL")"
