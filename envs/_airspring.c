@@ -1,24 +1,45 @@
 /*
- * busuq: polytropic air-spring force law as a native MuJoCo actuator-bias callback.
+ * busuq: polytropic air-spring force law as a native MuJoCo actuator-bias callback, and the
+ * dynamics of an orifice-connected reservoir as an actuator-dynamics callback.
  *
- * Installed as mjcb_act_bias (see busuq/envs/native.py). For every actuator with
- * biastype="user" MuJoCo calls busuq_airspring_bias(m, d, id) at each physics step; the
- * constants are read from the model's actuator_biasprm row (no global state), layout:
+ * Installed as mjcb_act_bias and mjcb_act_dyn (see busuq/envs/native.py). The constants are
+ * read from the model's actuator_biasprm rows (no global state), layout:
  *
- *   [0] tag 7301 (marks a busuq polytropic spring)   [1] A, effective area, m^2
- *   [2] p_m0, absolute static pressure, Pa            [3] h_m0, static height, m
- *   [4] lambda, polytropic index                      [5] p_atm, ambient pressure, Pa
- *   [6] corner index 0-3 (FL, FR, RL, RR)
+ *   [0] tag: 7301 = a busuq spring (air_spring_*), 7302 = its reservoir (reservoir_*)
+ *   [1] A, effective area, m^2                 [2] p_m0, absolute static pressure, Pa
+ *   [3] h_m0, static height, m                 [4] lambda, polytropic index
+ *   [5] p_atm, ambient pressure, Pa            [6] corner index 0-3 (FL, FR, RL, RR)
+ *   [7] e = V_aux / A, the auxiliary volume as extra chamber height, m (0: none)
+ *   [8] G, orifice conductance, m^3/(s Pa)     [9] 1 + activation address of the
+ *                                                  reservoir state; 0: rigid or none
  *
- * The force on the tendon (extension d = actuator_length, positive = extension) is
+ * Spring force on the tendon (extension d = actuator_length, positive = extension), with
+ * h = h_m0 + d and, without a reservoir (prm[9] == 0),
  *
- *   F(d) = A [ p_m0 (h_m0 / (h_m0 + d))^lambda - p_atm ].
+ *   F(d) = A [ p_m0 ((h_m0 + e) / (h + e))^lambda - p_atm ]         (e = 0: the paper's)
+ *
+ * With a reservoir, its state a (relative density s = 1 + a, 0 at rest) and the chamber's
+ * relative density rho_c = (h_m0 - e a) / h give F = A [p_m0 rho_c^lambda - p_atm], and
+ *
+ *   da/dt = (rho_c + s) / 2 * G p_m0 (rho_c^lambda - s^lambda) / V_aux
+ *
+ * (compressible Hagen-Poiseuille flow; see busuq.envs.airspring). The state is advanced
+ * over one physics step dt by an exponential step towards the equalised state
+ * s_eq = (h_m0 + e) / (h + e) at the secant rate r = (da/dt) / (s_eq - s):
+ *
+ *   s' = s_eq + (s - s_eq) exp(-r dt)
+ *
+ * which is first-order consistent with the ODE, unconditionally stable, exactly the rigid
+ * auxiliary volume as G -> inf and exactly the chamber alone at G = 0. The force of a step
+ * uses s' (the activation after the step: the same convention as MuJoCo's actearly), and
+ * the dynamics callback returns (s' - s) / dt so that MuJoCo's Euler update lands on s'.
+ * busuq.envs.airspring.reservoir_step is the NumPy twin of busuq_reservoir_next (tested).
  *
  * A crushed spring (h_m0 + d <= 0) or a non-finite extension is recorded in the data's
  * userdata (written once: [0] = 1 + corner, [1] = time, [2] = height, [3] = extension),
  * which travels with the state in mujoco.rollout and mujoco.batch, and the force is
  * evaluated at a tiny positive height so that no NaN enters the solver; busuq's Python side
- * checks userdata and raises SimulationDiverged. Actuators without the tag get 0 force.
+ * checks userdata and raises SimulationDiverged. Actuators without a tag get 0.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -26,12 +47,10 @@
 #include <mujoco/mujoco.h>
 
 #define BUSUQ_TAG 7301.0
+#define BUSUQ_RESERVOIR_TAG 7302.0
 
-mjtNum busuq_airspring_bias(const mjModel* m, const mjData* d, int id) {
-  const mjtNum* prm = m->actuator_biasprm + (size_t)id * mjNBIAS;
-  if (prm[0] != BUSUQ_TAG) {
-    return 0;
-  }
+/* The spring height h = h_m0 + d of actuator id, flagging a crushed spring. */
+static mjtNum busuq_height(const mjModel* m, const mjData* d, int id, const mjtNum* prm) {
   mjtNum ext = d->actuator_length[id];
   mjtNum hm0 = prm[3];
   mjtNum h = hm0 + ext;
@@ -45,7 +64,56 @@ mjtNum busuq_airspring_bias(const mjModel* m, const mjData* d, int id) {
     }
     h = 1e-6 * hm0;
   }
-  return prm[1] * (prm[2] * pow(hm0 / h, prm[4]) - prm[5]);
+  return h;
+}
+
+/* The reservoir state a' after one step from a at spring height h (see above). */
+static mjtNum busuq_reservoir_next(const mjtNum* prm, mjtNum a, mjtNum h, mjtNum dt) {
+  mjtNum g = prm[8];
+  if (!(g > 0)) {
+    return a;
+  }
+  mjtNum hm0 = prm[3], e = prm[7], lam = prm[4];
+  mjtNum s = 1 + a;
+  mjtNum s_eq = (hm0 + e) / (h + e);
+  mjtNum diff = s_eq - s;
+  mjtNum volume = e * prm[1];
+  mjtNum rate;
+  if (fabs(diff) > 1e-12) {
+    mjtNum rho_c = (hm0 - e * a) / h;
+    mjtNum flow = 0.5 * (rho_c + s) * g * prm[2] * (pow(rho_c, lam) - pow(s, lam)) / volume;
+    rate = flow / diff;
+  } else {
+    rate = g * lam * prm[2] * pow(s_eq, lam) * (1 + e / h) / volume;
+  }
+  return s_eq - 1 + (s - s_eq) * exp(-rate * dt);
+}
+
+mjtNum busuq_airspring_bias(const mjModel* m, const mjData* d, int id) {
+  const mjtNum* prm = m->actuator_biasprm + (size_t)id * mjNBIAS;
+  if (prm[0] != BUSUQ_TAG) {
+    return 0;
+  }
+  mjtNum hm0 = prm[3];
+  mjtNum h = busuq_height(m, d, id, prm);
+  if (prm[9] < 1) {
+    mjtNum e = prm[7];
+    return prm[1] * (prm[2] * pow((hm0 + e) / (h + e), prm[4]) - prm[5]);
+  }
+  mjtNum a = busuq_reservoir_next(prm, d->act[(int)prm[9] - 1], h, m->opt.timestep);
+  mjtNum rho_c = (hm0 - prm[7] * a) / h;
+  return prm[1] * (prm[2] * pow(rho_c, prm[4]) - prm[5]);
+}
+
+mjtNum busuq_reservoir_dyn(const mjModel* m, const mjData* d, int id) {
+  const mjtNum* prm = m->actuator_biasprm + (size_t)id * mjNBIAS;
+  if (prm[0] != BUSUQ_RESERVOIR_TAG) {
+    return 0;
+  }
+  mjtNum h = busuq_height(m, d, id, prm);
+  mjtNum a = d->act[m->actuator_actadr[id]];
+  mjtNum dt = m->opt.timestep;
+  return (busuq_reservoir_next(prm, a, h, dt) - a) / dt;
 }
 
 /*

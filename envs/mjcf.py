@@ -17,6 +17,10 @@ Structure (every element named, names in :mod:`busuq.envs.names`):
   ``F_t0 + k_t (q - z_t)``. The road is then exactly piecewise linear between control
   updates, at native speed. (One actuator for spring and damper rather than two: MuJoCo's
   actuation cost grows with the actuator count; the force is the same sum.)
+- with an orifice-connected reservoir on either axle, per corner one more actuator
+  ``reservoir_*`` on the same tendon, after all others: ``dyntype="user"`` (the C
+  callback advances the reservoir's gas density, activation 0 at rest), no force; the
+  spring's callback reads that activation. Without one the model is exactly the above.
 - contacts disabled: the tyre is a bilateral spring, never a contact (the road is not a body).
 
 Gravity is on; the static preloads (``F_0`` in the springs, ``F_t0`` in the tyres) balance it,
@@ -35,7 +39,11 @@ from busuq.envs.params import BusParams
 #: ``biasprm`` layout of the ``air_spring_*`` actuators, shared with ``_airspring.c``.
 BIAS_TAG = 7301.0
 """biasprm[0]: marks an actuator as a busuq polytropic spring (the callback checks it)."""
+RESERVOIR_TAG = 7302.0
+"""biasprm[0] of a ``reservoir_*`` actuator (same layout; the dynamics callback checks it)."""
 BIAS_AREA, BIAS_PM0, BIAS_HM0, BIAS_LAMBDA, BIAS_PATM, BIAS_CORNER = 1, 2, 3, 4, 5, 6
+BIAS_OFFSET, BIAS_CONDUCTANCE, BIAS_RESERVOIR_ACT = 7, 8, 9
+"""e = V_aux / A (m), G (m^3/(s Pa)), 1 + activation address of the reservoir (0: none)."""
 
 #: Spring models :func:`build_xml` can emit.
 SPRING_MODELS = ("polytropic", "linear")
@@ -59,8 +67,21 @@ def corner_geometry(params: BusParams) -> tuple[np.ndarray, np.ndarray]:
     return np.array([lf, lf, -lr, -lr]), np.array([bf, -bf, br, -br])
 
 
-def spring_biasprm(params: BusParams, mass_kg: ArrayLike) -> np.ndarray:
-    """biasprm rows ``(..., 4, 10)`` of the polytropic springs for sprung mass(es)."""
+def has_reservoir(params: BusParams) -> bool:
+    """True if either axle's auxiliary volume sits behind an orifice: the model then has
+    four ``reservoir_*`` actuators (one activation each)."""
+    return params.front.air_spring.has_reservoir or params.rear.air_spring.has_reservoir
+
+
+def spring_biasprm(params: BusParams, mass_kg: ArrayLike,
+                   reservoir_act: ArrayLike | None = None) -> np.ndarray:
+    """biasprm rows ``(..., 4, 10)`` of the polytropic springs for sprung mass(es).
+
+    Args:
+        reservoir_act: activation addresses ``(4,)`` of the ``reservoir_*`` actuators in a
+            model that has them (stored as 1 + address; corners without an orifice get 0);
+            None: no reservoirs.
+    """
     s = static_state(params, mass_kg)
     prm = np.zeros(s.load_n.shape + (10,))
     prm[..., 0] = BIAS_TAG
@@ -70,6 +91,20 @@ def spring_biasprm(params: BusParams, mass_kg: ArrayLike) -> np.ndarray:
     prm[..., BIAS_LAMBDA] = s.polytropic_index
     prm[..., BIAS_PATM] = s.atmospheric_pressure_pa
     prm[..., BIAS_CORNER] = np.arange(4)
+    prm[..., BIAS_OFFSET] = s.gas_offset_m
+    res = s.has_reservoir
+    prm[..., BIAS_CONDUCTANCE] = np.where(res, s.conductance_m3_per_s_pa, 0.0)
+    if reservoir_act is not None:
+        prm[..., BIAS_RESERVOIR_ACT] = np.where(res, 1.0 + np.asarray(reservoir_act, float), 0.0)
+    return prm
+
+
+def reservoir_biasprm(params: BusParams, mass_kg: ArrayLike) -> np.ndarray:
+    """biasprm rows ``(..., 4, 10)`` of the ``reservoir_*`` actuators: the springs' layout
+    with :data:`RESERVOIR_TAG` (a corner without an orifice gets tag 0: no dynamics)."""
+    prm = spring_biasprm(params, mass_kg)
+    res = static_state(params, mass_kg).has_reservoir
+    prm[..., 0] = np.where(res, RESERVOIR_TAG, 0.0)
     return prm
 
 
@@ -116,7 +151,10 @@ def build_xml(params: BusParams | None = None, *, spring_model: str = "polytropi
     axles = [p.front, p.front, p.rear, p.rear]
     r_w = [a.tyre.rolling_radius_m for a in axles]
     h_cg = p.body.cg_height_m
-    bias = spring_biasprm(p, m) if spring_model == "polytropic" else linear_spring_biasprm(p, m)
+    reservoir = spring_model == "polytropic" and has_reservoir(p)
+    # tyres (integrators) come first among the actuators with an activation
+    bias = (spring_biasprm(p, m, np.arange(4) + 4 if reservoir else None)
+            if spring_model == "polytropic" else linear_spring_biasprm(p, m))
     ft0 = tyre_preload(p, m)
     b = p.body
     lines = [
@@ -215,5 +253,14 @@ def build_xml(params: BusParams | None = None, *, spring_model: str = "polytropi
             f' dyntype="integrator" gaintype="fixed" gainprm="{_f(kt)}"'
             f' biastype="affine" biasprm="{_f(ft0[i])} {_f(-kt)} 0"/>'
         )
+    if reservoir:
+        rprm = reservoir_biasprm(p, m)
+        for i, c in enumerate(N.CORNERS):
+            prm = " ".join(_f(v) for v in rprm[i])
+            lines.append(
+                f'    <general name="{N.reservoir_actuator(c)}" tendon="{N.deflection_tendon(c)}"'
+                f' dyntype="user" gaintype="fixed" gainprm="0" biastype="none"'
+                f' biasprm="{prm}"/>'
+            )
     lines += ["  </actuator>", "</mujoco>", ""]
     return "\n".join(lines)

@@ -83,6 +83,10 @@ class ModelIndex:
     tyre: NDArray[np.int_]
     tyre_act: NDArray[np.int_]
     """addresses of the tyre actuators' activations (the road heights) in ``act``."""
+    reservoir: NDArray[np.int_]
+    """the ``reservoir_*`` actuators (empty in a model without orifice reservoirs)."""
+    reservoir_act: NDArray[np.int_]
+    """addresses of their activations (the reservoirs' relative gas densities minus 1)."""
 
     @classmethod
     def of(cls, model: mujoco.MjModel) -> ModelIndex:
@@ -94,6 +98,8 @@ class ModelIndex:
             return int(model.jnt_dofadr[j])
 
         tyre = np.array([aid(n) for n in N.TYRE_ACTUATORS])
+        reservoir = np.array([aid(n) for n in N.RESERVOIR_ACTUATORS])
+        reservoir = reservoir[reservoir >= 0]
         return cls(
             body=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, N.SPRUNG_BODY),
             body_dofs=np.array([dof(n) for n in N.BODY_JOINTS]),
@@ -103,6 +109,8 @@ class ModelIndex:
             active=np.array([aid(n) for n in N.ACTIVE_ACTUATORS]),
             tyre=tyre,
             tyre_act=np.array([model.actuator_actadr[i] for i in tyre]),
+            reservoir=reservoir,
+            reservoir_act=np.array([model.actuator_actadr[i] for i in reservoir], dtype=int),
         )
 
 
@@ -130,11 +138,12 @@ class BusModel:
         self.spring_model = spring_model
         self.visual = bool(visual)
         if spring_model == "polytropic":
-            native.install()
+            native.install(reservoir=mjcf.has_reservoir(self.params))
         self.model = mujoco.MjModel.from_xml_string(
             mjcf.build_xml(self.params, spring_model=spring_model, visual=self.visual)
         )
         self.index = ModelIndex.of(self.model)
+        self.has_reservoir = self.index.reservoir.size > 0
         xs, ys = mjcf.corner_geometry(self.params)
         self.corner_jacobian = np.stack([np.ones(4), ys, xs], axis=1)
         self._scratch = mujoco.MjData(self.model)
@@ -226,7 +235,10 @@ class BusModel:
             [p.front.unsprung_mass_kg] * 2 + [p.rear.unsprung_mass_kg] * 2
         body_inertia[:, ix.body] = mjcf.body_inertia(p, m).T
         if self.spring_model == "polytropic":
-            biasprm[:, ix.spring] = mjcf.spring_biasprm(p, m)
+            act = ix.reservoir_act if self.has_reservoir else None
+            biasprm[:, ix.spring] = mjcf.spring_biasprm(p, m, act)
+            if self.has_reservoir:
+                biasprm[:, ix.reservoir] = mjcf.reservoir_biasprm(p, m)
         else:
             biasprm[:, ix.spring] = mjcf.linear_spring_biasprm(p, m)
         kt = np.array([p.front.tyre.stiffness_n_per_m] * 2 + [p.rear.tyre.stiffness_n_per_m] * 2)
@@ -248,6 +260,11 @@ class BusModel:
             if a != b:
                 raise ValueError(f"{name}={a!r} differs from the compiled model's {b!r}; "
                                  "build a BusModel with these parameters instead")
+        if self.spring_model == "polytropic" and mjcf.has_reservoir(p) != self.has_reservoir:
+            raise ValueError(
+                "orifice_conductance_m3_per_s_pa: a bus with an orifice reservoir and one "
+                "without have different model structures (reservoir states); build a "
+                "BusModel with these parameters instead")
 
     def set_mass(self, mass_kg: float) -> None:
         """Re-parameterise the model for sprung mass ``mass_kg`` in place (no XML rebuild).

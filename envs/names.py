@@ -66,8 +66,15 @@ def tyre_actuator(c: str) -> str:
     return f"tyre_{c}"
 
 
+def reservoir_actuator(c: str) -> str:
+    """State of an orifice-connected reservoir (only in models that have one): activation
+    = the reservoir's relative gas density minus 1 (0 at rest); no force."""
+    return f"reservoir_{c}"
+
+
 SPRING_ACTUATORS = tuple(spring_actuator(c) for c in CORNERS)
 ACTIVE_ACTUATORS = tuple(active_actuator(c) for c in CORNERS)
 TYRE_ACTUATORS = tuple(tyre_actuator(c) for c in CORNERS)
+RESERVOIR_ACTUATORS = tuple(reservoir_actuator(c) for c in CORNERS)
 WHEEL_JOINTS = tuple(wheel_joint(c) for c in CORNERS)
 DEFLECTION_TENDONS = tuple(deflection_tendon(c) for c in CORNERS)

@@ -50,17 +50,17 @@ def bias_callback() -> ctypes._CFuncPtr:
     return ctypes.cast(lib.busuq_airspring_bias, _BIAS_FN)
 
 
-def install() -> None:
-    """Install the callback as ``mjcb_act_bias`` (idempotent).
+@functools.cache
+def dyn_callback() -> ctypes._CFuncPtr:
+    """The C function ``busuq_reservoir_dyn`` (reservoir dynamics) as a function pointer."""
+    return ctypes.cast(_library().busuq_reservoir_dyn, _BIAS_FN)
 
-    Raises:
-        RuntimeError: another (non-busuq) ``mjcb_act_bias`` is already installed.
-    """
-    fn = bias_callback()
-    current = mujoco.get_mjcb_act_bias()
+
+def _install_one(fn: ctypes._CFuncPtr, get: Any, set_: Any, name: str) -> None:
+    current = get()
     if current is None or current is fn:
         if current is None:
-            mujoco.set_mjcb_act_bias(fn)
+            set_(fn)
         return
     addr = ctypes.cast(fn, ctypes.c_void_p).value
     try:
@@ -69,9 +69,23 @@ def install() -> None:
         cur_addr = None
     if cur_addr != addr:
         raise RuntimeError(
-            "another mjcb_act_bias callback is installed; busuq's air springs need their own "
-            "(call mujoco.set_mjcb_act_bias(None) first)"
+            f"another {name} callback is installed; busuq's air springs need their own "
+            f"(call mujoco.set_{name}(None) first)"
         )
+
+
+def install(*, reservoir: bool = False) -> None:
+    """Install the spring callback as ``mjcb_act_bias`` (idempotent), and with
+    ``reservoir`` the reservoir dynamics as ``mjcb_act_dyn``.
+
+    Raises:
+        RuntimeError: another (non-busuq) callback is already installed there.
+    """
+    _install_one(bias_callback(), mujoco.get_mjcb_act_bias, mujoco.set_mjcb_act_bias,
+                 "mjcb_act_bias")
+    if reservoir:
+        _install_one(dyn_callback(), mujoco.get_mjcb_act_dyn, mujoco.set_mjcb_act_dyn,
+                     "mjcb_act_dyn")
 
 
 # --------------------------------------------------------------------------- profiling timers

@@ -39,18 +39,57 @@ def _check_range(name: str, value: float, unit: str, lo: float, hi: float, *,
 
 @dataclass(frozen=True)
 class AirSpringParams:
-    """Polytropic air spring, Eqs. (1)-(3) of the paper (one corner)."""
+    """Polytropic air spring (one corner): the paper's closed chamber (Eqs. 1-3) and beyond.
+
+    Three gas models share these fields (equations in :mod:`busuq.envs.airspring`):
+
+    - **closed chamber** (default): a fixed gas mass in the volume ``A h`` plus an optional
+      rigidly connected ``auxiliary_volume_m3``; the static height follows from the free
+      state ``(p_0, h_0)`` and sags with the load.
+    - **levelled** (``levelling=True``): a levelling valve sets the gas mass at each load so
+      that the static height is ``ride_height_m``. The valve is quasi-static: slow against
+      the vibration, so during a run the gas mass is fixed at the levelled value;
+      ``free_pressure_pa`` / ``free_height_m`` then play no role.
+    - **orifice-connected reservoir** (``orifice_conductance_m3_per_s_pa`` set): the
+      auxiliary volume sits behind a pipe or orifice with laminar (compressible
+      Hagen-Poiseuille) flow, which makes stiffness and damping depend on frequency. The
+      statics are those of the rigid connection (the pressures equalise at rest).
+    """
 
     free_pressure_pa: float = 7.75e5
     """p_0: absolute pressure at the free height h_0, Pa (Table 1)."""
     free_height_m: float = 0.3
     """h_0: height of the spring at which the pressure is p_0, m (Table 1)."""
     effective_area_m2: float = 0.042
-    """A: effective area, m^2 (Table 1); volume V = h A (Eq. 3)."""
+    """A: effective area, m^2 (Table 1); chamber volume V = h A (Eq. 3)."""
     polytropic_index: float = 1.3
     """lambda: polytropic exponent of p V^lambda = const, dimensionless (Table 1)."""
     atmospheric_pressure_pa: float = 101_000.0
     """p_atm: ambient absolute pressure, Pa (Table 1)."""
+    auxiliary_volume_m3: float = 0.0
+    """V_aux: gas volume connected to the chamber (piston volume or reservoir), m^3
+    (default 0: the paper's chamber alone). Rigidly connected unless
+    ``orifice_conductance_m3_per_s_pa`` is set."""
+    orifice_conductance_m3_per_s_pa: float | None = None
+    """G: laminar volumetric conductance of the pipe/orifice between chamber and auxiliary
+    volume, m^3/(s Pa): volume flow = G (p_chamber - p_aux); for a pipe of diameter D and
+    length L, G = pi D^4 / (128 mu L) (Hagen-Poiseuille). None (default): a rigid
+    connection (the limit G -> inf); 0: the auxiliary volume is closed off. Needs
+    ``auxiliary_volume_m3 > 0``."""
+    levelling: bool = False
+    """Levelling valve (quasi-static): the gas mass is set at each load so that the static
+    height is ``ride_height_m``. Default False: the paper's fixed gas mass."""
+    ride_height_m: float | None = None
+    """Static height the levelling valve holds, m; required when ``levelling`` is on, and
+    only then."""
+    max_gauge_pressure_pa: float = 1.2e6
+    """Highest allowed static gauge pressure p_m0 - p_atm, Pa (assumed: a typical rating of
+    city-bus air springs). ``busuq model`` flags a load that exceeds it."""
+    bump_stop_height_m: float = 0.12
+    """Spring height at which the bump stop engages, m (assumed): the lower end of the
+    spring's travel."""
+    rebound_height_m: float = 0.45
+    """Largest spring height (rebound stop), m (assumed): the upper end of the travel."""
 
     def __post_init__(self) -> None:
         _check_range("free_pressure_pa", self.free_pressure_pa, "Pa", 0.0, 1e8, lo_open=True)
@@ -58,6 +97,45 @@ class AirSpringParams:
         _check_range("effective_area_m2", self.effective_area_m2, "m^2", 0.0, 10.0, lo_open=True)
         _check_range("polytropic_index", self.polytropic_index, "", 1.0, 1.67)
         _check_range("atmospheric_pressure_pa", self.atmospheric_pressure_pa, "Pa", 0.0, 2e5)
+        _check_range("auxiliary_volume_m3", self.auxiliary_volume_m3, "m^3", 0.0, 10.0)
+        if self.orifice_conductance_m3_per_s_pa is not None:
+            _check_range("orifice_conductance_m3_per_s_pa",
+                         self.orifice_conductance_m3_per_s_pa, "m^3/(s Pa)", 0.0, 1e3)
+            if self.auxiliary_volume_m3 == 0.0:
+                raise ValueError(
+                    f"orifice_conductance_m3_per_s_pa={self.orifice_conductance_m3_per_s_pa!r}"
+                    " m^3/(s Pa) needs an auxiliary volume: auxiliary_volume_m3=0.0 m^3 must "
+                    "be in (0, 10] m^3 (or leave the conductance unset for no reservoir)")
+        if not isinstance(self.levelling, bool):
+            raise ValueError(f"levelling={self.levelling!r} must be true or false")
+        if self.levelling:
+            if self.ride_height_m is None:
+                raise ValueError("ride_height_m is required when levelling=True: a levelled "
+                                 "spring needs the height its valve holds, in (0, 5] m")
+            _check_range("ride_height_m", self.ride_height_m, "m", 0.0, 5.0, lo_open=True)
+        elif self.ride_height_m is not None:
+            raise ValueError(f"ride_height_m={self.ride_height_m!r} m is only used by a "
+                             "levelled spring: set levelling=true, or leave ride_height_m "
+                             "unset")
+        _check_range("max_gauge_pressure_pa", self.max_gauge_pressure_pa, "Pa", 0.0, 1e8,
+                     lo_open=True)
+        _check_range("bump_stop_height_m", self.bump_stop_height_m, "m", 0.0, 5.0)
+        _check_range("rebound_height_m", self.rebound_height_m, "m", self.bump_stop_height_m,
+                     5.0, lo_open=True)
+
+    @property
+    def model(self) -> str:
+        """The gas model in use: ``"closed"``, ``"levelled"``, each with ``"+aux"`` (rigid
+        auxiliary volume) or ``"+orifice"`` (reservoir behind an orifice)."""
+        base = "levelled" if self.levelling else "closed"
+        if self.auxiliary_volume_m3 == 0.0:
+            return base
+        return base + ("+aux" if self.orifice_conductance_m3_per_s_pa is None else "+orifice")
+
+    @property
+    def has_reservoir(self) -> bool:
+        """True if the auxiliary volume is behind an orifice (one extra state per corner)."""
+        return self.orifice_conductance_m3_per_s_pa is not None
 
 
 @dataclass(frozen=True)
@@ -200,7 +278,41 @@ class BusParams:
         return dataclasses.asdict(self)
 
 
+def _coerce(cls: type, name: str, value: Any, where: str) -> Any:
+    """A plain value for field ``name`` of ``cls``: float fields take numbers, bool fields
+    true/false, optional fields also None / "none"; anything else raises ValueError."""
+    f = {f.name: f for f in fields(cls)}[name]
+    default = f.default
+    optional = "None" in str(f.type)
+    if isinstance(value, str) and value.strip().lower() in ("none", "null") and optional:
+        return None
+    if value is None and optional:
+        return None
+    if isinstance(default, bool):
+        if isinstance(value, bool):
+            return value
+        text = str(value).strip().lower()
+        if text in ("true", "1", "1.0", "yes", "on"):
+            return True
+        if text in ("false", "0", "0.0", "no", "off"):
+            return False
+        raise ValueError(f"parameter {where}{name}={value!r} must be true or false")
+    if isinstance(default, float) or (default is None and "float" in str(f.type)):
+        if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+            raise ValueError(f"parameter {where}{name} has an invalid value {value!r}")
+        try:
+            return float(value)
+        except ValueError:
+            raise ValueError(f"parameter {where}{name}={value!r} is not a number") from None
+    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+        raise ValueError(f"parameter {where}{name} has an invalid value {value!r}")
+    return value
+
+
 def _from_mapping(cls: type, data: dict[str, Any], where: str) -> Any:
+    """Build ``cls`` from a nested mapping; every level is validated once, with all its
+    keys applied together (so dependent fields such as ``levelling`` and
+    ``ride_height_m`` may come in any order)."""
     known = {f.name: f for f in fields(cls)}
     kwargs: dict[str, Any] = {}
     for key, value in data.items():
@@ -214,10 +326,8 @@ def _from_mapping(cls: type, data: dict[str, Any], where: str) -> Any:
             if not isinstance(value, dict):
                 raise ValueError(f"parameter {where}{key} must be a table, got {value!r}")
             kwargs[key] = _from_mapping(sub, value, f"{where}{key}.")
-        elif isinstance(value, bool) or not isinstance(value, (int, float, str)):
-            raise ValueError(f"parameter {where}{key} has an invalid value {value!r}")
         else:
-            kwargs[key] = float(value) if isinstance(value, int) else value
+            kwargs[key] = _coerce(cls, key, value, where)
     base = cls()
     return replace(base, **kwargs)
 
@@ -260,25 +370,76 @@ def load_preset(path_or_name: str | Path) -> BusParams:
 def with_overrides(params: BusParams, overrides: dict[str, Any]) -> BusParams:
     """Return a copy with dotted-path overrides, e.g. ``{"front.damper.damping_n_s_per_m": 9e3}``.
 
+    All overrides are applied together and each parameter group is validated once, so the
+    order does not matter (``levelling`` and ``ride_height_m`` may come in either order).
+    Values may be numbers, ``true``/``false`` for switches and ``none`` for optional fields.
+
     Raises:
         ValueError: an unknown path (names it and the known fields) or an invalid value.
     """
+    tree: dict[str, Any] = {}
     for dotted, value in overrides.items():
         parts = dotted.split(".")
-        params = _set_path(params, parts, value, dotted)
-    return params
+        _check_path(params, parts, dotted)
+        node = tree
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = value
+    return _apply(params, tree, "")
 
 
-def _set_path(obj: Any, parts: list[str], value: Any, dotted: str) -> Any:
-    name = parts[0]
-    names = [f.name for f in fields(obj)]
-    if name not in names:
-        raise ValueError(f"unknown parameter {dotted!r}: {name!r} not in {', '.join(names)}")
-    if len(parts) == 1:
+def _check_path(obj: Any, parts: list[str], dotted: str) -> None:
+    for i, name in enumerate(parts):
+        names = [f.name for f in fields(obj)]
+        if name not in names:
+            raise ValueError(f"unknown parameter {dotted!r}: {name!r} not in {', '.join(names)}")
         current = getattr(obj, name)
-        if is_dataclass(current):
+        last = i == len(parts) - 1
+        if last and is_dataclass(current):
             raise ValueError(f"parameter {dotted!r} is a group, not a value")
-        if isinstance(current, float):
-            value = float(value)
-        return replace(obj, **{name: value})
-    return replace(obj, **{name: _set_path(getattr(obj, name), parts[1:], value, dotted)})
+        if not last and not is_dataclass(current):
+            raise ValueError(f"unknown parameter {dotted!r}: {name!r} is a value, not a group")
+        obj = current
+
+
+def _apply(obj: Any, tree: dict[str, Any], where: str) -> Any:
+    kwargs: dict[str, Any] = {}
+    for name, value in tree.items():
+        if isinstance(value, dict) and is_dataclass(getattr(obj, name)):
+            kwargs[name] = _apply(getattr(obj, name), value, f"{where}{name}.")
+        else:
+            kwargs[name] = _coerce(type(obj), name, value, where)
+    return replace(obj, **kwargs)
+
+
+def to_toml(params: BusParams) -> str:
+    """The parameters as a TOML preset that :func:`load_preset` reads back identically.
+
+    Unset optional fields (``None``) are left out. Floats are written with ``repr`` so that
+    every value round-trips bit for bit.
+    """
+    lines: list[str] = []
+
+    def value(v: Any) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, float):
+            return repr(v)
+        if isinstance(v, str):
+            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        raise TypeError(f"cannot write {v!r} to TOML")
+
+    def table(obj: Any, name: str) -> None:
+        scalars = [(f.name, getattr(obj, f.name)) for f in fields(obj)
+                   if not is_dataclass(getattr(obj, f.name))]
+        scalars = [(k, v) for k, v in scalars if v is not None]
+        if name and scalars:
+            lines.append(f"\n[{name}]")
+        lines.extend(f"{k} = {value(v)}" for k, v in scalars)
+        for f in fields(obj):
+            sub = getattr(obj, f.name)
+            if is_dataclass(sub):
+                table(sub, f"{name}.{f.name}" if name else f.name)
+
+    table(params, "")
+    return "\n".join(lines).lstrip("\n") + "\n"

@@ -726,10 +726,9 @@ class RecordEpisodes(gym.Wrapper):
         qpos, qvel, qacc, act = (np.array(d.qpos), np.array(d.qvel), np.array(d.qacc),
                                  np.array(d.act))
         st = bus.static_state()
-        hm0, pm0 = np.asarray(st.height_m), np.asarray(st.pressure_pa)
         snap = {"time_s": float(d.time)}
         for name in (*_MOTION_CHANNELS, *SERIES_QUANTITIES):
-            snap[name] = np.asarray(channel_values(bus, name, qpos, qvel, qacc, act, hm0, pm0))
+            snap[name] = np.asarray(channel_values(bus, name, qpos, qvel, qacc, act, st))
         return snap
 
     def _start(self, obs: Any, info: dict[str, Any]) -> None:

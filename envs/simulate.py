@@ -28,7 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from busuq.atomic import atomic_open
 from busuq.envs import names as N
-from busuq.envs.airspring import check_mass, static_state
+from busuq.envs.airspring import StaticState, check_mass, static_state
 from busuq.envs.model import BusModel, SimulationDiverged, check_diverged_userdata
 from busuq.envs.native import timers_off
 from busuq.envs.params import BusParams
@@ -64,7 +64,7 @@ CHANNELS: dict[str, Channel] = {
     "deflection_rate_mps": Channel("m/s", True, "extension rate d'(t)"),
     "wheel_load_n": Channel("N", True, "dynamic wheel load k_t (z_t - q); positive unloads"),
     "spring_height_m": Channel("m", True, "air-spring height h_m0 + d"),
-    "spring_pressure_pa": Channel("Pa", True, "absolute air-spring pressure"),
+    "spring_pressure_pa": Channel("Pa", True, "absolute air-spring (chamber) pressure"),
     "road_m": Channel("m", True, "road height under each wheel"),
 }
 
@@ -72,7 +72,7 @@ _DEFAULT_SEGMENT_ELEMENTS = 400_000  # sims x steps per native call (bounds memo
 
 
 def channel_values(bus: BusModel, name: str, qpos: NDArray, qvel: NDArray, qacc: NDArray,
-                   act: NDArray, hm0: NDArray, pm0: NDArray, *, lam: NDArray | None = None,
+                   act: NDArray, statics: StaticState | None = None, *,
                    kt: NDArray | None = None) -> NDArray[np.float64]:
     """Compute one channel from raw states.
 
@@ -81,9 +81,9 @@ def channel_values(bus: BusModel, name: str, qpos: NDArray, qvel: NDArray, qacc:
         name: a key of :data:`CHANNELS`.
         qpos, qvel, qacc: ``(..., nv)`` arrays.
         act: ``(..., na)`` activations.
-        hm0, pm0: static spring heights / pressures, broadcastable to ``(..., 4)``.
-        lam, kt: polytropic indices and tyre stiffnesses broadcastable to ``(..., 4)``
-            (default: the model's).
+        statics: the springs' static state, arrays broadcastable to ``(..., 4)`` (default:
+            the model's at its current mass).
+        kt: tyre stiffnesses broadcastable to ``(..., 4)`` (default: the model's).
 
     Returns:
         ``(...)`` for scalar channels, ``(..., 4)`` for per-corner ones.
@@ -108,11 +108,11 @@ def channel_values(bus: BusModel, name: str, qpos: NDArray, qvel: NDArray, qacc:
         d = qpos[..., ix.body_dofs] @ jac.T - qpos[..., ix.wheel_dofs]
         if name == "deflection_m":
             return d
-        h = hm0 + d
+        st = bus.static_state() if statics is None else statics
         if name == "spring_height_m":
-            return h
-        lam = bus.static_state().polytropic_index if lam is None else lam
-        return pm0 * (hm0 / h) ** lam
+            return st.height_m + d
+        res = act[..., bus.index.reservoir_act] if bus.has_reservoir else None
+        return st.spring_pressure(d, res, bus.timestep_s)
     if name == "deflection_rate_mps":
         return qvel[..., ix.body_dofs] @ jac.T - qvel[..., ix.wheel_dofs]
     if name == "wheel_load_n":
@@ -291,10 +291,8 @@ def simulate(masses_kg: ArrayLike, road: Road | Sequence[Road], duration_s: floa
     b.act[:, bus.index.tyre_act] = q[:, 0]
     b.forward()
 
-    statics = [static_state(p, p.body.sprung_mass_kg) for p in sims]
-    hm0 = np.stack([s.height_m for s in statics])[:, None, :]
-    pm0 = np.stack([s.pressure_pa for s in statics])[:, None, :]
-    lam = np.stack([s.polytropic_index for s in statics])[:, None, :]
+    statics = StaticState.stack([static_state(p, p.body.sprung_mass_kg) for p in sims]
+                                ).map(lambda x: x[:, None])
     kt = np.array([[p.front.tyre.stiffness_n_per_m] * 2 + [p.rear.tyre.stiffness_n_per_m] * 2
                    for p in sims])[:, None, :]
     out = {name: np.empty((n, nstep + 1) + ((4,) if CHANNELS[name].per_corner else ()))
@@ -302,8 +300,7 @@ def simulate(masses_kg: ArrayLike, road: Road | Sequence[Road], duration_s: floa
 
     def store(sl: slice, qpos, qvel, qacc, act) -> None:
         for name in names:
-            out[name][:, sl] = channel_values(bus, name, qpos, qvel, qacc, act, hm0, pm0,
-                                              lam=lam, kt=kt)
+            out[name][:, sl] = channel_values(bus, name, qpos, qvel, qacc, act, statics, kt=kt)
 
     # state at t_0 (qacc from the forward pass)
     state0 = [np.array(b.qpos)[:, None], np.array(b.qvel)[:, None], np.array(b.qacc)[:, None],
