@@ -24,14 +24,20 @@ def test_model_json_contract(capsys) -> None:
     s = static_state(BusParams(), 15742.0)
     for axle, k in (("front", 0), ("rear", 2)):
         got = out["static"][axle]
-        assert set(got) == {"height_m", "pressure_pa", "stiffness_n_per_m", "load_n"}
+        assert set(got) == {"height_m", "pressure_pa", "stiffness_n_per_m", "load_n",
+                            "gauge_pressure_pa", "volume_m3", "spring_model"}
         assert got["height_m"] == pytest.approx(s.height_m[k])
         assert got["load_n"] == pytest.approx(s.load_n[k])
+        assert got["gauge_pressure_pa"] == pytest.approx(s.load_n[k] / 0.042)
+        assert got["volume_m3"] == pytest.approx(0.042 * s.height_m[k])
+        assert got["spring_model"] == "closed"
+    assert out["limits"] == []
     names = [m["name"] for m in out["modes"]]
     assert names == [m.name for m in modal_analysis(BusParams(), 15742.0)]
     assert len(names) == 7 and "bounce" in names
     for m in out["modes"]:
-        assert set(m) == {"name", "frequency_hz", "undamped_frequency_hz", "damping_ratio"}
+        assert set(m) == {"name", "frequency_hz", "natural_frequency_hz",
+                          "undamped_frequency_hz", "damping_ratio"}
 
 
 def test_model_human_table(capsys) -> None:

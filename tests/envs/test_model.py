@@ -229,11 +229,20 @@ def test_modes_are_named_and_shift_with_mass() -> None:
     expected = {"bounce", "pitch", "roll", "wheel_hop_bounce", "wheel_hop_pitch",
                 "wheel_hop_roll", "wheel_hop_warp"}
     assert set(light) == set(heavy) == expected
-    for modes in (light, heavy):
+    for mass, modes in ((12_200.0, light), (20_000.0, heavy)):
         for m in modes.values():
             assert 0 < m.damping_ratio < 1
             assert m.frequency_hz == pytest.approx(
-                m.undamped_frequency_hz * np.sqrt(1 - m.damping_ratio**2))
+                m.natural_frequency_hz * np.sqrt(1 - m.damping_ratio**2))
+        # the undamped frequencies are those of M^-1 K (C = 0), one per mode
+        M, _, K, _ = system_matrices(BusParams(), mass)
+        w2 = np.linalg.eigvals(np.linalg.solve(M[0], K[0])).real
+        np.testing.assert_allclose(sorted(m.undamped_frequency_hz for m in modes.values()),
+                                   np.sort(np.sqrt(w2)) / (2 * np.pi), rtol=1e-10)
+        # a body mode's undamped frequency is close to its damped one (light damping)
+        for name in ("bounce", "roll", "pitch"):
+            assert modes[name].undamped_frequency_hz == pytest.approx(
+                modes[name].frequency_hz, rel=0.05)
     # body modes near 1 Hz, wheel hop near 6-8 Hz (k_t / m_t)
     assert 0.5 < light["bounce"].frequency_hz < 2.0
     assert 5.0 < light["wheel_hop_bounce"].frequency_hz < 9.0
