@@ -6,6 +6,11 @@ bias (F_0 - k d) instead of the C callback. Each is stepped from the same pertur
 the same run. Also reported: a batch of ``--nsim`` buses stepped by ``mujoco.batch.Batch``
 (the UQ study's engine), in buses x steps per second.
 
+The spring models of :mod:`busuq.envs.airspring` against the paper's closed chamber, in the
+same run: ``mj_step`` steps/s, ``simulate()`` (a batch of ``--nsim`` buses over a sine) and
+the Gymnasium env's steps/s, each as the cost ratio to the closed chamber (goals: <= 1.10 for
+the rigid auxiliary volume and the levelled spring, <= 1.25 for the orifice reservoir).
+
     python benchmarks/bench_model.py [--steps 200000] [--repeats 5] [--nsim 64] [--json]
 """
 
@@ -20,6 +25,73 @@ import numpy as np
 from mujoco import batch as mjbatch
 
 from busuq.envs.model import BusModel
+from busuq.envs.params import BusParams, load_preset, with_overrides
+
+SPRING_GOALS = {"closed+aux": 1.10, "levelled": 1.10, "levelled+aux": 1.10,
+                "levelled+orifice": 1.25}
+
+
+def spring_variants() -> dict[str, BusParams]:
+    """The spring models compared, named as ``AirSpringParams.model`` names them."""
+
+    def both(base: BusParams, **kw) -> BusParams:
+        return with_overrides(base, {f"{ax}.air_spring.{k}": v for ax in ("front", "rear")
+                                     for k, v in kw.items()})
+
+    lev = load_preset("levelled")
+    return {"closed": BusParams(), "closed+aux": both(BusParams(), auxiliary_volume_m3=0.01),
+            "levelled": lev, "levelled+aux": both(lev, auxiliary_volume_m3=0.02),
+            "levelled+orifice": both(lev, auxiliary_volume_m3=0.02,
+                                     orifice_conductance_m3_per_s_pa=1e-7)}
+
+
+def _simulate_time(params: BusParams, nsim: int) -> float:
+    from busuq.envs.roads import sine_road
+    from busuq.envs.simulate import simulate
+
+    t0 = time.perf_counter()
+    simulate(np.linspace(12_200.0, 20_000.0, nsim), sine_road(0.03, 1.0), 2.0, params=params,
+             channels=["cg_accel_mps2", "deflection_m", "wheel_load_n"])
+    return time.perf_counter() - t0
+
+
+def _env_time(params: BusParams, steps: int) -> float:
+    import gymnasium as gym
+
+    import busuq.envs  # noqa: F401  (registers the env)
+
+    env = gym.make("busuq.envs:BusAirSuspension-v0", params=params)
+    env.reset(seed=0)
+    a = np.zeros(4, dtype=np.float32)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        _, _, term, trunc, _ = env.step(a)
+        if term or trunc:
+            env.reset()
+    return time.perf_counter() - t0
+
+
+def spring_model_costs(steps: int, repeats: int, nsim: int) -> dict[str, dict[str, float]]:
+    """Cost ratios of each spring model to the closed chamber (interleaved best-of runs)."""
+    variants = spring_variants()
+    buses = [BusModel(p) for p in variants.values()]
+    rates = interleaved_steps_per_second(buses, steps, repeats)
+    sim = {k: np.inf for k in variants}
+    env = {k: np.inf for k in variants}
+    env_steps = max(200, steps // 100)
+    for _ in range(repeats):
+        for k, p in variants.items():
+            sim[k] = min(sim[k], _simulate_time(p, nsim))
+            env[k] = min(env[k], _env_time(p, env_steps))
+    out = {}
+    for (k, _), r in zip(variants.items(), rates, strict=True):
+        out[k] = {"mj_step_steps_per_s": r,
+                  "mj_step_cost_ratio": rates[0] / r,
+                  "simulate_cost_ratio": sim[k] / sim["closed"],
+                  "env_steps_per_s": env_steps / env[k],
+                  "env_cost_ratio": env[k] / env["closed"],
+                  "goal_cost_ratio_max": SPRING_GOALS.get(k, 1.0)}
+    return out
 
 
 def _one_run(bus: BusModel, steps: int) -> float:
@@ -72,7 +144,9 @@ def main() -> None:
     b_steps = max(1, args.steps // args.nsim)
     b1 = batch_steps_per_second(air, args.nsim, b_steps, args.repeats, 1)
     b2 = batch_steps_per_second(air, args.nsim, b_steps, args.repeats, 2)
+    springs = spring_model_costs(args.steps // 4, args.repeats, args.nsim)
     out = {
+        "spring_models": springs,
         "air_spring_steps_per_s": r_air,
         "linear_spring_steps_per_s": r_lin,
         "cost_ratio_air_over_linear": r_lin / r_air,
@@ -88,6 +162,12 @@ def main() -> None:
     print(f"cost ratio air / linear        : {r_lin / r_air:12.3f}x  (goal <= 1.5x)")
     print(f"batch of {args.nsim}, 1 thread      : {b1:12,.0f} bus-steps/s")
     print(f"batch of {args.nsim}, 2 threads     : {b2:12,.0f} bus-steps/s")
+    print("\nspring models, cost relative to the closed chamber (same run):")
+    print(f"{'model':<18} {'mj_step/s':>11} {'mj_step':>8} {'simulate':>9} {'env':>7} {'goal':>6}")
+    for k, r in springs.items():
+        print(f"{k:<18} {r['mj_step_steps_per_s']:>11,.0f} {r['mj_step_cost_ratio']:>7.3f}x"
+              f" {r['simulate_cost_ratio']:>8.3f}x {r['env_cost_ratio']:>6.3f}x"
+              f" {r['goal_cost_ratio_max']:>5.2f}x")
 
 
 if __name__ == "__main__":

@@ -30,9 +30,10 @@
  *   s' = s_eq + (s - s_eq) exp(-r dt)
  *
  * which is first-order consistent with the ODE, unconditionally stable, exactly the rigid
- * auxiliary volume as G -> inf and exactly the chamber alone at G = 0. The force of a step
- * uses s' (the activation after the step: the same convention as MuJoCo's actearly), and
- * the dynamics callback returns (s' - s) / dt so that MuJoCo's Euler update lands on s'.
+ * auxiliary volume as G -> inf and exactly the chamber alone at G = 0. The dynamics
+ * callback returns (s' - s) / dt so that MuJoCo's Euler update lands on s'; the force of a
+ * step uses s' = s + dt act_dot (the activation after the step: the convention of MuJoCo's
+ * actearly, which relies on every act_dot being computed before any force).
  * busuq.envs.airspring.reservoir_step is the NumPy twin of busuq_reservoir_next (tested).
  *
  * A crushed spring (h_m0 + d <= 0) or a non-finite extension is recorded in the data's
@@ -100,7 +101,10 @@ mjtNum busuq_airspring_bias(const mjModel* m, const mjData* d, int id) {
     mjtNum e = prm[7];
     return prm[1] * (prm[2] * pow((hm0 + e) / (h + e), prm[4]) - prm[5]);
   }
-  mjtNum a = busuq_reservoir_next(prm, d->act[(int)prm[9] - 1], h, m->opt.timestep);
+  /* MuJoCo computes every act_dot before any force (the order actearly relies on), so the
+   * reservoir's step is read back instead of computed twice */
+  int adr = (int)prm[9] - 1;
+  mjtNum a = d->act[adr] + m->opt.timestep * d->act_dot[adr];
   mjtNum rho_c = (hm0 - prm[7] * a) / h;
   return prm[1] * (prm[2] * pow(rho_c, prm[4]) - prm[5]);
 }

@@ -17,8 +17,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def describe(params, mass_kg: float) -> dict:
-    """The ``busuq model --json`` object for ``mass_kg``.
+def static_summary(params, mass_kg: float) -> tuple[dict, list[dict]]:
+    """``(static, limits)`` of the ``--json`` output of ``busuq model`` and ``simulate``.
 
     ``static`` holds per axle the load, absolute and gauge pressure, height, gas volume,
     static stiffness and the spring model (``closed``, ``levelled``, ``+aux``,
@@ -26,7 +26,6 @@ def describe(params, mass_kg: float) -> dict:
     above ``max_gauge_pressure_pa``, a static height outside the spring's travel).
     """
     from busuq.envs.airspring import static_limit_violations, static_state
-    from busuq.envs.linear import modal_analysis
 
     s = static_state(params, mass_kg)
     static = {}
@@ -41,8 +40,15 @@ def describe(params, mass_kg: float) -> dict:
             "load_n": float(s.load_n[k]),
             "spring_model": spring.model,
         }
+    return static, static_limit_violations(params, mass_kg)
+
+
+def describe(params, mass_kg: float) -> dict:
+    """The ``busuq model --json`` object for ``mass_kg`` (see :func:`static_summary`)."""
+    from busuq.envs.linear import modal_analysis
+
+    static, limits = static_summary(params, mass_kg)
     modes = [m.to_dict() for m in modal_analysis(params, mass_kg)]
-    limits = [{k: v for k, v in f.items()} for f in static_limit_violations(params, mass_kg)]
     return {"mass_kg": float(mass_kg), "static": static, "modes": modes, "limits": limits}
 
 

@@ -13,6 +13,7 @@ from busuq.commands._common import (
     positive,
     road_from_args,
 )
+from busuq.commands.model import static_summary
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -41,8 +42,10 @@ def run(args: argparse.Namespace) -> int:
     plot = check_writable(args.plot, "--plot") if args.plot else None
     res = simulate([args.mass_kg], road, args.duration_s, params=params)
     summary = res.summary(0)
+    static, limits = static_summary(params, args.mass_kg)
     report = {"mass_kg": float(args.mass_kg), "duration_s": res.meta["duration_s"],
-              "timestep_s": res.meta["timestep_s"], "road": res.meta["road"], **summary}
+              "timestep_s": res.meta["timestep_s"], "road": res.meta["road"], **summary,
+              "static": static, "limits": limits}
     if out:
         res.to_csv(out)
         report["csv"] = str(out)
@@ -53,6 +56,11 @@ def run(args: argparse.Namespace) -> int:
         emit_json(report)
         return 0
     print(f"mass {args.mass_kg:.0f} kg, {res.meta['duration_s']:.3f} s, road {road.describe()}")
+    for axle, st in static.items():
+        print(f"  {axle} spring ({st['spring_model']}): static height {st['height_m']:.4f} m, "
+              f"gauge pressure {st['gauge_pressure_pa']:.4g} Pa")
+    for f in limits:
+        print(f"  LIMIT {f['message']}")
     for name in summary["max_abs"]:
         print(f"  {name:<16} max|.| {summary['max_abs'][name]:12.5g}   rms "
               f"{summary['rms'][name]:12.5g}")

@@ -491,3 +491,13 @@ def test_model_cli_shows_gauge_pressure_volume_and_flags_limits(capsys) -> None:
     assert main(["model", "--mass-kg", "30000", "--set",
                  "front.air_spring.auxiliary_volume_m3=0.04"]) == 2
     assert "cannot carry its static load" in capsys.readouterr().err
+
+
+def test_simulate_cli_shows_the_static_state(capsys) -> None:
+    assert main(["simulate", "--mass-kg", "16000", "--preset", "levelled", "--duration-s", "0.5",
+                 "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["static"]["rear"]["height_m"] == 0.28
+    assert out["static"]["rear"]["spring_model"] == "levelled"
+    assert out["static"]["front"]["gauge_pressure_pa"] == pytest.approx(16_000 * G / 4 / AREA)
+    assert out["limits"] == []
