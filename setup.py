@@ -1,4 +1,4 @@
-"""Package discovery under the folder mapping, and the native air-spring extension.
+"""Package discovery under the folder mapping, and the two native extensions.
 
 Everything else is configured in pyproject.toml. The root folders install under one namespace
 (``[tool.setuptools] package-dir`` there: ``envs/`` -> ``busuq.envs``, ``uq/`` -> ``busuq.uq``,
@@ -55,12 +55,13 @@ def _mujoco_include() -> str:
 setup(
     packages=discover_packages(package_dir()),
     ext_modules=[
-        Extension(
-            "busuq.envs._airspring",
-            sources=["envs/_airspring.c", "envs/_episode.c"],
-            include_dirs=[_mujoco_include()],
-            extra_compile_args=["-O2"],
-            libraries=["m"],
-        )
+        # the air-spring force law, the reservoir dynamics and a zero clock (MuJoCo callbacks)
+        Extension("busuq.envs._airspring", sources=["envs/_airspring.c"],
+                  include_dirs=[_mujoco_include()], extra_compile_args=["-O2"],
+                  libraries=["m"]),
+        # the env's per-step episode arithmetic (busuq.envs.episode_native)
+        Extension("busuq.envs._episode", sources=["envs/_episode.c"],
+                  include_dirs=[_mujoco_include()], extra_compile_args=["-O2"],
+                  libraries=["m"]),
     ],
 )

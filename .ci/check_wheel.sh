@@ -63,9 +63,10 @@ EOF
 step "the installed package, not the checkout"
 "$VPY" - "$TMP/venv" <<'EOF' || fail "busuq is not imported from the venv"
 import pathlib, sys
-import busuq, busuq.commands, busuq.envs._airspring, busuq.assets
+import busuq, busuq.commands, busuq.envs._airspring, busuq.envs._episode, busuq.assets
 venv = pathlib.Path(sys.argv[1]).resolve()
-for mod in (busuq, busuq.commands, busuq.envs._airspring, busuq.assets):
+for mod in (busuq, busuq.commands, busuq.envs._airspring, busuq.envs._episode,
+            busuq.assets):
     path = pathlib.Path(mod.__file__).resolve()
     assert venv in path.parents and "site-packages" in path.parts, path
 print("imported from", pathlib.Path(busuq.__file__).parent)

@@ -16,11 +16,15 @@
  *     W_k state, the reward terms, termination, truncation and the float32 observation.
  *
  * All arrays are owned by NumPy (C-contiguous float64 unless said), their addresses set
- * once in a busuq_core struct built by busuq/envs/fast.py. No global state; the functions
- * are re-entrant. Loaded with ctypes (which releases the GIL for the call).
+ * once in a busuq_core struct built by busuq/envs/episode_native.py (NativeCore). No global
+ * state; the functions are re-entrant. Loaded with ctypes (which releases the GIL for the
+ * call) from its own extension module, busuq.envs._episode.
  */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
 #include <math.h>
 #include <stdint.h>
+#include <mujoco/mujoco.h>
 
 #define NQ 7
 #define NCORNER 4
@@ -169,3 +173,15 @@ int64_t busuq_core_observe(busuq_core* c, const double* qpos, int64_t qpos_strid
   }
   return nonfinite;
 }
+
+/* The MuJoCo header version this file was compiled against (checked at load time). */
+int busuq_mujoco_header_version(void) { return mjVERSION_HEADER; }
+
+/* A minimal Python module so that the shared library is importable and locatable. */
+static struct PyModuleDef busuq_episode_module = {
+    PyModuleDef_HEAD_INIT, "_episode",
+    "Native per-step episode arithmetic; load with ctypes (busuq.envs.episode_native).", -1,
+    NULL,
+};
+
+PyMODINIT_FUNC PyInit__episode(void) { return PyModule_Create(&busuq_episode_module); }

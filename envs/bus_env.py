@@ -20,11 +20,11 @@ from gymnasium import spaces
 from numpy.typing import NDArray
 
 from busuq.envs import names as N
+from busuq.envs.episode_native import NativeCore
+from busuq.envs.episode_native import address as _addr
 from busuq.envs.iso2631 import wk_sos
 from busuq.envs.mjcf import tyre_preload
 from busuq.envs.model import BusModel, SimulationDiverged, check_diverged_userdata
-from busuq.envs.native import NativeCore
-from busuq.envs.native import address as _addr
 from busuq.envs.params import MASS_RANGE_KG, BusParams, with_overrides
 from busuq.envs.roads import ISO8608_GD_N0_M3, bump_road, iso8608_roads
 from busuq.validation import check_number
@@ -332,7 +332,7 @@ class EpisodeCore:
     ``Y = S @ M`` per step gives the observation, the deflections, the wheel loads, the
     weighted acceleration and the filter's next state for all rows at once. The per-step
     arithmetic (:meth:`controls`, :meth:`observe`) runs in C (``envs/_episode.c`` through
-    :class:`~busuq.envs.native.NativeCore`, on this object's arrays, which are therefore
+    :class:`~busuq.envs.episode_native.NativeCore`, on this object's arrays, which are therefore
     never reallocated); draws and resets stay in Python.
 
     Args:
@@ -565,7 +565,8 @@ class EpisodeCore:
 
         ``ctrl[r, damper] = c_min + (a + 1) (c_max - c_min) / 2`` (semi-active) or
         ``ctrl[r, active] = a F_max`` (active), and ``ctrl[r, tyre] = (q(k+1) - q(k)) / dt``
-        (the road slope over the step), in native code (:class:`~busuq.envs.native.NativeCore`).
+        (the road slope over the step), in native code
+        (:class:`~busuq.envs.episode_native.NativeCore`).
 
         Args:
             a: ``(m, 4)`` normalised actions of those rows (ValueError if NaN or |a| > 1).
@@ -606,7 +607,7 @@ class EpisodeCore:
                 a: NDArray | None) -> tuple[NDArray[np.float32], NDArray, NDArray, NDArray]:
         """Advance every row's episode by one step given its new state.
 
-        In native code (:class:`~busuq.envs.native.NativeCore`), per row: ``S[qvel_prev] =
+        In native code (:class:`~busuq.envs.episode_native.NativeCore`), per row: ``S[qvel_prev] =
         S[qvel]``, ``S[qpos], S[qvel], S[road] = qpos, qvel, road_q``, ``Y = S M``,
         ``S[wk] = Y[z]``; the reward terms ``(Y[quad]^2 quad_scale) W`` (comfort, road
         holding, travel), ``energy_w sum a^2`` (active), ``-penalty`` if terminated;

@@ -30,8 +30,8 @@ from busuq.atomic import atomic_open
 from busuq.envs import names as N
 from busuq.envs.airspring import StaticState, check_mass, static_state
 from busuq.envs.model import BusModel, SimulationDiverged, check_diverged_userdata
-from busuq.envs.native import timers_off
 from busuq.envs.params import BusParams
+from busuq.envs.timers import timers_off
 
 __all__ = ["CHANNELS", "Road", "SimResult", "simulate", "channel_values"]
 

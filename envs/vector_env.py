@@ -10,7 +10,7 @@ bit-identical; observations and rewards agree to rounding, ~1e-15 relative).
 
 For speed the batch runs the physics-only model (``make_bus(..., visual=False)``: no geoms,
 sites, camera or light, the same trajectories), its steps run with MuJoCo's profiling clock
-off (:data:`busuq.envs.native.timers_off`; ``MjData.timer`` durations read 0), and the
+off (:data:`busuq.envs.timers.timers_off`; ``MjData.timer`` durations read 0), and the
 buses that reset together have their roads synthesised together on the batch's threads
 (:func:`busuq.envs.roads.iso8608_roads`).
 
@@ -50,9 +50,9 @@ from busuq.envs.bus_env import (
     make_bus,
     raise_bad_action,
 )
+from busuq.envs.episode_native import address as _addr
 from busuq.envs.model import check_diverged_userdata
-from busuq.envs.native import address as _addr
-from busuq.envs.native import timers_off
+from busuq.envs.timers import timers_off
 
 __all__ = ["BusAirSuspensionVectorEnv", "make_sb3_vec_env"]
 

@@ -65,8 +65,9 @@ def test_wheel_has_every_module_and_asset_under_its_installed_name(wheel) -> Non
     assert any(n.startswith("busuq/assets/estimation/pretrained/") for n in expected)
     missing = sorted(expected - names)
     assert missing == []
-    ext = [n for n in names if n.startswith("busuq/envs/_airspring.") and n.endswith(".so")]
-    assert len(ext) == 1  # the compiled force law and episode core
+    for module in ("_airspring", "_episode"):  # the force law, the episode core
+        ext = [n for n in names if n.startswith(f"busuq/envs/{module}.") and n.endswith(".so")]
+        assert len(ext) == 1, module
 
 
 @pytest.mark.slow

@@ -63,10 +63,10 @@ def plot(out: Path) -> Path:
         axes[0].semilogx(f, 1e-3 * k.real, label=f"G = {g:g} m³/(s Pa)")
         axes[1].loglog(f, k.imag / w, label=f"G = {g:g} m³/(s Pa)")
     s = static_state(lev, 16_100.0)
-    for ax_, val, lab in ((axes[0], 1e-3 * s.stiffness_n_per_m[0], "rigid (G → ∞)"),
-                          (axes[0], 1e-3 * s.chamber_stiffness_n_per_m[0], "chamber alone (G = 0)")):
-        ax_.axhline(val, color="0.4", ls="--", lw=0.8)
-        ax_.text(f[0], val, " " + lab, va="bottom", fontsize=8, color="0.3")
+    for val, lab in ((1e-3 * s.stiffness_n_per_m[0], "rigid (G → ∞)"),
+                     (1e-3 * s.chamber_stiffness_n_per_m[0], "chamber alone (G = 0)")):
+        axes[0].axhline(val, color="0.4", ls="--", lw=0.8)
+        axes[0].text(f[0], val, " " + lab, va="bottom", fontsize=8, color="0.3")
     axes[0].set_ylabel("storage stiffness Re K (kN/m)")
     axes[1].set_ylabel("equivalent damping Im K / ω (N s/m)")
     axes[1].axhline(11_085.0, color="0.4", ls=":", lw=0.8)

@@ -356,7 +356,7 @@ def _step_timer(model, data, nstep: int = 20) -> tuple[float, int]:
 
 
 def test_timers_off_zeroes_profiling_only_inside_and_restores_the_callback() -> None:
-    from busuq.envs.native import timers_off
+    from busuq.envs.timers import timers_off
 
     bus = BusModel()
     d = bus.make_data()
@@ -387,7 +387,7 @@ def test_timers_off_zeroes_profiling_only_inside_and_restores_the_callback() -> 
 
 
 def test_physics_does_not_depend_on_the_profiling_clock() -> None:
-    from busuq.envs.native import timers_off
+    from busuq.envs.timers import timers_off
 
     bus = BusModel()
     d = bus.make_data()
