@@ -24,7 +24,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["atomic_path", "atomic_open"]
+__all__ = ["atomic_path", "atomic_open", "PendingFile"]
 
 
 def _umask() -> int:
@@ -122,3 +122,43 @@ def atomic_open(path: str | os.PathLike, mode: str = "w", *, fsync: bool = False
         if fsync:
             fh.flush()
             os.fsync(fh.fileno())
+
+
+class _Discarded(Exception):
+    """Sent into :func:`atomic_path` to discard its file (never escapes)."""
+
+
+class PendingFile:
+    """:func:`atomic_path` for writers that open and finish in separate calls.
+
+    A temporary file is created next to ``path`` at construction (``tmp``); :meth:`commit`
+    renames it onto ``path`` (with the usual permissions), :meth:`discard` deletes it and
+    leaves any existing ``path`` untouched. Errors name ``path``, as in :func:`atomic_path`.
+
+    Example:
+        >>> import tempfile, pathlib
+        >>> target = pathlib.Path(tempfile.mkdtemp()) / "run.bin"
+        >>> pending = PendingFile(target)
+        >>> _ = pending.tmp.write_bytes(b"data")
+        >>> pending.commit()
+        >>> target.read_bytes()
+        b'data'
+    """
+
+    def __init__(self, path: str | os.PathLike, *, suffix: str = ".tmp") -> None:
+        self.path = Path(path)
+        self._cm = atomic_path(self.path, suffix=suffix)
+        self.tmp: Path = self._cm.__enter__()
+        self._open = True
+
+    def commit(self) -> None:
+        """Rename the temporary file onto ``path`` (once; later calls do nothing)."""
+        if self._open:
+            self._open = False
+            self._cm.__exit__(None, None, None)
+
+    def discard(self) -> None:
+        """Delete the temporary file; ``path`` is left as it was (once)."""
+        if self._open:
+            self._open = False
+            self._cm.__exit__(_Discarded, _Discarded(), None)

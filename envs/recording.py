@@ -37,7 +37,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 import uuid
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -52,6 +51,7 @@ import rerun.blueprint as rrb
 from numpy.typing import ArrayLike, NDArray
 from rerun.components import LineStrip3DBatch
 
+from busuq.atomic import PendingFile
 from busuq.envs import names as N
 from busuq.envs.mjcf import corner_geometry
 from busuq.envs.params import BusParams
@@ -504,69 +504,61 @@ def runs_blueprint(entities: Sequence[str], *, quantities: Sequence[str] | None 
 
 
 # --------------------------------------------------------------------------- files
-def _temp_in(path: Path) -> Path:
-    """Create (and return) an empty temporary file next to ``path``; ValueError if not
-    writable."""
+def _pending(path: Path) -> PendingFile:
+    """A :class:`~busuq.atomic.PendingFile` next to ``path``; ValueError if ``path`` is a
+    folder or its folder is missing (errors about the folder name ``path``)."""
     if path.is_dir():
         raise ValueError(f"path {str(path)!r} is a directory, expected an .rrd file")
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
         raise ValueError(f"path {str(path)!r}: folder {str(parent)!r} does not exist")
-    try:
-        fd, tmp = tempfile.mkstemp(dir=parent, prefix=f".{path.name}.", suffix=".tmp")
-    except OSError as exc:
-        raise ValueError(f"path {str(path)!r}: folder {str(parent)!r} is not writable "
-                         f"({exc.strerror})") from None
-    os.close(fd)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual mode
-    return Path(tmp)
+    return PendingFile(path, suffix=".tmp")
 
 
 def open_file_stream(path: str | os.PathLike, blueprint: rrb.Blueprint | None = None,
-                     *, recording_name: str | None = None) -> tuple[rr.RecordingStream, Path]:
+                     *, recording_name: str | None = None
+                     ) -> tuple[rr.RecordingStream, PendingFile]:
     """A new :class:`rerun.RecordingStream` saving to a temporary file next to ``path``.
 
     Log into the stream, then call :func:`close_file_stream` (or use :func:`record_runs` /
     :class:`RecordEpisodes`, which do) to close it and rename the file into place.
 
     Returns:
-        ``(stream, temporary path)``.
+        ``(stream, pending file)`` (:class:`busuq.atomic.PendingFile`; ``.tmp`` is where
+        the stream writes).
 
     Raises:
-        ValueError: ``path`` is a directory or its folder is missing or not writable.
+        ValueError: ``path`` is a directory or its folder is missing.
+        OSError: the folder is not writable (names ``path``).
     """
-    tmp = _temp_in(Path(path))
+    pending = _pending(Path(path))
     try:
         rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
-        rec.save(tmp, default_blueprint=blueprint)
+        rec.save(pending.tmp, default_blueprint=blueprint)
         if recording_name:
             rec.send_recording_name(recording_name)
     except BaseException:
-        tmp.unlink(missing_ok=True)
+        pending.discard()
         raise
-    return rec, tmp
+    return rec, pending
 
 
-def close_file_stream(rec: rr.RecordingStream, tmp: Path, path: Path, ok: bool) -> None:
-    """Flush and close the file sink; rename ``tmp`` to ``path`` if ``ok``, else delete it.
+def close_file_stream(rec: rr.RecordingStream, pending: PendingFile, ok: bool) -> None:
+    """Flush and close the file sink; rename the file into place if ``ok``, else delete it.
 
     Args:
-        rec, tmp: what :func:`open_file_stream` returned.
-        path: the final file.
+        rec, pending: what :func:`open_file_stream` returned.
         ok: True to keep the recording, False to discard it (after an error).
     """
     try:
         rec.flush()
         rr.disconnect(recording=rec)
         if ok:
-            if tmp.stat().st_size == 0:
-                raise ValueError(f"rerun wrote nothing to {str(tmp)!r}")
-            os.replace(tmp, path)
+            if pending.tmp.stat().st_size == 0:
+                raise ValueError(f"rerun wrote nothing to {str(pending.path)!r}")
+            pending.commit()
     finally:
-        if tmp.exists():
-            tmp.unlink()
+        pending.discard()
 
 
 def record_runs(result: Any, path: str | os.PathLike, *, blueprint: bool = True,
@@ -631,7 +623,7 @@ def record_sets(results: Mapping[str, Any], path: str | os.PathLike, *,
         allm = np.concatenate([np.asarray(r.mass_kg, float) for r in results.values()])
         log_kwargs["mass_range_kg"] = (float(allm.min()), float(allm.max()))
     bp = runs_blueprint(entities) if blueprint else None
-    rec, tmp = open_file_stream(path, bp, recording_name=recording_name or path.name)
+    rec, pending = open_file_stream(path, bp, recording_name=recording_name or path.name)
     ok = False
     try:
         lane = 0
@@ -640,7 +632,7 @@ def record_sets(results: Mapping[str, Any], path: str | os.PathLike, *,
             lane += result.n
         ok = True
     finally:
-        close_file_stream(rec, tmp, path, ok)
+        close_file_stream(rec, pending, ok)
     return path
 
 
@@ -701,15 +693,15 @@ class RecordEpisodes(gym.Wrapper):
         self._bp = blueprint
         self._geo = _Geometry.of(base.bus.params)
         self._path: Path | None = None
-        self._tmp: Path | None = None
+        self._pending: PendingFile | None = None
         if isinstance(path_or_stream, rr.RecordingStream):
             self._rec = path_or_stream
         else:
             self._path = Path(path_or_stream)
             # the blueprint lists entities, which are not known yet: a generic one, sent at
             # close, covers every recorded episode
-            self._rec, self._tmp = open_file_stream(self._path,
-                                                    recording_name=self._path.name)
+            self._rec, self._pending = open_file_stream(self._path,
+                                                        recording_name=self._path.name)
         self.episode_count = 0
         """episodes recorded so far (finished and sent)."""
         self.entities: list[str] = []
@@ -808,8 +800,8 @@ class RecordEpisodes(gym.Wrapper):
         leaves any existing file at the path untouched; then the env is closed."""
         if not self._closed:
             self._closed = True
-            if self._path is not None and self._tmp is not None:
-                close_file_stream(self._rec, self._tmp, self._path, ok=False)
+            if self._pending is not None:
+                close_file_stream(self._rec, self._pending, ok=False)
         super().close()
 
     def close(self) -> None:
@@ -826,6 +818,6 @@ class RecordEpisodes(gym.Wrapper):
                         name="busuq episodes"))
                 ok = True
             finally:
-                if self._path is not None and self._tmp is not None:
-                    close_file_stream(self._rec, self._tmp, self._path, ok=ok)
+                if self._pending is not None:
+                    close_file_stream(self._rec, self._pending, ok=ok)
         super().close()

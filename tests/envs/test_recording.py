@@ -486,20 +486,20 @@ def test_record_episodes_into_a_stream_and_max_episodes(tmp_path):
 
 def test_runs_and_episodes_in_one_atomic_file(tmp_path):
     path = tmp_path / "mixed.rrd"
-    rec, tmp = R.open_file_stream(path)
-    assert tmp.parent == tmp_path and not path.exists()
+    rec, pending = R.open_file_stream(path)
+    assert pending.tmp.parent == tmp_path and not path.exists()
     R.log_runs(rec, simulate([14_000.0], sine_road(0.03, 1.5), 0.3), prefix="open_loop")
     env = R.RecordEpisodes(MiniBusEnv(steps=10), rec, prefix="policy")
     _run_episodes(env, [14_000.0])
     env.close()
-    R.close_file_stream(rec, tmp, path, ok=True)
+    R.close_file_stream(rec, pending, ok=True)
     assert _listing(tmp_path) == ["mixed.rrd"]
     data = read_rrd(path)
     assert "/open_loop/0000_m14000kg/series/deflection_m" in data
     assert data["/policy/0000_m14000kg/series/deflection_m"]["t_ns"].size == 11
     # discarding: ok=False removes the temporary file and writes nothing
-    rec, tmp = R.open_file_stream(tmp_path / "discard.rrd")
-    R.close_file_stream(rec, tmp, tmp_path / "discard.rrd", ok=False)
+    rec, pending = R.open_file_stream(tmp_path / "discard.rrd")
+    R.close_file_stream(rec, pending, ok=False)
     assert _listing(tmp_path) == ["mixed.rrd"]
 
 
