@@ -65,6 +65,38 @@ def _progress(total: int, desc: str, show: bool):
     return tqdm(total=total, desc=desc, leave=False)
 
 
+def train_minibatch(net: nn.Module, x: torch.Tensor, y: torch.Tensor, loss_fn, *,
+                    epochs: int, batch_size: int, lr: float, weight_decay: float, seed: int,
+                    bar=None) -> None:
+    """The one training loop of the estimators: Adam, cosine learning-rate decay over all
+    steps, a fresh permutation of the rows per epoch from ``torch.Generator(seed)``.
+
+    Args:
+        net: the network (trained in place, left in eval mode).
+        x, y: inputs and targets, one row per sample.
+        loss_fn: ``loss_fn(net, x_batch, y_batch) -> scalar tensor``.
+        bar: a tqdm bar to advance per step, or None.
+    """
+    n = x.shape[0]
+    steps = epochs * ((n + batch_size - 1) // batch_size)
+    gen = torch.Generator().manual_seed(seed)
+    opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=weight_decay)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(1, steps))
+    net.train()
+    for _ in range(epochs):
+        perm = torch.randperm(n, generator=gen)
+        for i in range(0, n, batch_size):
+            idx = perm[i : i + batch_size]
+            loss = loss_fn(net, x[idx], y[idx])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            sched.step()
+            if bar is not None:
+                bar.update(1)
+    net.eval()
+
+
 class PaperDNN:
     """The paper's per-sample DNN (baseline). Fitted state: ``net_``, ``x_mean_``, ...
 
@@ -131,28 +163,13 @@ class PaperDNN:
             self.net_ = paper_network()
         xt = torch.tensor((x - self.x_mean_) / self.x_std_, dtype=torch.float32)
         yt = torch.tensor((y - self.y_mean_) / self.y_std_, dtype=torch.float32)[:, None]
-        opt = torch.optim.Adam(self.net_.parameters(), lr=self.lr, weight_decay=self.weight_decay)
         bs = 512
-        n = xt.shape[0]
-        steps = self.epochs * ((n + bs - 1) // bs)
-        sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(1, steps))
-        bar = _progress(steps, "paper-dnn", progress)
-        gen = torch.Generator().manual_seed(self.seed)
-        self.net_.train()
-        for _ in range(self.epochs):
-            perm = torch.randperm(n, generator=gen)
-            for i in range(0, n, bs):
-                idx = perm[i : i + bs]
-                loss = nn.functional.mse_loss(self.net_(xt[idx]), yt[idx])
-                opt.zero_grad()
-                loss.backward()
-                opt.step()
-                sched.step()
-                if bar is not None:
-                    bar.update(1)
+        bar = _progress(self.epochs * ((xt.shape[0] + bs - 1) // bs), "paper-dnn", progress)
+        train_minibatch(self.net_, xt, yt, lambda net, xb, yb: nn.functional.mse_loss(net(xb), yb),
+                        epochs=self.epochs, batch_size=bs, lr=self.lr,
+                        weight_decay=self.weight_decay, seed=self.seed, bar=bar)
         if bar is not None:
             bar.close()
-        self.net_.eval()
         return self
 
     def predict(self, log: Log | Prepared) -> Estimate:
@@ -271,30 +288,21 @@ class PhysicsDNN:
         steps_per = (n + bs - 1) // bs
         bar = _progress(self.n_members * epochs * steps_per, "dnn", progress)
         for i, net in enumerate(self.members_):
-            gen = torch.Generator().manual_seed(self.seed + 1000 + i)
-            opt = torch.optim.Adam(net.parameters(), lr=lr, weight_decay=self.weight_decay)
-            sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, max(1, epochs * steps_per))
             ref = None
             if anchor is not None:
                 ref = {k: v.detach().clone() for k, v in anchor[i].items()}
-            net.train()
-            for _ in range(epochs):
-                perm = torch.randperm(n, generator=gen)
-                for j in range(0, n, bs):
-                    idx = perm[j : j + bs]
-                    out = net(x[idx])
-                    mu, logs = out[:, 0], out[:, 1].clamp(-8.0, 2.0)
-                    loss = torch.mean(0.5 * ((t[idx] - mu) / torch.exp(logs)) ** 2 + logs)
-                    if ref is not None:
-                        pen = sum(torch.sum((p - ref[k]) ** 2) for k, p in net.named_parameters())
-                        loss = loss + anchor_weight * pen
-                    opt.zero_grad()
-                    loss.backward()
-                    opt.step()
-                    sched.step()
-                    if bar is not None:
-                        bar.update(1)
-            net.eval()
+
+            def loss_fn(net, xb, tb, ref=ref):
+                out = net(xb)
+                mu, logs = out[:, 0], out[:, 1].clamp(-8.0, 2.0)
+                loss = torch.mean(0.5 * ((tb - mu) / torch.exp(logs)) ** 2 + logs)
+                if ref is not None:  # L2-SP: a pull towards the anchor's weights
+                    pen = sum(torch.sum((p - ref[k]) ** 2) for k, p in net.named_parameters())
+                    loss = loss + anchor_weight * pen
+                return loss
+
+            train_minibatch(net, x, t, loss_fn, epochs=epochs, batch_size=bs, lr=lr,
+                            weight_decay=self.weight_decay, seed=self.seed + 1000 + i, bar=bar)
         if bar is not None:
             bar.close()
 
@@ -317,7 +325,6 @@ class PhysicsDNN:
             raise ValueError(f"features have shape {f.shape}, expected (n, {len(FEATURE_NAMES)})")
         self.mean_ = f.mean(0)
         self.std_ = f.std(0) + 1e-6
-        torch.manual_seed(self.seed)
         self.members_ = []
         for i in range(self.n_members):
             torch.manual_seed(self.seed + i)
