@@ -501,3 +501,23 @@ def test_simulate_cli_shows_the_static_state(capsys) -> None:
     assert out["static"]["rear"]["spring_model"] == "levelled"
     assert out["static"]["front"]["gauge_pressure_pa"] == pytest.approx(16_000 * G / 4 / AREA)
     assert out["limits"] == []
+
+
+def test_every_mass_change_relevels() -> None:
+    """An in-place mass change (env reset, UQ sample) re-levels: the compiled model's spring
+    holds the ride height at each mass, in the batch fields too."""
+    from busuq.envs import mjcf
+
+    p = levelled_params(0.27, AUX)
+    bus = BusModel(p)
+    for m in (12_200.0, 17_500.0, 20_000.0):
+        bus.set_mass(m)
+        prm = bus.model.actuator_biasprm[bus.index.spring]
+        np.testing.assert_array_equal(prm[:, mjcf.BIAS_HM0], 0.27)
+        np.testing.assert_allclose(prm[:, mjcf.BIAS_PM0], m * G / 4 / AREA + PATM, rtol=1e-14)
+        assert np.max(np.abs(bus.make_data().qacc)) < 1e-10
+    fields = bus.mass_fields([12_200.0, 20_000.0])["actuator_biasprm"]
+    np.testing.assert_array_equal(fields[:, bus.index.spring, mjcf.BIAS_HM0], 0.27)
+    # a bus with reservoirs and one without cannot share a compiled model
+    with pytest.raises(ValueError, match="orifice_conductance_m3_per_s_pa"):
+        bus.params_fields([orifice_params(1e-7)])
