@@ -1,7 +1,8 @@
 """Train suspension controllers with Stable-Baselines3 on the native vector env.
 
-:func:`train` builds an SB3 ``VecEnv`` over :class:`~busuq.envs.vector_env.
-BusAirSuspensionVectorEnv` (one batched MuJoCo call per step), trains SAC, PPO or TD3 with
+:class:`SB3VecEnv` (made by :func:`make_sb3_vec_env`) is Stable-Baselines3's ``VecEnv``
+API over :class:`~busuq.envs.vector_env.BusAirSuspensionVectorEnv` (one batched MuJoCo
+call per step, same-step autoreset). :func:`train` trains SAC, PPO or TD3 on it with
 a fixed observation scaling (:data:`OBS_SCALE`: SI observations divided by typical
 magnitudes, stored with the policy, so no running normaliser has to be pickled), and
 writes ``DIR/model.zip`` (SB3 save format), ``DIR/config.json`` (algorithm,
@@ -22,13 +23,22 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+from stable_baselines3.common.vec_env import VecEnv
 
 from busuq.atomic import atomic_open, atomic_path
+from busuq.envs.vector_env import BusAirSuspensionVectorEnv
 from busuq.textio import read_text
+from busuq.validation import check_choice, check_count
 
-__all__ = ["ALGOS", "DEFAULT_TRAIN_ENV_KWARGS", "OBS_SCALE", "obs_scale_for", "train"]
+__all__ = ["ALGOS", "DEFAULT_TRAIN_ENV_KWARGS", "OBS_SCALE", "SB3VecEnv", "TRAIN_SEED_LIMIT",
+           "make_sb3_vec_env", "obs_scale_for", "train"]
 
 ALGOS = ("sac", "ppo", "td3")
+#: Every env reset seed of a training run (``1000 seed + i``, ``i < n_envs``) is below this;
+#: the evaluation seeds (:data:`busuq.evaluation.EVAL_SEED_BASE`) are above it.
+TRAIN_SEED_LIMIT = 2**31
 
 #: Typical magnitudes of the sensor observations (divisors), by observation entry.
 OBS_SCALE: dict[str, float] = {
@@ -52,6 +62,93 @@ def obs_scale_for(layout: dict[str, slice]) -> np.ndarray:
     for name, sl in layout.items():
         out[sl] = OBS_SCALE[name]
     return out
+
+
+class SB3VecEnv(VecEnv):
+    """An SB3 ``VecEnv`` of ``num_envs`` buses: the native batch with same-step autoreset.
+
+    Finished sub-envs are reset within the step (SB3's convention); their infos carry
+    ``terminal_observation``, ``TimeLimit.truncated`` (a truncation, not a termination),
+    ``episode`` (``{"r": return, "l": length}``) and ``mass_kg``.
+
+    Args:
+        num_envs: number of buses, >= 1.
+        seed: first reset seed (sub-env ``i`` gets ``seed + i``); ``None``: fresh entropy.
+        obs_scale: optional ``(obs_dim,)`` divisors applied to observations (a policy's
+            fixed input normalisation; ``None``: SI observations).
+        **kwargs: env keyword arguments (see
+            :class:`~busuq.envs.bus_env.BusAirSuspensionEnv`).
+    """
+
+    def __init__(self, num_envs: int = 1, *, seed: int | None = None,
+                 obs_scale: NDArray | None = None, **kwargs: Any) -> None:
+        self.venv = BusAirSuspensionVectorEnv(num_envs, autoreset_mode="SameStep", **kwargs)
+        n = self.venv.num_envs
+        dim = self.venv.core.obs_dim
+        self.scale = (np.ones(dim, np.float32) if obs_scale is None
+                      else np.asarray(obs_scale, np.float32).reshape(dim))
+        high = self.venv.single_observation_space.high / self.scale
+        obs_space = spaces.Box(-high, high, dtype=np.float32)
+        super().__init__(n, obs_space, self.venv.single_action_space)
+        self._seed = seed
+        self._actions: NDArray | None = None
+        self._ret = np.zeros(n)
+        self._len = np.zeros(n, dtype=np.int64)
+        self.render_mode = None
+
+    def reset(self) -> NDArray[np.float32]:
+        obs, _ = self.venv.reset(seed=self._seed)
+        self._seed = None
+        self._ret[:] = 0.0
+        self._len[:] = 0
+        return obs / self.scale
+
+    def step_async(self, actions: NDArray) -> None:
+        self._actions = np.asarray(actions)
+
+    def step_wait(self) -> tuple:
+        obs, rew, term, trunc, info = self.venv.step(self._actions)
+        self._ret += rew
+        self._len += 1
+        done = term | trunc
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        if done.any():
+            fin = info["final_obs"]
+            for i in np.flatnonzero(done):
+                infos[i] = {"terminal_observation": fin[i] / self.scale,
+                            "TimeLimit.truncated": bool(trunc[i] and not term[i]),
+                            "episode": {"r": float(self._ret[i]), "l": int(self._len[i])},
+                            "mass_kg": float(info["final_info"]["mass_kg"][i])}
+                self._ret[i] = 0.0
+                self._len[i] = 0
+        return obs / self.scale, rew.astype(np.float32), done, infos
+
+    def close(self) -> None:
+        self.venv.close()
+
+    def seed(self, seed: int | None = None) -> list[int | None]:
+        self._seed = seed
+        return [None if seed is None else seed + i for i in range(self.num_envs)]
+
+    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+        return [getattr(self.venv, attr_name) for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        setattr(self.venv, attr_name, value)
+
+    def env_method(self, method_name: str, *args: Any, indices: Any = None,
+                   **kw: Any) -> list[Any]:
+        return [getattr(self.venv, method_name)(*args, **kw)
+                for _ in self._get_indices(indices)]
+
+    def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
+
+
+def make_sb3_vec_env(num_envs: int = 1, *, seed: int | None = None,
+                     obs_scale: NDArray | None = None, **kwargs: Any) -> SB3VecEnv:
+    """An :class:`SB3VecEnv` of ``num_envs`` buses (same arguments)."""
+    return SB3VecEnv(num_envs, seed=seed, obs_scale=obs_scale, **kwargs)
 
 
 def _atomic_json(path: Path, obj: Any) -> None:
@@ -79,7 +176,8 @@ def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int
         action_mode: the env's action mode.
         timesteps: total env steps (all buses together), >= 1.
         out: output folder.
-        seed: training seed in [0, 2**31) (env reset seeds ``seed * 1000 + i``, torch).
+        seed: training seed >= 0 (env reset seeds ``seed * 1000 + i``, all below
+            :data:`TRAIN_SEED_LIMIT`; torch).
         n_envs: buses in the vector env.
         env_kwargs: extra env keywords (default :data:`DEFAULT_TRAIN_ENV_KWARGS`).
         max_wall_s: stop after this wall time (s), whatever the step count.
@@ -102,16 +200,17 @@ def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int
     Returns:
         The saved config (also ``out/config.json``).
     """
-    if algo not in ALGOS:
-        raise ValueError(f"algo={algo!r} is not one of {list(ALGOS)}")
-    if isinstance(timesteps, bool) or not isinstance(timesteps, int) or timesteps < 1:
-        raise ValueError(f"timesteps={timesteps!r} must be an integer >= 1")
-    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**31 // 1000:
-        raise ValueError(f"seed={seed!r} must be an integer in [0, {2**31 // 1000})")
-    if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
-        raise ValueError(f"n_envs={n_envs!r} must be an integer >= 1")
-    if isinstance(init_epochs, bool) or not isinstance(init_epochs, int) or init_epochs < 1:
-        raise ValueError(f"init_epochs={init_epochs!r} must be an integer >= 1")
+    check_choice("algo", algo, ALGOS)
+    check_count("timesteps", timesteps)
+    check_count("seed", seed, 0)
+    check_count("n_envs", n_envs)
+    if 1000 * seed + n_envs > TRAIN_SEED_LIMIT:
+        raise ValueError(f"seed={seed!r} with n_envs={n_envs!r}: the reset seeds 1000 seed + i "
+                         f"must stay below {TRAIN_SEED_LIMIT} (evaluation seeds lie above); "
+                         f"allowed: 1000 seed + n_envs <= {TRAIN_SEED_LIMIT}")
+    check_count("init_epochs", init_epochs)
+    check_count("checkpoint_every", checkpoint_every)
+    check_count("init_steps", init_steps)
     if sum(x is not None and x is not False for x in (init_from, init_model, resume)) > 1:
         raise ValueError("init_from, init_model and resume exclude each other")
     resume_from = _latest_checkpoint(Path(out)) if resume else None
@@ -123,8 +222,8 @@ def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int
     from stable_baselines3 import PPO, SAC, TD3
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from busuq.envs.bus_env import EnvSettings, observation_layout
-    from busuq.envs.vector_env import make_sb3_vec_env
+    from busuq.envs.episode_reference import observation_layout
+    from busuq.envs.settings import EnvSettings
 
     say = log or (lambda _m: None)
     torch.set_num_threads(1)

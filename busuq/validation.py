@@ -1,4 +1,7 @@
-"""One number validator for every busuq package: errors name field, value, unit and range.
+"""One validator set for every busuq package: errors name field, value, unit and range.
+
+Library errors name the argument as the caller wrote it (``episodes``, ``speed_mps``), never
+a command-line flag; the CLI passes its own names where it validates its options.
 
 Example:
     >>> check_number("speed_mps", 12, "m/s", 0.0, 100.0, lo_open=True)
@@ -7,14 +10,26 @@ Example:
     Traceback (most recent call last):
     ...
     ValueError: speed_mps=-1.0 m/s is outside the allowed range (0, 100] m/s
+    >>> check_count("episodes", 32)
+    32
+    >>> check_count("episodes", 2.5)
+    Traceback (most recent call last):
+    ...
+    ValueError: episodes=2.5 is not an integer; allowed range [1, inf)
+    >>> check_choice("side", "left", ("both", "left", "right"))
+    'left'
+    >>> check_pair("speed_range_mps", (8, 20), "m/s", 1.0, 40.0)
+    (8.0, 20.0)
 """
 
 from __future__ import annotations
 
 import math
+import numbers
+from collections.abc import Collection, Sequence
 from typing import Any
 
-__all__ = ["check_number"]
+__all__ = ["check_choice", "check_count", "check_number", "check_pair"]
 
 
 def check_number(field: str, value: Any, unit: str, lo: float, hi: float, *,
@@ -42,3 +57,55 @@ def check_number(field: str, value: Any, unit: str, lo: float, hi: float, *,
     if not ok:
         raise ValueError(f"{field}={v!r} {unit} is outside the allowed range {allowed}")
     return v
+
+
+def check_count(field: str, value: Any, lo: int = 1, hi: int | None = None) -> int:
+    """Return ``value`` as an ``int`` in ``[lo, hi]`` (``hi=None``: no upper bound).
+
+    Integers of any kind (``int``, ``numpy.int64``) are accepted; a bool, a float (even
+    ``3.0``) or anything else is refused, so nothing is silently truncated.
+
+    Args:
+        field: the parameter's name as the user wrote it (e.g. ``"episodes"``).
+        value: the value.
+        lo, hi: the inclusive range.
+    """
+    allowed = f"[{lo}, {'inf)' if hi is None else f'{hi}]'}"
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ValueError(f"{field}={value!r} is not an integer; allowed range {allowed}")
+    v = int(value)
+    if v < lo or (hi is not None and v > hi):
+        raise ValueError(f"{field}={v!r} is outside the allowed range {allowed}")
+    return v
+
+
+def check_choice(field: str, value: Any, allowed: Collection[Any]) -> Any:
+    """Return ``value`` if it is one of ``allowed``, else raise ``ValueError`` listing them."""
+    try:
+        ok = value in allowed
+    except TypeError:  # an unhashable value against a set or dict
+        ok = False
+    if not ok:
+        raise ValueError(f"{field}={value!r} is not one of the allowed values {list(allowed)}")
+    return value
+
+
+def check_pair(field: str, value: Any, unit: str, lo: float, hi: float, *,
+               strict: bool = False) -> tuple[float, float]:
+    """Return a ``(min, max)`` pair of finite floats within ``[lo, hi]`` with ``min <= max``.
+
+    Args:
+        field: the parameter's name; the entries are named ``field[0]``, ``field[1]``.
+        value: a sequence of two numbers (not a string).
+        unit: unit for the message.
+        lo, hi: the closed range of both entries.
+        strict: require ``min < max``.
+    """
+    if not isinstance(value, Sequence) or isinstance(value, str) or len(value) != 2:
+        raise ValueError(f"{field}={value!r} must be a pair (min, max) in {unit}")
+    a = check_number(f"{field}[0]", value[0], unit, lo, hi)
+    b = check_number(f"{field}[1]", value[1], unit, lo, hi)
+    if b < a or (strict and b == a):
+        rel = "not above" if strict else "below"
+        raise ValueError(f"{field}={value!r} {unit}: max {b:g} is {rel} min {a:g}")
+    return a, b

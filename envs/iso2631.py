@@ -46,6 +46,7 @@ __all__ = [
     "wk_filter",
     "wk_response",
     "wk_sos",
+    "wk_state_space",
     "wk_weighted_rms",
 ]
 
@@ -161,6 +162,46 @@ def wk_sos(fs_hz: float) -> np.ndarray:
         az = np.concatenate([np.zeros(3 - len(az)), az]) if len(az) < 3 else az
         rows.append(np.concatenate([bz / az[0], az / az[0]]))
     return np.array(rows)
+
+
+def wk_state_space(fs_hz: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """The W_k SOS cascade of :func:`wk_sos` as one state-space filter (8 states).
+
+    Each direct-form-II-transposed section ``y = b0 x + z0, z0' = b1 x - a1 y + z1,
+    z1' = b2 x - a2 y`` is ``z' = A_i z + B_i x, y = C_i z + D_i x`` with
+    ``A_i = [[-a1, 1], [-a2, 0]]``, ``B_i = [b1 - a1 b0, b2 - a2 b0]``, ``C_i = [1, 0]``,
+    ``D_i = b0``; the sections are chained (the output of one is the input of the next).
+    The same filter as :class:`WkFilter`, in one matrix product per step (the env's
+    episode core carries its state in its linear map).
+
+    Args:
+        fs_hz: sample rate in Hz, in [10, 1e7].
+
+    Returns:
+        ``(A^T (8, 8), B (8,), C (8,), D)`` for row-vector states ``z' = z A^T + x B``.
+    """
+    sos = wk_sos(fs_hz)
+    ns = sos.shape[0]
+    A = np.zeros((2 * ns, 2 * ns))
+    B = np.zeros(2 * ns)
+    # Running output map of the cascade so far: y_prev = Cp z + Dp x.
+    Cp = np.zeros(2 * ns)
+    Dp = 1.0
+    for i in range(ns):
+        b0, b1, b2, _, a1, a2 = sos[i]
+        r = slice(2 * i, 2 * i + 2)
+        Ai = np.array([[-a1, 1.0], [-a2, 0.0]])
+        Bi = np.array([b1 - a1 * b0, b2 - a2 * b0])
+        A[r, r] = Ai
+        A[r, :] += np.outer(Bi, Cp)  # input of section i is the previous output
+        B[r] = Bi * Dp
+        # output of section i: y_i = z_i0 + b0 y_{i-1}
+        Cn = b0 * Cp
+        Cn[2 * i] += 1.0
+        Dp = b0 * Dp
+        Cp = Cn
+    C, D = Cp, Dp
+    return A.T.copy(), B, C, float(D)
 
 
 def wk_filter(accel: np.ndarray, fs_hz: float) -> np.ndarray:

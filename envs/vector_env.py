@@ -1,9 +1,9 @@
-"""Native vector env: N buses stepped in one batched MuJoCo call, and an SB3 adapter.
+"""Native vector env: N buses stepped in one batched MuJoCo call.
 
 :class:`BusAirSuspensionVectorEnv` is a ``gymnasium.vector.VectorEnv`` over one
 ``mujoco.batch.Batch``: every simulation has its own sprung mass (per-simulation model
 fields from :meth:`BusModel.mass_fields`, ``Batch.expand`` + ``set_const(ids)``) and its own
-road; the episode logic is the single env's :class:`~busuq.envs.bus_env.EpisodeCore` with
+road; the episode logic is the single env's :class:`~busuq.envs.episode.EpisodeCore` with
 N rows. Sub-env ``i`` seeded with ``seed + i`` gives, step by step, the same states,
 observations and rewards as ``BusAirSuspensionEnv`` reset with ``seed + i`` (the physics is
 bit-identical; observations and rewards agree to rounding, ~1e-15 relative).
@@ -21,9 +21,8 @@ ignored and which returns its first observation with reward 0 and
 the last observation and info in ``info["final_obs"]`` / ``info["final_info"]``.
 ``metadata["autoreset_mode"]`` declares the mode.
 
-:func:`make_sb3_vec_env` adapts the same-step mode to Stable-Baselines3's ``VecEnv`` API
-(``terminal_observation``, ``TimeLimit.truncated``, ``episode`` statistics in the infos);
-SB3 is imported only when it is called.
+Stable-Baselines3's ``VecEnv`` API over the same-step mode is
+:class:`busuq.training.SB3VecEnv` (``busuq.envs`` does not depend on SB3).
 """
 
 from __future__ import annotations
@@ -40,10 +39,8 @@ from gymnasium.vector.utils import batch_space
 from mujoco import batch as mjbatch
 from numpy.typing import NDArray
 
-from busuq.envs.bus_env import (
-    _RESET_WARNINGS,
-    REWARD_TERMS,
-    EnvSettings,
+from busuq.envs.episode import (
+    RESET_WARNINGS,
     EpisodeCore,
     check_finite_state,
     load_actions,
@@ -51,10 +48,13 @@ from busuq.envs.bus_env import (
     raise_bad_action,
 )
 from busuq.envs.episode_native import address as _addr
+from busuq.envs.episode_reference import REWARD_TERMS
 from busuq.envs.model import check_diverged_userdata
+from busuq.envs.settings import EnvSettings
 from busuq.envs.timers import timers_off
+from busuq.validation import check_count
 
-__all__ = ["BusAirSuspensionVectorEnv", "make_sb3_vec_env"]
+__all__ = ["BusAirSuspensionVectorEnv"]
 
 
 class BusAirSuspensionVectorEnv(VectorEnv):
@@ -64,23 +64,22 @@ class BusAirSuspensionVectorEnv(VectorEnv):
         num_envs: number of buses N (>= 1).
         autoreset_mode: ``"NextStep"`` (default) or ``"SameStep"`` (an
             :class:`gymnasium.vector.AutoresetMode` or its value).
-        nthread: batch threads (default: ``min(N, cpu count)``; results do not depend
-            on it).
+        nthread: batch threads, >= 1 (default: the cpu count; at most N are used; results
+            do not depend on it).
         **kwargs: the single env's keyword arguments (see
             :class:`~busuq.envs.bus_env.BusAirSuspensionEnv`); ``render_mode`` is not
             supported here.
 
-    ``info`` holds, per key, an ``(N,)`` array (and the ``_key`` mask Gymnasium uses):
-    ``mass_kg``, ``road_class``, ``speed_mps``, ``wk_accel_mps2`` and ``reward_<term>``.
+    ``info`` holds, per key of the single env's ``info`` (its class docstring's Info
+    table), the values of all buses stacked (``(N,)``, ``(N, 4)`` for ``wheel_load_n`` and
+    ``deflection_m``), and the ``_key`` mask Gymnasium uses.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
     def __init__(self, num_envs: int = 1, *, autoreset_mode: Any = AutoresetMode.NEXT_STEP,
                  nthread: int | None = None, **kwargs: Any) -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) \
-                or num_envs < 1:
-            raise ValueError(f"num_envs={num_envs!r} must be an integer >= 1")
+        n = check_count("num_envs", num_envs)
         if kwargs.pop("render_mode", None) is not None:
             raise ValueError("render_mode is not supported by the vector env; render a single "
                              "BusAirSuspension-v0")
@@ -95,14 +94,13 @@ class BusAirSuspensionVectorEnv(VectorEnv):
         self.autoreset_mode = mode
         self.metadata = {**self.metadata, "autoreset_mode": mode}
         self.settings = EnvSettings.from_kwargs(**kwargs)
-        n = int(num_envs)
         self.num_envs = n
         self.bus = make_bus(self.settings, visual=False)  # never rendered
         self.model = self.bus.model
         self.frame_skip = self.settings.frame_skip
         self.core = EpisodeCore(self.settings, self.bus, n)
-        nthread = min(n, os.cpu_count() or 1) if nthread is None else int(nthread)
-        self.batch = mjbatch.Batch(self.model, n, max(1, min(nthread, n)))
+        nthread = (os.cpu_count() or 1) if nthread is None else check_count("nthread", nthread)
+        self.batch = mjbatch.Batch(self.model, n, min(nthread, n))
         self._fields = {name: self.batch.expand(name)
                         for name in ("body_mass", "body_inertia", "actuator_biasprm")}
         self.single_action_space = spaces.Box(-1.0, 1.0, (4,), np.float32)
@@ -121,7 +119,7 @@ class BusAirSuspensionVectorEnv(VectorEnv):
         self._started = False
         self._true = np.ones(n, dtype=bool)
         self._term_keys = tuple(f"reward_{t}" for t in REWARD_TERMS)
-        self._warn_ids = np.array([int(w) for w in _RESET_WARNINGS])
+        self._warn_ids = np.array([int(w) for w in RESET_WARNINGS])
         # step buffers and the addresses the native core writes to (the bound batch arrays
         # are live views of the batch's state, which lives as long as the batch)
         for name, arr in (("ctrl", self._ctrl), ("qpos", self._qpos), ("qvel", self._qvel)):
@@ -268,6 +266,8 @@ class BusAirSuspensionVectorEnv(VectorEnv):
             "road_class": c.road_class.copy(), "_road_class": t,
             "speed_mps": c.speed_mps.copy(), "_speed_mps": t,
             "wk_accel_mps2": c.wk_accel.copy(), "_wk_accel_mps2": t,
+            "wheel_load_n": c.wheel_load_n.copy(), "_wheel_load_n": t,
+            "deflection_m": c.deflection_m.copy(), "_deflection_m": t,
         }
         for j, key in enumerate(self._term_keys):
             info[key] = c.terms[:, j].copy()
@@ -276,83 +276,3 @@ class BusAirSuspensionVectorEnv(VectorEnv):
 
     def close_extras(self, **kwargs: Any) -> None:
         self.batch = None  # type: ignore[assignment]
-
-
-def make_sb3_vec_env(num_envs: int = 1, *, seed: int | None = None,
-                     obs_scale: NDArray | None = None, **kwargs: Any) -> Any:
-    """An SB3 ``VecEnv`` of ``num_envs`` buses (the native batch, same-step autoreset).
-
-    Args:
-        num_envs: number of buses.
-        seed: first reset seed (sub-env ``i`` gets ``seed + i``); ``None``: fresh entropy.
-        obs_scale: optional ``(obs_dim,)`` divisors applied to observations (a policy's
-            fixed input normalisation; ``None``: SI observations).
-        **kwargs: env keyword arguments.
-    """
-    from stable_baselines3.common.vec_env import VecEnv
-
-    class _SB3VecEnv(VecEnv):
-        def __init__(self) -> None:
-            self.venv = BusAirSuspensionVectorEnv(num_envs, autoreset_mode="SameStep",
-                                                  **kwargs)
-            dim = self.venv.core.obs_dim
-            self.scale = (np.ones(dim, np.float32) if obs_scale is None
-                          else np.asarray(obs_scale, np.float32).reshape(dim))
-            high = self.venv.single_observation_space.high / self.scale
-            obs_space = spaces.Box(-high, high, dtype=np.float32)
-            super().__init__(num_envs, obs_space, self.venv.single_action_space)
-            self._seed = seed
-            self._actions: NDArray | None = None
-            self._ret = np.zeros(num_envs)
-            self._len = np.zeros(num_envs, dtype=np.int64)
-            self.render_mode = None
-
-        def reset(self) -> NDArray[np.float32]:
-            obs, _ = self.venv.reset(seed=self._seed)
-            self._seed = None
-            self._ret[:] = 0.0
-            self._len[:] = 0
-            return obs / self.scale
-
-        def step_async(self, actions: NDArray) -> None:
-            self._actions = np.asarray(actions)
-
-        def step_wait(self) -> tuple:
-            obs, rew, term, trunc, info = self.venv.step(self._actions)
-            self._ret += rew
-            self._len += 1
-            done = term | trunc
-            infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
-            if done.any():
-                fin = info["final_obs"]
-                for i in np.flatnonzero(done):
-                    infos[i] = {"terminal_observation": fin[i] / self.scale,
-                                "TimeLimit.truncated": bool(trunc[i] and not term[i]),
-                                "episode": {"r": float(self._ret[i]), "l": int(self._len[i])},
-                                "mass_kg": float(info["final_info"]["mass_kg"][i])}
-                    self._ret[i] = 0.0
-                    self._len[i] = 0
-            return obs / self.scale, rew.astype(np.float32), done, infos
-
-        def close(self) -> None:
-            self.venv.close()
-
-        def seed(self, seed: int | None = None) -> list[int | None]:
-            self._seed = seed
-            return [None if seed is None else seed + i for i in range(self.num_envs)]
-
-        def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
-            return [getattr(self.venv, attr_name) for _ in self._get_indices(indices)]
-
-        def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
-            setattr(self.venv, attr_name, value)
-
-        def env_method(self, method_name: str, *args: Any, indices: Any = None,
-                       **kw: Any) -> list[Any]:
-            return [getattr(self.venv, method_name)(*args, **kw)
-                    for _ in self._get_indices(indices)]
-
-        def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
-            return [False for _ in self._get_indices(indices)]
-
-    return _SB3VecEnv()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from busuq.commands._common import check_writable, emit_json, positive
+from busuq.validation import check_count
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -41,17 +42,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from busuq.evaluation import (
-        _env_kwargs_of,
         evaluate_policy,
         record_policy_episodes,
-        robustness_study,
+        resolve_policy,
         summarize,
     )
 
-    if args.episodes < 1:
-        raise ValueError(f"--episodes={args.episodes} must be >= 1")
-    if args.seed < 0:
-        raise ValueError(f"--seed={args.seed} must be >= 0")
+    check_count("--episodes", args.episodes)
+    check_count("--seed", args.seed, 0)
     overrides = {}
     if args.duration_s is not None:
         positive("--duration-s", args.duration_s, "s")
@@ -59,8 +57,10 @@ def run(args: argparse.Namespace) -> int:
     if args.study == "robustness":
         if not args.out:
             raise ValueError("--study robustness needs --out DIR")
-        if args.per_decile < 1 or args.episodes_per_dist < 1:
-            raise ValueError("--per-decile and --episodes-per-dist must be >= 1")
+        check_count("--per-decile", args.per_decile)
+        check_count("--episodes-per-dist", args.episodes_per_dist)
+        from busuq.robustness import robustness_study
+
         pols = ([p.strip() for p in args.policies.split(",") if p.strip()]
                 if args.policies else None)
         res = robustness_study(args.out, policies=pols, per_decile=args.per_decile,
@@ -77,14 +77,14 @@ def run(args: argparse.Namespace) -> int:
         from busuq.envs.airspring import check_mass
 
         check_mass(args.mass_kg)
-    kw = {**_env_kwargs_of(args.policy), **overrides}
+    policy, policy_kw = resolve_policy(args.policy)  # loaded once
+    kw = {**policy_kw, **overrides}
     if args.mass_dist is not None:
         kw["mass_dist"] = args.mass_dist
     if args.rrd:
-        if args.rrd_episodes < 1:
-            raise ValueError(f"--rrd-episodes={args.rrd_episodes} must be >= 1")
+        check_count("--rrd-episodes", args.rrd_episodes)
         check_writable(args.rrd, "--rrd")
-    res = evaluate_policy(args.policy, episodes=args.episodes, seed=args.seed,
+    res = evaluate_policy(policy, episodes=args.episodes, seed=args.seed,
                           mass_kg=args.mass_kg, env_kwargs=kw)
     metrics = summarize(res)
     report = {"policy": args.policy, "episodes": res["episodes"], "seed": args.seed,
@@ -102,7 +102,7 @@ def run(args: argparse.Namespace) -> int:
             for k in ("wk_accel_rms_mps2", "wheel_load_rms_n", "deflection_rms_m")}
     if args.rrd:
         k = min(args.rrd_episodes, len(res["seeds"]))
-        record_policy_episodes(args.policy, args.rrd, seeds=list(res["seeds"][:k]),
+        record_policy_episodes(policy, args.rrd, seeds=list(res["seeds"][:k]),
                                mass_kg=args.mass_kg, env_kwargs=kw, label=args.policy)
         report["rrd"] = {"path": str(args.rrd), "episodes": k}
     if args.json:

@@ -22,6 +22,7 @@ from busuq.commands._common import (
     positive,
     road_from_args,
 )
+from busuq.validation import check_count
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -63,8 +64,7 @@ def run(args: argparse.Namespace) -> int:
     from busuq.uq import load_distribution
 
     # ---- validate everything before any work or any file
-    if args.samples < 1:
-        raise ValueError(f"--samples={args.samples} must be >= 1")
+    check_count("--samples", args.samples)
     positive("--duration-s", args.duration_s, "s")
     if not (math.isfinite(args.display_rate_hz) and args.display_rate_hz >= 0):
         raise ValueError(f"--display-rate-hz={args.display_rate_hz!r} Hz must be >= 0 Hz")

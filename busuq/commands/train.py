@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from busuq.commands._common import emit_json, json_object, positive
+from busuq.validation import check_count
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -56,12 +57,9 @@ def _mass_dist(text: str) -> str | float:
 def run(args: argparse.Namespace) -> int:
     from busuq.training import DEFAULT_TRAIN_ENV_KWARGS, train
 
-    if args.timesteps < 1:
-        raise ValueError(f"--timesteps={args.timesteps} must be >= 1")
-    if args.n_envs < 1:
-        raise ValueError(f"--n-envs={args.n_envs} must be >= 1")
-    if args.checkpoint_every < 1:
-        raise ValueError(f"--checkpoint-every={args.checkpoint_every} must be >= 1")
+    check_count("--timesteps", args.timesteps)
+    check_count("--n-envs", args.n_envs)
+    check_count("--checkpoint-every", args.checkpoint_every)
     if args.max_wall_s is not None:
         positive("--max-wall-s", args.max_wall_s, "s")
     kw = dict(DEFAULT_TRAIN_ENV_KWARGS)

@@ -98,8 +98,8 @@ def test_record_from_a_distribution_file(tmp_path, capsys):
 
 
 @pytest.mark.parametrize(("argv", "message"), [
-    (["--samples", "0"], "--samples=0 must be >= 1"),
-    (["--samples", "-3"], "--samples=-3 must be >= 1"),
+    (["--samples", "0"], "--samples=0 is outside the allowed range [1, inf)"),
+    (["--samples", "-3"], "--samples=-3 is outside the allowed range [1, inf)"),
     (["--dist", "nosuchdist"], "nosuchdist"),
     (["--duration-s", "0"], "--duration-s"),
     (["--display-rate-hz", "-5"], "--display-rate-hz"),

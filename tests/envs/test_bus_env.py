@@ -12,9 +12,8 @@ import numpy as np
 import pytest
 
 import busuq.envs  # noqa: F401
-from busuq.envs.bus_env import REWARD_TERMS, BusAirSuspensionEnv, _wk_state_space
-from busuq.envs.iso2631 import WkFilter, wk_filter
-from busuq.envs.mjcf import tyre_preload
+from busuq.envs.bus_env import INFO_KEYS, REWARD_TERMS, BusAirSuspensionEnv
+from busuq.envs.iso2631 import wk_filter
 from busuq.envs.model import SimulationDiverged
 from busuq.envs.simulate import simulate
 
@@ -68,7 +67,9 @@ def test_reset_seed_reproducible_and_seeds_differ():
             traj.append(obs)
         runs.append((np.array(traj), info))
     np.testing.assert_array_equal(runs[0][0], runs[1][0])
-    assert runs[0][1] == runs[1][1]
+    assert list(runs[0][1]) == list(runs[1][1])
+    for key, value in runs[0][1].items():
+        np.testing.assert_array_equal(runs[1][1][key], value, err_msg=key)
     _, info2 = env.reset(seed=124)
     assert info2["mass_kg"] != runs[0][1]["mass_kg"]
 
@@ -82,51 +83,11 @@ def test_reward_is_exact_sum_of_terms_and_info_fields():
         assert r == sum(info[f"reward_{t}"] for t in REWARD_TERMS)
         assert all(info[f"reward_{t}"] <= 0 for t in REWARD_TERMS)
         assert info["reward_energy"] < 0
-        assert {"mass_kg", "road_class", "speed_mps"} <= set(info)
-
-
-@pytest.mark.parametrize("mode", ["semi_active", "active"])
-def test_reward_terms_and_observation_follow_the_documented_formulas(mode):
-    """Every reward term and the sensor observation recomputed from MjData (independent of
-    the env's linear map and its native code)."""
-    w = {"comfort_weight": 3.0, "road_holding_weight": 5.0, "travel_weight": 0.7,
-         "energy_weight": 0.2}
-    env = BusAirSuspensionEnv(action_mode=mode, **w)
-    env.reset(seed=8, options={"road_class": "D"})
-    ix, bus = env.bus.index, env.bus
-    ft0 = tyre_preload(env.settings.bus_params(), env.core.mass_kg[0])
-    stroke = env.settings.stroke_limit_m
-    rng = np.random.default_rng(3)
-    vprev = env.data.qvel.copy()
-    for k in range(1, 200):
-        a = rng.uniform(-1, 1, 4).astype(np.float32)
-        obs, r, term, trunc, info = env.step(a)
-        qp, qv = env.data.qpos.copy(), env.data.qvel.copy()
-        defl = bus.corner_jacobian @ qp[ix.body_dofs] - qp[ix.wheel_dofs]
-        load = bus.tyre_stiffness_n_per_m * (qp[ix.wheel_dofs] - env.core.road[0, k])
-        assert info["reward_comfort"] == pytest.approx(-3.0 * info["wk_accel_mps2"] ** 2,
-                                                       rel=1e-12, abs=1e-300)
-        assert info["reward_road_holding"] == pytest.approx(
-            -5.0 * np.mean((load / ft0) ** 2), rel=1e-9)
-        assert info["reward_travel"] == pytest.approx(-0.7 * np.mean((defl / stroke) ** 2),
-                                                      rel=1e-9)
-        e = -0.2 * np.mean(np.float64(a) ** 2) if mode == "active" else 0.0
-        assert info["reward_energy"] == pytest.approx(e, rel=1e-12)
-        acc_b = (qv - vprev)[ix.body_dofs] / env.dt
-        corner_v = bus.corner_jacobian @ qv[ix.body_dofs]
-        L = env.obs_slices
-        np.testing.assert_allclose(obs[L["corner_accel_mps2"]], bus.corner_jacobian @ acc_b,
-                                   rtol=1e-5, atol=1e-5)
-        np.testing.assert_allclose(obs[L["deflection_m"]], defl, rtol=1e-6, atol=1e-9)
-        np.testing.assert_allclose(obs[L["deflection_rate_mps"]],
-                                   corner_v - qv[ix.wheel_dofs], rtol=1e-6, atol=1e-8)
-        np.testing.assert_allclose(obs[L["wheel_accel_mps2"]],
-                                   (qv - vprev)[ix.wheel_dofs] / env.dt, rtol=1e-5, atol=1e-4)
-        np.testing.assert_allclose(obs[L["corner_velocity_mps"]], corner_v, rtol=1e-6,
-                                   atol=1e-8)
-        assert obs.dtype == np.float32
-        vprev = qv
-        assert not (term or trunc)
+        assert list(info) == list(INFO_KEYS)
+        assert info["wheel_load_n"].shape == info["deflection_m"].shape == (4,)
+        np.testing.assert_array_equal(info["wheel_load_n"], env.core.wheel_load_n[0])
+        np.testing.assert_array_equal(info["deflection_m"], env.core.deflection_m[0])
+        assert not np.shares_memory(info["wheel_load_n"], env.core.Y)  # a copy per step
 
 
 def test_native_core_rejects_arrays_it_cannot_address():
@@ -194,19 +155,6 @@ def test_mass_drawn_per_episode_and_model_reparameterised():
     assert fixed.reset(seed=1)[1]["mass_kg"] == 20_000.0
     opt = env.reset(seed=3, options={"mass_kg": 18_000.0, "road_class": "D"})[1]
     assert opt["mass_kg"] == 18_000.0 and opt["road_class"] == "D"
-
-
-def test_wk_state_space_equals_streaming_filter():
-    at, b, c, d = _wk_state_space(100.0)
-    x = np.random.default_rng(1).standard_normal(500)
-    f = WkFilter(100.0)
-    z = np.zeros(at.shape[0])
-    ys, yr = [], []
-    for xi in x:
-        ys.append(z @ c + d * xi)
-        z = z @ at + xi * b
-        yr.append(float(f.step(xi)))
-    np.testing.assert_allclose(ys, yr, rtol=1e-10, atol=1e-12)
 
 
 class _TableRoad:
@@ -389,7 +337,7 @@ def test_unused_stages_off_change_nothing(monkeypatch):
     np.testing.assert_array_equal(d1.qvel, d2.qvel)
     assert not BusAirSuspensionEnv(action_mode="active").model.opt.disableactuator
     # a model with a passive damper cannot have its damper stage switched off
-    import busuq.envs.bus_env as be
+    import busuq.envs.episode as be
 
     class Damped(BusModel):
         def __init__(self, *args, **kwargs):

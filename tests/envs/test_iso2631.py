@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from busuq.envs.iso2631 import WkFilter, wk_filter, wk_response, wk_sos, wk_weighted_rms
+from busuq.envs.iso2631 import (
+    WkFilter,
+    wk_filter,
+    wk_response,
+    wk_sos,
+    wk_state_space,
+    wk_weighted_rms,
+)
 
 # ISO 2631-1:1997 Table 3, W_k column (factor / 1000), at the nominal 1/3-octave frequencies.
 ISO_TABLE_WK = {
@@ -118,3 +125,16 @@ def test_bad_inputs():
         WkFilter(100.0, shape=(0,))
     with pytest.raises(ValueError, match="mask shape"):
         WkFilter(100.0, shape=(2,)).reset(mask=np.array([True]))
+
+
+def test_wk_state_space_equals_streaming_filter():
+    at, b, c, d = wk_state_space(100.0)
+    x = np.random.default_rng(1).standard_normal(500)
+    f = WkFilter(100.0)
+    z = np.zeros(at.shape[0])
+    ys, yr = [], []
+    for xi in x:
+        ys.append(z @ c + d * xi)
+        z = z @ at + xi * b
+        yr.append(float(f.step(xi)))
+    np.testing.assert_allclose(ys, yr, rtol=1e-10, atol=1e-12)

@@ -10,7 +10,8 @@ from gymnasium.vector import AutoresetMode
 
 import busuq.envs  # noqa: F401
 from busuq.envs.bus_env import BusAirSuspensionEnv
-from busuq.envs.vector_env import BusAirSuspensionVectorEnv, make_sb3_vec_env
+from busuq.envs.vector_env import BusAirSuspensionVectorEnv
+from busuq.training import make_sb3_vec_env
 
 KW = {"episode_duration_s": 0.2, "mass_dist": "ass2"}
 
@@ -141,7 +142,8 @@ def test_sb3_adapter_terminal_observation_and_learning_runs():
 @pytest.mark.parametrize("workers", [1, 2])
 def test_batched_episode_draws_equal_one_at_a_time(workers):
     """draw_episodes for many rows = one row at a time, bumps and options included."""
-    from busuq.envs.bus_env import EnvSettings, EpisodeCore, make_bus
+    from busuq.envs.episode import EpisodeCore, make_bus
+    from busuq.envs.settings import EnvSettings
 
     settings = EnvSettings.from_kwargs(bump_probability=0.5, mass_noise_std_kg=300.0,
                                        episode_duration_s=2.0)

@@ -1,0 +1,172 @@
+"""Constructor arguments of ``BusAirSuspension-v0``: :class:`EnvSettings` and :class:`MassSource`.
+
+Both envs (the single :class:`~busuq.envs.bus_env.BusAirSuspensionEnv` and the native
+:class:`~busuq.envs.vector_env.BusAirSuspensionVectorEnv`) validate their keyword arguments
+here, once, into a frozen :class:`EnvSettings`; the meaning of every argument is in the
+single env's class docstring (the specification).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from busuq.envs.params import MASS_RANGE_KG, BusParams, with_overrides
+from busuq.envs.roads import ISO8608_GD_N0_M3
+from busuq.validation import check_choice, check_number, check_pair
+
+__all__ = ["ACTION_MODES", "EnvSettings", "MassSource"]
+
+#: Action modes of the env.
+ACTION_MODES: tuple[str, ...] = ("semi_active", "active")
+
+
+class MassSource:
+    """Where each episode's sprung mass comes from: a distribution or a fixed mass.
+
+    Args:
+        mass_dist: ``"real"`` (the measured fleet distribution), ``"ass1"``, ``"ass2"``, a
+            path to a ``busuq.distribution`` JSON file, a :class:`busuq.uq.Distribution`,
+            or a fixed mass in kg (a number in [5,000, 40,000]).
+
+    Draws outside [5,000, 40,000] kg (the model's range) are redrawn, i.e. the distribution
+    is truncated to that range (for the shipped ones this happens with probability < 5e-4).
+    """
+
+    def __init__(self, mass_dist: Any) -> None:
+        lo, hi = MASS_RANGE_KG
+        self.fixed_kg: float | None = None
+        self.dist = None
+        if isinstance(mass_dist, bool):
+            raise ValueError(f"mass_dist={mass_dist!r} is neither a distribution nor a mass")
+        if isinstance(mass_dist, (int, float, np.integer, np.floating)):
+            self.fixed_kg = check_number("mass_dist", mass_dist, "kg", lo, hi)
+            self.name = f"{self.fixed_kg:g} kg"
+            return
+        if isinstance(mass_dist, str) or hasattr(mass_dist, "__fspath__"):
+            if isinstance(mass_dist, str) and not mass_dist.strip():
+                raise ValueError("mass_dist='' is empty; allowed: 'real', 'ass1', 'ass2', a "
+                                 "distribution file, or a mass in kg")
+            from busuq.uq import load_distribution
+
+            self.dist = load_distribution(mass_dist)
+            self.name = str(mass_dist)
+        elif hasattr(mass_dist, "ppf") and hasattr(mass_dist, "mean"):
+            self.dist = mass_dist
+            self.name = type(mass_dist).__name__
+        else:
+            raise ValueError(f"mass_dist={mass_dist!r} is neither a distribution nor a mass "
+                             "in kg; allowed: 'real', 'ass1', 'ass2', a file, a number")
+        # An empty or degenerate distribution: its probability mass must lie in the range.
+        probe = np.asarray(self.dist.ppf(np.array([0.001, 0.5, 0.999])), dtype=float)
+        if not np.all(np.isfinite(probe)) or probe[1] < lo or probe[1] > hi:
+            raise ValueError(f"mass_dist={self.name!r}: its median {probe[1]!r} kg is outside "
+                             f"the allowed range [{lo:g}, {hi:g}] kg (empty distribution?)")
+
+    def draw(self, rng: np.random.Generator) -> float:
+        """One mass in kg, from ``rng`` (one uniform per attempt, mapped by the ppf)."""
+        if self.fixed_kg is not None:
+            return self.fixed_kg
+        lo, hi = MASS_RANGE_KG
+        for _ in range(1000):
+            m = float(np.asarray(self.dist.ppf(rng.random())).reshape(()))
+            if lo <= m <= hi:
+                return m
+        raise ValueError(f"mass_dist={self.name!r}: 1000 draws all fell outside "
+                         f"[{lo:g}, {hi:g}] kg")
+
+
+@dataclass(frozen=True)
+class EnvSettings:
+    """Validated constructor arguments shared by the single and the vector env."""
+
+    mass_dist: Any = "real"
+    action_mode: str = "semi_active"
+    control_period_s: float = 0.01
+    timestep_s: float = 0.002
+    episode_duration_s: float = 10.0
+    road_classes: tuple[str, ...] = ("A", "B", "C")
+    speed_range_mps: tuple[float, float] = (8.0, 20.0)
+    bump_probability: float = 0.0
+    bump_height_range_m: tuple[float, float] = (0.02, 0.06)
+    damping_range_n_s_per_m: tuple[float, float] = (1_000.0, 30_000.0)
+    max_active_force_n: float = 5_000.0
+    comfort_weight: float = 1.0
+    road_holding_weight: float = 1.0
+    travel_weight: float = 0.1
+    energy_weight: float = 0.01
+    termination_penalty: float = 100.0
+    stroke_limit_m: float = 0.10
+    observe_full_state: bool = False
+    observe_mass: bool = False
+    mass_noise_std_kg: float = 0.0
+    params: BusParams | None = None
+
+    @classmethod
+    def from_kwargs(cls, **kw: Any) -> EnvSettings:
+        """Settings from the env's keyword arguments, validated (ValueError names the
+        argument)."""
+        unknown = set(kw) - set(cls.__dataclass_fields__)
+        if unknown:
+            raise ValueError(f"unknown argument(s) {sorted(unknown)} of BusAirSuspension-v0")
+        s = cls(**kw)
+        s.validate()
+        return s
+
+    def validate(self) -> None:
+        """Raise ValueError naming the first argument outside its documented range."""
+        check_choice("action_mode", self.action_mode, ACTION_MODES)
+        check_number("control_period_s", self.control_period_s, "s", 1e-3, 0.1)
+        ts = check_number("timestep_s", self.timestep_s, "s", 1e-4, 0.005)
+        ratio = self.control_period_s / ts
+        if abs(ratio - round(ratio)) > 1e-9 * ratio:
+            raise ValueError(f"control_period_s={self.control_period_s!r} s must be a whole "
+                             f"multiple of timestep_s={ts!r} s")
+        check_number("episode_duration_s", self.episode_duration_s, "s",
+                     self.control_period_s, 600.0)
+        if (not isinstance(self.road_classes, Sequence) or isinstance(self.road_classes, str)
+                or not self.road_classes
+                or any(c not in ISO8608_GD_N0_M3 for c in self.road_classes)):
+            raise ValueError(f"road_classes={self.road_classes!r} must be a non-empty list of "
+                             f"ISO 8608 classes from {list(ISO8608_GD_N0_M3)}")
+        check_pair("speed_range_mps", self.speed_range_mps, "m/s", 1.0, 40.0)
+        check_number("bump_probability", self.bump_probability, "", 0.0, 1.0)
+        check_pair("bump_height_range_m", self.bump_height_range_m, "m", 0.0, 0.2)
+        check_pair("damping_range_n_s_per_m", self.damping_range_n_s_per_m, "N s/m", 0.0, 1e6,
+                   strict=True)
+        check_number("max_active_force_n", self.max_active_force_n, "N", 0.0, 1e6, lo_open=True)
+        for name in ("comfort_weight", "road_holding_weight", "travel_weight", "energy_weight",
+                     "termination_penalty"):
+            check_number(name, getattr(self, name), "", 0.0, 1e9)
+        check_number("stroke_limit_m", self.stroke_limit_m, "m", 0.0, 0.3, lo_open=True)
+        check_number("mass_noise_std_kg", self.mass_noise_std_kg, "kg", 0.0, 20_000.0)
+        MassSource(self.mass_dist)  # names mass_dist if it is not a usable mass source
+
+    @property
+    def frame_skip(self) -> int:
+        """Physics substeps per control step."""
+        return int(round(self.control_period_s / self.timestep_s))
+
+    @property
+    def horizon(self) -> int:
+        """Control steps per episode (truncation)."""
+        return int(round(self.episode_duration_s / self.control_period_s))
+
+    def bus_params(self) -> BusParams:
+        """The bus parameters (``params``, default Table 1) with this env's timestep."""
+        p = self.params or BusParams()
+        return with_overrides(p, {"sim.timestep_s": self.timestep_s})
+
+    def to_kwargs(self) -> dict[str, Any]:
+        """JSON-able constructor keywords (``params`` and non-name mass sources excluded)."""
+        out = {k: getattr(self, k) for k in self.__dataclass_fields__
+               if k != "params"}
+        for k, v in out.items():
+            if isinstance(v, tuple):
+                out[k] = list(v)
+        if not isinstance(self.mass_dist, (str, int, float)):
+            out["mass_dist"] = str(self.mass_dist)
+        return out
