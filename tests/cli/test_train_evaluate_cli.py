@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from busuq.cli import main
-from busuq.evaluation import EVAL_SEED_BASE
+from busuq.training import TRAIN_SEED_LIMIT, train
 
 
 def _json(capsys, argv):
@@ -25,10 +25,24 @@ def test_evaluate_baseline_json_schema_and_disjoint_seeds(capsys):
                                    "deflection_rms_m", "return"}
     assert all(np.isfinite(v) for v in out["metrics"].values())
     assert out["metrics"]["wk_accel_rms_mps2"] > 0
-    assert out["eval_seeds"][0] >= EVAL_SEED_BASE > 2**31  # training seeds are < 2**31
+    assert out["eval_seeds"][1] - out["eval_seeds"][0] == 1  # two consecutive reset seeds
     again = _json(capsys, ["evaluate", "--policy", "passive", "--episodes", "2", "--seed", "1",
                            "--duration-s", "1", "--json"])
     assert again["metrics"] == out["metrics"]
+
+
+def test_evaluation_seeds_lie_above_every_training_reset_seed(tmp_path, capsys):
+    """Evaluation roads are disjoint from training roads: the reset seeds ``evaluate`` uses
+    (seed 0, the lowest) are above every reset seed ``train`` accepts, and ``train``
+    refuses a run whose reset seeds ``1000 seed + i`` would reach them."""
+    out = _json(capsys, ["evaluate", "--policy", "passive", "--episodes", "1", "--seed", "0",
+                         "--duration-s", "0.05", "--json"])
+    assert out["eval_seeds"][0] >= TRAIN_SEED_LIMIT
+    last = (TRAIN_SEED_LIMIT - 1) // 1000  # the largest seed of a one-bus run
+    for seed, n_envs in ((last + 1, 1), (last, TRAIN_SEED_LIMIT - 1000 * last + 1)):
+        with pytest.raises(ValueError, match="reset seeds"):
+            train(timesteps=1, out=tmp_path / "never", seed=seed, n_envs=n_envs)
+    assert not (tmp_path / "never").exists()  # refused before any work
 
 
 def test_evaluate_fixed_mass(capsys):
@@ -138,9 +152,19 @@ def test_robustness_study_small(tmp_path, capsys):
                          "--policies", "passive,skyhook", "--json"])
     for name in ("robustness.md", "robustness.json", "deciles.png", "distributions.png"):
         assert (tmp_path / name).stat().st_size > 0
-    dec = out["deciles"]["skyhook"]["wk_improvement_vs_passive"]
-    assert len(dec) == 10 and all(np.isfinite(dec))
-    assert out["deciles"]["passive"]["wk_improvement_vs_passive"] == [0.0] * 10
+    sky, pas = out["deciles"]["skyhook"], out["deciles"]["passive"]
+    assert len(sky["wk_improvement_vs_passive"]) == 10
+    # the improvement per decile is 1 - mean(skyhook) / mean(passive) of that decile's
+    # RMS (one episode per decile here, so the decile means are the episodes' RMS)
+    np.testing.assert_allclose(
+        sky["wk_improvement_vs_passive"],
+        1.0 - np.array(sky["wk_accel_rms_mps2"]) / np.array(pas["wk_accel_rms_mps2"]),
+        rtol=1e-12)
+    np.testing.assert_allclose(
+        sky["wheel_load_change_vs_passive"],
+        np.array(sky["wheel_load_rms_n"]) / np.array(pas["wheel_load_rms_n"]) - 1.0,
+        rtol=1e-12)
+    assert np.mean(sky["wk_improvement_vs_passive"]) > 0.0  # skyhook helps comfort
     md = (tmp_path / "robustness.md").read_text()
     assert "| skyhook |" in md and "ass2" in md
 
