@@ -4,8 +4,9 @@ Every controller maps observations of ``BusAirSuspension-v0`` (one ``(dim,)`` or
 ``(n, dim)``, SI units as documented by the env) to normalised actions in [-1, 1], so the
 baselines and trained Stable-Baselines3 policies are interchangeable:
 
-- :class:`Passive`: the nominal damper, c = 11,085 N s/m (semi-active), or zero force
-  (active).
+- :class:`Passive`: the bus's own dampers (semi-active: each corner's
+  ``damping_n_s_per_m`` of the env's bus parameters, 11,085 N s/m in Table 1), or zero
+  force (active).
 - :class:`Skyhook`: ``F = -c_sky v_body`` where realisable: ``c = c_sky v_b / d'`` if
   ``v_b d' > 0`` else ``c_min`` (continuous skyhook, Karnopp 1974).
 - :class:`Groundhook`: ``F_wheel = -c_gnd v_wheel``: ``c = -c_gnd v_w / d'`` if
@@ -100,19 +101,35 @@ class SemiActiveController(Controller):
 
 
 class Passive(SemiActiveController):
-    """The nominal passive damper (semi-active: c = 11,085 N s/m; active: zero force)."""
+    """The passive suspension: the bus's own dampers (semi-active), zero force (active).
+
+    Args:
+        env: the env (either action mode).
+        damping_n_s_per_m: one coefficient for all four dampers, N s/m, within the env's
+            ``damping_range_n_s_per_m``; default: the bus's own dampers, the
+            ``damping_n_s_per_m`` of each axle in the env's ``params`` (11,085 N s/m in
+            Table 1; :attr:`BusModel.passive_damping_n_s_per_m
+            <busuq.envs.model.BusModel.passive_damping_n_s_per_m>`).
+    """
 
     action_mode = "any"
 
-    def __init__(self, env: Any, damping_n_s_per_m: float = 11_085.0) -> None:
+    def __init__(self, env: Any, damping_n_s_per_m: float | None = None) -> None:
         super().__init__(env)
-        self.damping_n_s_per_m = float(damping_n_s_per_m)
-        if not self.c_min <= self.damping_n_s_per_m <= self.c_max:
-            raise ValueError(f"damping_n_s_per_m={damping_n_s_per_m!r} N s/m is outside the "
-                             f"env's range [{self.c_min:g}, {self.c_max:g}] N s/m")
+        lo, hi = self.c_min, self.c_max
+        if damping_n_s_per_m is None:
+            c = np.asarray(_settings(env).bus.passive_damping_n_s_per_m, float)
+            if self.settings.action_mode == "semi_active" and not np.all((c >= lo) & (c <= hi)):
+                raise ValueError(f"the bus's dampers {c.tolist()} N s/m are outside the env's "
+                                 f"damping_range_n_s_per_m [{lo:g}, {hi:g}] N s/m; pass "
+                                 "damping_n_s_per_m")
+        else:
+            c = np.full(4, check_number("damping_n_s_per_m", damping_n_s_per_m, "N s/m", lo, hi))
+        #: ``(4,)`` damper coefficients FL, FR, RL, RR, N s/m (semi-active)
+        self.damping_n_s_per_m = c
 
     def coefficients(self, obs: NDArray) -> NDArray:
-        return np.full((obs.shape[0], 4), self.damping_n_s_per_m)
+        return np.broadcast_to(self.damping_n_s_per_m, (obs.shape[0], 4))
 
     def actions(self, obs: NDArray) -> NDArray:
         if self.settings.action_mode == "active":
@@ -139,7 +156,8 @@ class Skyhook(SemiActiveController):
 
     def __init__(self, env: Any, c_sky_n_s_per_m: float = 60_000.0) -> None:
         super().__init__(env)
-        self.c_sky = float(c_sky_n_s_per_m)
+        self.c_sky = check_number("c_sky_n_s_per_m", c_sky_n_s_per_m, "N s/m", 0.0,
+                                  float("inf"), hi_open=True)
 
     def coefficients(self, obs: NDArray) -> NDArray:
         vb = self._v(obs, "corner_velocity_mps")
@@ -152,7 +170,8 @@ class Groundhook(SemiActiveController):
 
     def __init__(self, env: Any, c_gnd_n_s_per_m: float = 20_000.0) -> None:
         super().__init__(env)
-        self.c_gnd = float(c_gnd_n_s_per_m)
+        self.c_gnd = check_number("c_gnd_n_s_per_m", c_gnd_n_s_per_m, "N s/m", 0.0,
+                                  float("inf"), hi_open=True)
 
     def coefficients(self, obs: NDArray) -> NDArray:
         vb = self._v(obs, "corner_velocity_mps")
@@ -171,9 +190,7 @@ class Hybrid(SemiActiveController):
     def __init__(self, env: Any, alpha: float = 0.9, c_sky_n_s_per_m: float = 60_000.0,
                  c_gnd_n_s_per_m: float = 20_000.0) -> None:
         super().__init__(env)
-        if not 0.0 <= alpha <= 1.0:
-            raise ValueError(f"alpha={alpha!r} is outside the allowed range [0, 1]")
-        self.alpha = float(alpha)
+        self.alpha = check_number("alpha", alpha, "", 0.0, 1.0)
         self.sky = Skyhook(env, c_sky_n_s_per_m)
         self.gnd = Groundhook(env, c_gnd_n_s_per_m)
 

@@ -30,7 +30,7 @@ since no discrete frequency corresponds to them. The upward step keeps its analo
 factor (w5/w6)^2, so the discrete response is exact at DC of that section. Each of the four
 sections is one second-order section (scipy ``sos`` layout ``[b0, b1, b2, 1, a1, a2]``).
 
-Pure numpy/scipy; nothing else from busuq is imported.
+Pure numpy/scipy; from busuq only the shared validators are imported.
 """
 
 from __future__ import annotations
@@ -39,6 +39,8 @@ import math
 
 import numpy as np
 from scipy import signal
+
+from busuq.validation import check_count, check_number
 
 __all__ = [
     "WK_CORNERS_HZ",
@@ -70,17 +72,7 @@ _PREWARP_MAX_FRACTION = 0.49
 
 
 def _check_fs(fs_hz: float) -> float:
-    try:
-        fs = float(fs_hz)
-    except (TypeError, ValueError):
-        raise ValueError(
-            f"fs_hz={fs_hz!r} Hz is not a number; allowed range [{_FS_MIN_HZ:g}, {_FS_MAX_HZ:g}] Hz"
-        ) from None
-    if not (math.isfinite(fs) and _FS_MIN_HZ <= fs <= _FS_MAX_HZ):
-        raise ValueError(
-            f"fs_hz={fs_hz!r} Hz is outside the allowed range [{_FS_MIN_HZ:g}, {_FS_MAX_HZ:g}] Hz"
-        )
-    return fs
+    return check_number("fs_hz", fs_hz, "Hz", _FS_MIN_HZ, _FS_MAX_HZ)
 
 
 def _analogue_sections(warp: callable) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -272,9 +264,7 @@ class WkFilter:
 
     def __init__(self, fs_hz: float, shape: tuple[int, ...] = ()) -> None:
         self.fs_hz = _check_fs(fs_hz)
-        self.shape = tuple(int(s) for s in shape)
-        if any(s < 1 for s in self.shape):
-            raise ValueError(f"shape={shape!r} has a dimension < 1; allowed: positive ints")
+        self.shape = tuple(check_count(f"shape[{i}]", s) for i, s in enumerate(shape))
         sos = wk_sos(self.fs_hz)
         self._b = sos[:, :3].copy()
         self._a = sos[:, 3:].copy()

@@ -31,12 +31,6 @@ from busuq.validation import check_number
 MASS_RANGE_KG: tuple[float, float] = (5_000.0, 40_000.0)
 
 
-def _check_range(name: str, value: float, unit: str, lo: float, hi: float, *,
-                 lo_open: bool = False) -> None:
-    """Raise ValueError naming the field unless ``lo <(=) value <= hi`` and finite."""
-    check_number(name, value, unit, lo, hi, lo_open=lo_open)
-
-
 @dataclass(frozen=True)
 class AirSpringParams:
     """Polytropic air spring (one corner): the paper's closed chamber (Eqs. 1-3) and beyond.
@@ -92,14 +86,14 @@ class AirSpringParams:
     """Largest spring height (rebound stop), m (assumed): the upper end of the travel."""
 
     def __post_init__(self) -> None:
-        _check_range("free_pressure_pa", self.free_pressure_pa, "Pa", 0.0, 1e8, lo_open=True)
-        _check_range("free_height_m", self.free_height_m, "m", 0.0, 5.0, lo_open=True)
-        _check_range("effective_area_m2", self.effective_area_m2, "m^2", 0.0, 10.0, lo_open=True)
-        _check_range("polytropic_index", self.polytropic_index, "", 1.0, 1.67)
-        _check_range("atmospheric_pressure_pa", self.atmospheric_pressure_pa, "Pa", 0.0, 2e5)
-        _check_range("auxiliary_volume_m3", self.auxiliary_volume_m3, "m^3", 0.0, 10.0)
+        check_number("free_pressure_pa", self.free_pressure_pa, "Pa", 0.0, 1e8, lo_open=True)
+        check_number("free_height_m", self.free_height_m, "m", 0.0, 5.0, lo_open=True)
+        check_number("effective_area_m2", self.effective_area_m2, "m^2", 0.0, 10.0, lo_open=True)
+        check_number("polytropic_index", self.polytropic_index, "", 1.0, 1.67)
+        check_number("atmospheric_pressure_pa", self.atmospheric_pressure_pa, "Pa", 0.0, 2e5)
+        check_number("auxiliary_volume_m3", self.auxiliary_volume_m3, "m^3", 0.0, 10.0)
         if self.orifice_conductance_m3_per_s_pa is not None:
-            _check_range("orifice_conductance_m3_per_s_pa",
+            check_number("orifice_conductance_m3_per_s_pa",
                          self.orifice_conductance_m3_per_s_pa, "m^3/(s Pa)", 0.0, 1e3)
             if self.auxiliary_volume_m3 == 0.0:
                 raise ValueError(
@@ -112,15 +106,15 @@ class AirSpringParams:
             if self.ride_height_m is None:
                 raise ValueError("ride_height_m is required when levelling=True: a levelled "
                                  "spring needs the height its valve holds, in (0, 5] m")
-            _check_range("ride_height_m", self.ride_height_m, "m", 0.0, 5.0, lo_open=True)
+            check_number("ride_height_m", self.ride_height_m, "m", 0.0, 5.0, lo_open=True)
         elif self.ride_height_m is not None:
             raise ValueError(f"ride_height_m={self.ride_height_m!r} m is only used by a "
                              "levelled spring: set levelling=true, or leave ride_height_m "
                              "unset")
-        _check_range("max_gauge_pressure_pa", self.max_gauge_pressure_pa, "Pa", 0.0, 1e8,
+        check_number("max_gauge_pressure_pa", self.max_gauge_pressure_pa, "Pa", 0.0, 1e8,
                      lo_open=True)
-        _check_range("bump_stop_height_m", self.bump_stop_height_m, "m", 0.0, 5.0)
-        _check_range("rebound_height_m", self.rebound_height_m, "m", self.bump_stop_height_m,
+        check_number("bump_stop_height_m", self.bump_stop_height_m, "m", 0.0, 5.0)
+        check_number("rebound_height_m", self.rebound_height_m, "m", self.bump_stop_height_m,
                      5.0, lo_open=True)
 
     @property
@@ -146,7 +140,7 @@ class DamperParams:
     """c: damping coefficient, N s/m (Table 1). Force on the body -c d(d)/dt (restoring)."""
 
     def __post_init__(self) -> None:
-        _check_range("damping_n_s_per_m", self.damping_n_s_per_m, "N s/m", 0.0, 1e7)
+        check_number("damping_n_s_per_m", self.damping_n_s_per_m, "N s/m", 0.0, 1e7)
 
 
 @dataclass(frozen=True)
@@ -159,8 +153,8 @@ class TyreParams:
     """Wheel radius, m; geometry for drawing only (assumed: the estimation spec's r_w)."""
 
     def __post_init__(self) -> None:
-        _check_range("stiffness_n_per_m", self.stiffness_n_per_m, "N/m", 0.0, 1e9, lo_open=True)
-        _check_range("rolling_radius_m", self.rolling_radius_m, "m", 0.0, 2.0, lo_open=True)
+        check_number("stiffness_n_per_m", self.stiffness_n_per_m, "N/m", 0.0, 1e9, lo_open=True)
+        check_number("rolling_radius_m", self.rolling_radius_m, "m", 0.0, 2.0, lo_open=True)
 
 
 @dataclass(frozen=True)
@@ -178,9 +172,9 @@ class AxleParams:
     tyre: TyreParams = field(default_factory=TyreParams)
 
     def __post_init__(self) -> None:
-        _check_range("cg_distance_m", self.cg_distance_m, "m", 0.0, 20.0, lo_open=True)
-        _check_range("track_width_m", self.track_width_m, "m", 0.0, 5.0, lo_open=True)
-        _check_range("unsprung_mass_kg", self.unsprung_mass_kg, "kg", 0.0, 1e4, lo_open=True)
+        check_number("cg_distance_m", self.cg_distance_m, "m", 0.0, 20.0, lo_open=True)
+        check_number("track_width_m", self.track_width_m, "m", 0.0, 5.0, lo_open=True)
+        check_number("unsprung_mass_kg", self.unsprung_mass_kg, "kg", 0.0, 1e4, lo_open=True)
 
 
 @dataclass(frozen=True)
@@ -210,13 +204,13 @@ class BodyParams:
     """Body height, m; drawing only (assumed)."""
 
     def __post_init__(self) -> None:
-        _check_range("sprung_mass_kg", self.sprung_mass_kg, "kg", *MASS_RANGE_KG)
-        _check_range("empty_mass_kg", self.empty_mass_kg, "kg", *MASS_RANGE_KG)
-        _check_range("laden_mass_kg", self.laden_mass_kg, "kg", self.empty_mass_kg,
+        check_number("sprung_mass_kg", self.sprung_mass_kg, "kg", *MASS_RANGE_KG)
+        check_number("empty_mass_kg", self.empty_mass_kg, "kg", *MASS_RANGE_KG)
+        check_number("laden_mass_kg", self.laden_mass_kg, "kg", self.empty_mass_kg,
                      MASS_RANGE_KG[1], lo_open=True)
-        _check_range("roll_gyration_radius_m", self.roll_gyration_radius_m, "m", 0.0, 10.0,
+        check_number("roll_gyration_radius_m", self.roll_gyration_radius_m, "m", 0.0, 10.0,
                      lo_open=True)
-        _check_range("pitch_gyration_radius_m", self.pitch_gyration_radius_m, "m", 0.0, 20.0,
+        check_number("pitch_gyration_radius_m", self.pitch_gyration_radius_m, "m", 0.0, 20.0,
                      lo_open=True)
 
 
@@ -230,7 +224,7 @@ class SimulationParams:
     """MuJoCo integrator: ``"Euler"`` (semi-implicit, default) or ``"RK4"``."""
 
     def __post_init__(self) -> None:
-        _check_range("timestep_s", self.timestep_s, "s", 0.0, 0.01, lo_open=True)
+        check_number("timestep_s", self.timestep_s, "s", 0.0, 0.01, lo_open=True)
         if self.integrator not in ("Euler", "RK4"):
             raise ValueError(
                 f"integrator={self.integrator!r} is not one of 'Euler', 'RK4'"
@@ -257,7 +251,7 @@ class BusParams:
     sim: SimulationParams = field(default_factory=SimulationParams)
 
     def __post_init__(self) -> None:
-        _check_range("gravity_mps2", self.gravity_mps2, "m/s^2", 0.0, 30.0, lo_open=True)
+        check_number("gravity_mps2", self.gravity_mps2, "m/s^2", 0.0, 30.0, lo_open=True)
 
     @property
     def mass_range_kg(self) -> tuple[float, float]:

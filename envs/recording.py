@@ -55,6 +55,8 @@ from busuq.atomic import PendingFile
 from busuq.envs import names as N
 from busuq.envs.mjcf import corner_geometry
 from busuq.envs.params import BusParams
+from busuq.envs.roads import PAPER_SPEED_MPS
+from busuq.validation import check_count, check_number
 
 __all__ = [
     "APPLICATION_ID",
@@ -83,8 +85,9 @@ APPLICATION_ID = "busuq"
 TIMELINE = "sim_time"
 #: Default display rate of the recorded series, Hz (the physics runs at 1 kHz).
 DEFAULT_DISPLAY_RATE_HZ = 100.0
-#: Speed used to lay out a time-domain road in space when the road gives none, m/s.
-DEFAULT_SPEED_MPS = 16.67
+#: Speed used to lay out a time-domain road in space when the road gives none, m/s: the
+#: paper's (:data:`busuq.envs.roads.PAPER_SPEED_MPS`).
+DEFAULT_SPEED_MPS = PAPER_SPEED_MPS
 #: Entity prefixes of batch runs and of environment episodes.
 RUN_PREFIX = "runs"
 EPISODE_PREFIX = "episodes"
@@ -118,14 +121,10 @@ def decimation_step(timestep_s: float, display_rate_hz: float | None) -> int:
     Raises:
         ValueError: a non-positive or non-finite rate or timestep.
     """
-    if not (math.isfinite(timestep_s) and timestep_s > 0):
-        raise ValueError(f"timestep_s={timestep_s!r} s must be > 0 s")
+    check_number("timestep_s", timestep_s, "s", 0.0, math.inf, lo_open=True)
     if display_rate_hz is None:
         return 1
-    if isinstance(display_rate_hz, bool) or not (
-        math.isfinite(display_rate_hz) and display_rate_hz > 0
-    ):
-        raise ValueError(f"display_rate_hz={display_rate_hz!r} Hz must be > 0 Hz (or None)")
+    check_number("display_rate_hz", display_rate_hz, "Hz", 0.0, math.inf, lo_open=True)
     return max(1, int(round(1.0 / (timestep_s * display_rate_hz))))
 
 
@@ -236,9 +235,7 @@ def _road_speed(road_desc: dict[str, Any] | None, wheelbase_m: float,
     """Speed that lays a road out in space: explicit, the road's own, wheelbase / delay, or
     :data:`DEFAULT_SPEED_MPS`."""
     if speed_mps is not None:
-        if not (math.isfinite(speed_mps) and speed_mps > 0):
-            raise ValueError(f"speed_mps={speed_mps!r} m/s must be > 0 m/s")
-        return float(speed_mps)
+        return check_number("speed_mps", speed_mps, "m/s", 0.0, math.inf, lo_open=True)
     d = road_desc or {}
     if isinstance(d.get("speed_mps"), (int, float)) and d["speed_mps"] > 0:
         return float(d["speed_mps"])
@@ -392,7 +389,7 @@ def log_runs(rec: rr.RecordingStream, result: Any, *, params: BusParams | None =
         cmap: matplotlib colormap of the mass scale.
         lane_spacing_m: lateral distance between the runs' buses in 3D, m (0 overlays them).
         speed_mps: speed laying the road out in space, m/s (default: the road's own speed,
-            else wheelbase / rear delay, else 16.67).
+            else wheelbase / rear delay, else :data:`DEFAULT_SPEED_MPS`).
         motion_scale: factor on every displayed displacement (1 = true scale); the series
             are never scaled.
         first_index: index of the first run in the entity names.
@@ -407,9 +404,8 @@ def log_runs(rec: rr.RecordingStream, result: Any, *, params: BusParams | None =
     missing = [c for c in _REQUIRED if c not in result.channels]
     if missing:
         raise ValueError(f"result lacks channel(s) {missing} needed for a recording")
-    for name, v in (("lane_spacing_m", lane_spacing_m), ("motion_scale", motion_scale)):
-        if not (math.isfinite(v) and v >= 0):
-            raise ValueError(f"{name}={v!r} must be finite and >= 0")
+    check_number("lane_spacing_m", lane_spacing_m, "m", 0.0, math.inf, hi_open=True)
+    check_number("motion_scale", motion_scale, "", 0.0, math.inf, hi_open=True)
     params = params or BusParams()
     geo = _Geometry.of(params)
     dt = result.dt_s
@@ -648,7 +644,7 @@ class RecordEpisodes(gym.Wrapper):
     ``episodes/<NNNN>_m<mass>kg`` (the mass is ``info["mass_kg"]`` of ``reset``, else
     ``bus.mass_kg``) with the same 3D layout as :func:`log_runs`, plus ``obs``, ``action``,
     ``reward/total`` and ``reward/<term>`` series. The road is laid out in 3D with
-    ``speed_mps``, else the episode's ``info["speed_mps"]``, else 16.67 m/s.
+    ``speed_mps``, else the episode's ``info["speed_mps"]``, else :data:`DEFAULT_SPEED_MPS`.
     The timeline is ``data.time`` in simulated seconds (one row per env step; not
     decimated). Data is buffered during an episode and sent with ``send_columns`` when the
     episode ends (terminated or truncated), at the next ``reset`` or at :meth:`close`.
@@ -682,8 +678,8 @@ class RecordEpisodes(gym.Wrapper):
         if not (hasattr(base, "bus") and hasattr(base, "data")):
             raise ValueError(f"env {type(base).__name__} exposes no .bus/.data (BusModel, "
                              "MjData) to record")
-        if max_episodes is not None and max_episodes < 1:
-            raise ValueError(f"max_episodes={max_episodes!r} must be >= 1 (or None)")
+        if max_episodes is not None:
+            check_count("max_episodes", max_episodes)
         from busuq.envs.params import MASS_RANGE_KG
 
         self._prefix, self._label, self._cmap = prefix, label, cmap

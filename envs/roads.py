@@ -24,8 +24,8 @@ Conventions (see ``docs/roads.md``):
   generated lazily in chunks whose noise depends only on (seed, track, chunk index), so the
   values never depend on the order or the grid of the queries.
 
-Pure numpy/scipy; from busuq only the shared number validator and the UTF-8 text reader are
-imported.
+Pure numpy/scipy; from busuq only the shared validators, the UTF-8 text reader and the
+corner names are imported.
 """
 
 from __future__ import annotations
@@ -45,8 +45,9 @@ import numpy as np
 from scipy import fft as sp_fft
 from scipy import signal
 
+from busuq.envs.names import CORNERS as _MODEL_CORNERS
 from busuq.textio import read_text
-from busuq.validation import check_number
+from busuq.validation import check_choice, check_count, check_number
 
 __all__ = [
     "CORNERS",
@@ -75,8 +76,9 @@ __all__ = [
     "sine_road",
 ]
 
-#: Corner order of ``heights`` columns (the paper's wheels 1-4).
-CORNERS: tuple[str, ...] = ("FL", "FR", "RL", "RR")
+#: Corner order of ``heights`` columns (the paper's wheels 1-4): the model's corners
+#: (:data:`busuq.envs.names.CORNERS`) as labels.
+CORNERS: tuple[str, ...] = tuple(c.upper() for c in _MODEL_CORNERS)
 
 #: Paper, section 2.2: vehicle speed v in Eq. 9, m/s.
 PAPER_SPEED_MPS: float = 16.67
@@ -103,13 +105,11 @@ _MAX_GRID_POINTS = 2**25
 
 
 # --------------------------------------------------------------------------- validation
-_num = check_number
-
-
-def _choice(field: str, value: Any, allowed: tuple[str, ...]) -> str:
-    if value not in allowed:
-        raise ValueError(f"{field}={value!r} is not one of the allowed values {list(allowed)}")
-    return value
+def _rear_delay(rear_delay_s: float | None) -> float | None:
+    """``rear_delay_s`` in [0, 60] s, or None (no delay given)."""
+    if rear_delay_s is None:
+        return None
+    return check_number("rear_delay_s", rear_delay_s, "s", 0.0, 60.0)
 
 
 def _entropy(seed: int | None, rng: np.random.Generator | None) -> int:
@@ -122,9 +122,7 @@ def _entropy(seed: int | None, rng: np.random.Generator | None) -> int:
         return int(rng.integers(0, 2**63))
     if seed is None:
         return int(np.random.SeedSequence().entropy % 2**63)
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-        raise ValueError(f"seed={seed!r} is not a non-negative integer; allowed range [0, inf)")
-    return int(seed)
+    return check_count("seed", seed, 0)
 
 
 def _times(t_s: np.ndarray | float) -> np.ndarray:
@@ -141,8 +139,8 @@ def rear_delay_s(wheelbase_m: float, speed_mps: float) -> float:
         wheelbase_m: l_f + l_r in m, in (0, 100].
         speed_mps: vehicle speed in m/s, in (0, 100].
     """
-    wb = _num("wheelbase_m", wheelbase_m, "m", 0.0, 100.0, lo_open=True)
-    v = _num("speed_mps", speed_mps, "m/s", 0.0, 100.0, lo_open=True)
+    wb = check_number("wheelbase_m", wheelbase_m, "m", 0.0, 100.0, lo_open=True)
+    v = check_number("speed_mps", speed_mps, "m/s", 0.0, 100.0, lo_open=True)
     return wb / v
 
 
@@ -204,14 +202,23 @@ class _SpatialRoad(Road):
 
 # --------------------------------------------------------------------------- sine
 class SineRoad(Road):
-    """q(t) = A sin(2 pi f t) under the front wheels; rear q(t - tau), both tracks equal."""
+    """Sine road q = A sin(2 pi f t) (paper section 4, the FRF excitation).
 
-    def __init__(self, amplitude_m: float, frequency_hz: float, rear_delay_s: float | None):
-        self.amplitude_m = _num("amplitude_m", amplitude_m, "m", 0.0, 1.0)
-        self.frequency_hz = _num("frequency_hz", frequency_hz, "Hz", 0.0, 1000.0, lo_open=True)
-        self.rear_delay_s = (
-            None if rear_delay_s is None else _num("rear_delay_s", rear_delay_s, "s", 0.0, 60.0)
-        )
+    Without a rear delay all four corners see the same q(t). With ``rear_delay_s = tau``
+    the rear corners see q(t - tau) for t >= tau and exactly 0 before (a true rest start).
+
+    Args:
+        amplitude_m: A in m, in [0, 1].
+        frequency_hz: f in Hz, in (0, 1000].
+        rear_delay_s: tau in s, in [0, 60], or None; see :func:`rear_delay_s`.
+    """
+
+    def __init__(self, amplitude_m: float, frequency_hz: float,
+                 rear_delay_s: float | None = None) -> None:
+        self.amplitude_m = check_number("amplitude_m", amplitude_m, "m", 0.0, 1.0)
+        self.frequency_hz = check_number("frequency_hz", frequency_hz, "Hz", 0.0, 1000.0,
+                                         lo_open=True)
+        self.rear_delay_s = _rear_delay(rear_delay_s)
         self._lag = self.rear_delay_s or 0.0
         self.duration_s = None
 
@@ -228,20 +235,8 @@ class SineRoad(Road):
         }
 
 
-def sine_road(
-    amplitude_m: float, frequency_hz: float, *, rear_delay_s: float | None = None
-) -> SineRoad:
-    """Sine road q = A sin(2 pi f t) (paper section 4, the FRF excitation).
-
-    Without a rear delay all four corners see the same q(t). With ``rear_delay_s = tau``
-    the rear corners see q(t - tau) for t >= tau and exactly 0 before (a true rest start).
-
-    Args:
-        amplitude_m: A in m, in [0, 1].
-        frequency_hz: f in Hz, in (0, 1000].
-        rear_delay_s: tau in s, in [0, 60], or None; see :func:`rear_delay_s`.
-    """
-    return SineRoad(amplitude_m, frequency_hz, rear_delay_s)
+#: Builder name of :class:`SineRoad` (kept: ``sine_road(...)`` is the class).
+sine_road = SineRoad
 
 
 # --------------------------------------------------------------------------- paper Eq. 9
@@ -258,7 +253,7 @@ def paper_noise_coefficient(
       q a length; numerically it is sqrt(v [m/s]) times the consistent gain, so the road is
       v times rougher in PSD (for v = 16.67 m/s: G_q = 2.7e-4 m^3 instead of 1.6e-5 m^3).
     """
-    _choice("coefficient", coefficient, ("consistent", "paper"))
+    check_choice("coefficient", coefficient, ("consistent", "paper"))
     base = 2.0 * np.pi * n0_cpm * math.sqrt(gq_n0_m3)
     return base * (math.sqrt(speed_mps) if coefficient == "consistent" else speed_mps)
 
@@ -282,36 +277,62 @@ def paper_noise_stationary_rms_m(
 
 
 class PaperNoiseRoad(Road):
-    """The paper's Eq. 9 filtered white noise, sampled exactly at ``dt_s``; see the builder."""
+    """The paper's Eq. 9 road: dq/dt = -2 pi f0 v q + b w(t) (filtered white noise).
+
+    Defaults are the paper's: f0 = 0.01 (its "spatial cut-off frequency", cycles/m),
+    v = 16.67 m/s, n0 = 0.1 cycles/m, G_q(n0) = 16e-6 m^3 (class A). ``coefficient``
+    picks the gain b (:func:`paper_noise_coefficient`); the default ``"consistent"`` is the
+    one whose spatial PSD equals G_q(n0)(n0/n)^2 in the white band, i.e. the class the
+    paper names; ``"paper"`` is Eq. 9 as printed, v times rougher in PSD.
+
+    The process is sampled on a grid ``dt_s`` with its exact transition
+    (q_{k+1} = e^{-a dt} q_k + sigma sqrt(1 - e^{-2 a dt}) xi_k, sigma the stationary RMS),
+    so the road's statistics do not depend on ``dt_s`` (white noise scaled with sqrt(dt));
+    between samples the road is interpolated linearly. It is unbounded: samples are
+    generated on demand in chunks of 8192 whose noise depends only on (seed, track, chunk).
+
+    Args:
+        speed_mps: v in m/s, in (0, 100].
+        cutoff_cpm: f0 in cycles/m, in (0, 10].
+        n0_cpm: n0 in cycles/m, in (0, 10].
+        gq_n0_m3: G_q(n0) in m^3, in [0, 1].
+        coefficient: ``"consistent"`` (default) or ``"paper"``.
+        rear_delay_s: rear delay tau in s, [0, 60], or None (rear = front).
+        dt_s: generation step in s, in [1e-6, 0.1].
+        tracks: ``"identical"`` (default, one q for left and right) or ``"independent"``.
+        start: ``"rest"`` (q(0) = 0, default) or ``"stationary"`` (q(0) drawn from the
+            stationary law; the bus then does not start in equilibrium).
+        seed: integer seed, or
+        rng: a numpy Generator (one integer is drawn from it).
+    """
 
     _CHUNK = 8192
 
     def __init__(
         self,
         *,
-        speed_mps: float,
-        cutoff_cpm: float,
-        n0_cpm: float,
-        gq_n0_m3: float,
-        coefficient: str,
-        rear_delay_s: float | None,
-        dt_s: float,
-        tracks: str,
-        start: str,
-        seed: int | None,
-        rng: np.random.Generator | None,
+        speed_mps: float = PAPER_SPEED_MPS,
+        cutoff_cpm: float = 0.01,
+        n0_cpm: float = 0.1,
+        gq_n0_m3: float = 16e-6,
+        coefficient: str = "consistent",
+        rear_delay_s: float | None = None,
+        dt_s: float = 1e-3,
+        tracks: str = "identical",
+        start: str = "rest",
+        seed: int | None = None,
+        rng: np.random.Generator | None = None,
     ) -> None:
-        self.speed_mps = _num("speed_mps", speed_mps, "m/s", 0.0, 100.0, lo_open=True)
-        self.cutoff_cpm = _num("cutoff_cpm", cutoff_cpm, "cycles/m", 0.0, 10.0, lo_open=True)
-        self.n0_cpm = _num("n0_cpm", n0_cpm, "cycles/m", 0.0, 10.0, lo_open=True)
-        self.gq_n0_m3 = _num("gq_n0_m3", gq_n0_m3, "m^3", 0.0, 1.0)
-        self.coefficient = _choice("coefficient", coefficient, ("consistent", "paper"))
-        self.rear_delay_s = (
-            None if rear_delay_s is None else _num("rear_delay_s", rear_delay_s, "s", 0.0, 60.0)
-        )
-        self.dt_s = _num("dt_s", dt_s, "s", 1e-6, 0.1)
-        self.tracks = _choice("tracks", tracks, ("identical", "independent"))
-        self.start = _choice("start", start, ("rest", "stationary"))
+        self.speed_mps = check_number("speed_mps", speed_mps, "m/s", 0.0, 100.0, lo_open=True)
+        self.cutoff_cpm = check_number("cutoff_cpm", cutoff_cpm, "cycles/m", 0.0, 10.0,
+                                       lo_open=True)
+        self.n0_cpm = check_number("n0_cpm", n0_cpm, "cycles/m", 0.0, 10.0, lo_open=True)
+        self.gq_n0_m3 = check_number("gq_n0_m3", gq_n0_m3, "m^3", 0.0, 1.0)
+        self.coefficient = check_choice("coefficient", coefficient, ("consistent", "paper"))
+        self.rear_delay_s = _rear_delay(rear_delay_s)
+        self.dt_s = check_number("dt_s", dt_s, "s", 1e-6, 0.1)
+        self.tracks = check_choice("tracks", tracks, ("identical", "independent"))
+        self.start = check_choice("start", start, ("rest", "stationary"))
         self.seed = _entropy(seed, rng)
         self._lag = self.rear_delay_s or 0.0
         self.duration_s = None
@@ -393,61 +414,8 @@ class PaperNoiseRoad(Road):
         }
 
 
-def paper_noise_road(
-    *,
-    speed_mps: float = PAPER_SPEED_MPS,
-    cutoff_cpm: float = 0.01,
-    n0_cpm: float = 0.1,
-    gq_n0_m3: float = 16e-6,
-    coefficient: str = "consistent",
-    rear_delay_s: float | None = None,
-    dt_s: float = 1e-3,
-    tracks: str = "identical",
-    start: str = "rest",
-    seed: int | None = None,
-    rng: np.random.Generator | None = None,
-) -> PaperNoiseRoad:
-    """The paper's Eq. 9 road: dq/dt = -2 pi f0 v q + b w(t) (filtered white noise).
-
-    Defaults are the paper's: f0 = 0.01 (its "spatial cut-off frequency", cycles/m),
-    v = 16.67 m/s, n0 = 0.1 cycles/m, G_q(n0) = 16e-6 m^3 (class A). ``coefficient``
-    picks the gain b (:func:`paper_noise_coefficient`); the default ``"consistent"`` is the
-    one whose spatial PSD equals G_q(n0)(n0/n)^2 in the white band, i.e. the class the
-    paper names; ``"paper"`` is Eq. 9 as printed, v times rougher in PSD.
-
-    The process is sampled on a grid ``dt_s`` with its exact transition
-    (q_{k+1} = e^{-a dt} q_k + sigma sqrt(1 - e^{-2 a dt}) xi_k, sigma the stationary RMS),
-    so the road's statistics do not depend on ``dt_s`` (white noise scaled with sqrt(dt));
-    between samples the road is interpolated linearly. It is unbounded: samples are
-    generated on demand in chunks of 8192 whose noise depends only on (seed, track, chunk).
-
-    Args:
-        speed_mps: v in m/s, in (0, 100].
-        cutoff_cpm: f0 in cycles/m, in (0, 10].
-        n0_cpm: n0 in cycles/m, in (0, 10].
-        gq_n0_m3: G_q(n0) in m^3, in [0, 1].
-        coefficient: ``"consistent"`` (default) or ``"paper"``.
-        rear_delay_s: rear delay tau in s, [0, 60], or None (rear = front).
-        dt_s: generation step in s, in [1e-6, 0.1].
-        tracks: ``"identical"`` (default, one q for left and right) or ``"independent"``.
-        start: ``"rest"`` (q(0) = 0, default) or ``"stationary"`` (q(0) drawn from the
-            stationary law; the bus then does not start in equilibrium).
-        seed: integer seed, or
-        rng: a numpy Generator (one integer is drawn from it).
-    """
-    return PaperNoiseRoad(
-        speed_mps=speed_mps,
-        cutoff_cpm=cutoff_cpm,
-        n0_cpm=n0_cpm,
-        gq_n0_m3=gq_n0_m3,
-        coefficient=coefficient,
-        rear_delay_s=rear_delay_s,
-        dt_s=dt_s,
-        tracks=tracks,
-        start=start,
-        seed=seed,
-        rng=rng,
-    )
+#: Builder name of :class:`PaperNoiseRoad` (kept: ``paper_noise_road(...)`` is the class).
+paper_noise_road = PaperNoiseRoad
 
 
 # --------------------------------------------------------------------------- ISO 8608
@@ -456,7 +424,7 @@ def iso8608_rms_m(iso_class: str, band_cpm: tuple[float, float] = ISO8608_BAND_C
 
     sigma^2 = integral of G_d(n0) (n/n0)^-2 dn = G_d(n0) n0^2 (1/n1 - 1/n2).
     """
-    gd = ISO8608_GD_N0_M3[_choice("iso_class", iso_class, tuple(ISO8608_GD_N0_M3))]
+    gd = ISO8608_GD_N0_M3[check_choice("iso_class", iso_class, tuple(ISO8608_GD_N0_M3))]
     n1, n2 = band_cpm
     return math.sqrt(gd * ISO8608_N0_CPM**2 * (1.0 / n1 - 1.0 / n2))
 
@@ -495,48 +463,78 @@ def _iso8608_bin_amplitudes(iso_class: str, m: int, length_m: float, n1: float,
 
 
 class Iso8608Road(_SpatialRoad):
-    """ISO 8608 random profile (periodic harmonic sum on a fine grid); see the builder."""
+    """ISO 8608 class road: G_d(n) = G_d(n0) (n/n0)^-2 over ``band_cpm``, n0 = 0.1 cycles/m.
+
+    Spatial profile of period ``length_m`` built as a harmonic sum at n_k = k / L on a grid
+    of spacing ``dx_m`` by inverse FFT: every bin gets the exact band power of G_d over
+    [n_k - dn/2, n_k + dn/2] intersected with the band, as a cosine of random phase. Over one
+    period the mean square is then exactly G_d(n0) n0^2 (1/n1 - 1/n2) (:func:`iso8608_rms_m`).
+    Between grid points the profile is interpolated linearly (amplitude loss at n_max is
+    below 0.1 % with the default dx = 1/(32 n_max)). The road repeats after ``length_m``
+    (120 s at 16.67 m/s with the default 2000 m) and is unbounded.
+
+    Front wheels are at x = v t, rear at x - wheelbase. The profile is faded in with
+    0.5 (1 - cos(pi x / ramp_length_m)) for x < ramp_length_m, so it starts at 0.
+
+    Args:
+        iso_class: "A" ... "H".
+        speed_mps: v in m/s, in (0, 100].
+        wheelbase_m: rear lag in m, in [0, 100] (0: rear = front); default the paper's 8.85.
+        length_m: period L in m, in [10 / n_min, 1e6].
+        band_cpm: (n_min, n_max) in cycles/m, 1e-4 <= n_min < n_max <= 100.
+        dx_m: grid step in m, in (0, 1 / (8 n_max)]; default 1 / (32 n_max) (adjusted down so
+            that L / dx is an FFT-friendly integer).
+        tracks: "independent" (default), "identical", or "coherent" (right track
+            sqrt(gamma) left + sqrt(1 - gamma) independent, per frequency).
+        coherence: gamma(n) for "coherent": a float in [0, 1] or a callable of n (cycles/m,
+            array) returning values in [0, 1].
+        ramp_length_m: fade-in length in m, in [0, length_m].
+        seed: integer seed, or
+        rng: a numpy Generator (one integer is drawn from it).
+        _synthesize: private; :func:`iso8608_roads` builds many roads without their
+            profile and synthesises them together.
+    """
 
     def __init__(
         self,
+        iso_class: str = "A",
         *,
-        iso_class: str,
-        speed_mps: float,
-        wheelbase_m: float,
-        length_m: float,
-        band_cpm: tuple[float, float] | list[float],
-        dx_m: float | None,
-        tracks: str,
-        coherence: float | Callable[[np.ndarray], np.ndarray],
-        ramp_length_m: float,
-        seed: int | None,
-        rng: np.random.Generator | None,
+        speed_mps: float = PAPER_SPEED_MPS,
+        wheelbase_m: float = PAPER_WHEELBASE_M,
+        length_m: float = 2000.0,
+        band_cpm: tuple[float, float] | list[float] = ISO8608_BAND_CPM,
+        dx_m: float | None = None,
+        tracks: str = "independent",
+        coherence: float | Callable[[np.ndarray], np.ndarray] = 1.0,
+        ramp_length_m: float = 20.0,
+        seed: int | None = None,
+        rng: np.random.Generator | None = None,
         _synthesize: bool = True,
     ) -> None:
-        self.iso_class = _choice("iso_class", iso_class, tuple(ISO8608_GD_N0_M3))
-        self.speed_mps = _num("speed_mps", speed_mps, "m/s", 0.0, 100.0, lo_open=True)
-        self.wheelbase_m = _num("wheelbase_m", wheelbase_m, "m", 0.0, 100.0)
+        self.iso_class = check_choice("iso_class", iso_class, tuple(ISO8608_GD_N0_M3))
+        self.speed_mps = check_number("speed_mps", speed_mps, "m/s", 0.0, 100.0, lo_open=True)
+        self.wheelbase_m = check_number("wheelbase_m", wheelbase_m, "m", 0.0, 100.0)
         if not isinstance(band_cpm, tuple | list) or len(band_cpm) != 2:
             raise ValueError(f"band_cpm={band_cpm!r} must be a pair (n_min, n_max) in cycles/m")
-        n1 = _num("band_cpm[0]", band_cpm[0], "cycles/m", 1e-4, 100.0)
-        n2 = _num("band_cpm[1]", band_cpm[1], "cycles/m", n1, 100.0, lo_open=True)
+        n1 = check_number("band_cpm[0]", band_cpm[0], "cycles/m", 1e-4, 100.0)
+        n2 = check_number("band_cpm[1]", band_cpm[1], "cycles/m", n1, 100.0, lo_open=True)
         self.band_cpm = (n1, n2)
-        self.length_m = _num("length_m", length_m, "m", 10.0 / n1, 1e6)
+        self.length_m = check_number("length_m", length_m, "m", 10.0 / n1, 1e6)
         dx_max = 1.0 / (8.0 * n2)
         if dx_m is None:
             dx_m = 1.0 / (32.0 * n2)
-        dx_target = _num("dx_m", dx_m, "m", 0.0, dx_max, lo_open=True)
+        dx_target = check_number("dx_m", dx_m, "m", 0.0, dx_max, lo_open=True)
         if self.length_m / dx_target > _MAX_GRID_POINTS:
             raise ValueError(
                 f"length_m / dx_m = {self.length_m / dx_target:.3g} grid points exceeds the "
                 f"allowed maximum {_MAX_GRID_POINTS}; shorten length_m or enlarge dx_m"
             )
-        self.tracks = _choice("tracks", tracks, ("independent", "identical", "coherent"))
+        self.tracks = check_choice("tracks", tracks, ("independent", "identical", "coherent"))
         if callable(coherence):
             self.coherence = coherence
         else:
-            self.coherence = _num("coherence", coherence, "", 0.0, 1.0)
-        self.ramp_length_m = _num("ramp_length_m", ramp_length_m, "m", 0.0, self.length_m)
+            self.coherence = check_number("coherence", coherence, "", 0.0, 1.0)
+        self.ramp_length_m = check_number("ramp_length_m", ramp_length_m, "m", 0.0, self.length_m)
         self.seed = _entropy(seed, rng)
         self._lag = self.wheelbase_m
         self.duration_s = None
@@ -602,62 +600,8 @@ class Iso8608Road(_SpatialRoad):
         }
 
 
-def iso8608_road(
-    iso_class: str = "A",
-    *,
-    speed_mps: float = PAPER_SPEED_MPS,
-    wheelbase_m: float = PAPER_WHEELBASE_M,
-    length_m: float = 2000.0,
-    band_cpm: tuple[float, float] | list[float] = ISO8608_BAND_CPM,
-    dx_m: float | None = None,
-    tracks: str = "independent",
-    coherence: float | Callable[[np.ndarray], np.ndarray] = 1.0,
-    ramp_length_m: float = 20.0,
-    seed: int | None = None,
-    rng: np.random.Generator | None = None,
-) -> Iso8608Road:
-    """ISO 8608 class road: G_d(n) = G_d(n0) (n/n0)^-2 over ``band_cpm``, n0 = 0.1 cycles/m.
-
-    Spatial profile of period ``length_m`` built as a harmonic sum at n_k = k / L on a grid
-    of spacing ``dx_m`` by inverse FFT: every bin gets the exact band power of G_d over
-    [n_k - dn/2, n_k + dn/2] intersected with the band, as a cosine of random phase. Over one
-    period the mean square is then exactly G_d(n0) n0^2 (1/n1 - 1/n2) (:func:`iso8608_rms_m`).
-    Between grid points the profile is interpolated linearly (amplitude loss at n_max is
-    below 0.1 % with the default dx = 1/(32 n_max)). The road repeats after ``length_m``
-    (120 s at 16.67 m/s with the default 2000 m) and is unbounded.
-
-    Front wheels are at x = v t, rear at x - wheelbase. The profile is faded in with
-    0.5 (1 - cos(pi x / ramp_length_m)) for x < ramp_length_m, so it starts at 0.
-
-    Args:
-        iso_class: "A" ... "H".
-        speed_mps: v in m/s, in (0, 100].
-        wheelbase_m: rear lag in m, in [0, 100] (0: rear = front); default the paper's 8.85.
-        length_m: period L in m, in [10 / n_min, 1e6].
-        band_cpm: (n_min, n_max) in cycles/m, 1e-4 <= n_min < n_max <= 100.
-        dx_m: grid step in m, in (0, 1 / (8 n_max)]; default 1 / (32 n_max) (adjusted down so
-            that L / dx is an FFT-friendly integer).
-        tracks: "independent" (default), "identical", or "coherent" (right track
-            sqrt(gamma) left + sqrt(1 - gamma) independent, per frequency).
-        coherence: gamma(n) for "coherent": a float in [0, 1] or a callable of n (cycles/m,
-            array) returning values in [0, 1].
-        ramp_length_m: fade-in length in m, in [0, length_m].
-        seed: integer seed, or
-        rng: a numpy Generator (one integer is drawn from it).
-    """
-    return Iso8608Road(
-        iso_class=iso_class,
-        speed_mps=speed_mps,
-        wheelbase_m=wheelbase_m,
-        length_m=length_m,
-        band_cpm=band_cpm,
-        dx_m=dx_m,
-        tracks=tracks,
-        coherence=coherence,
-        ramp_length_m=ramp_length_m,
-        seed=seed,
-        rng=rng,
-    )
+#: Builder name of :class:`Iso8608Road` (kept: ``iso8608_road(...)`` is the class).
+iso8608_road = Iso8608Road
 
 
 def iso8608_roads(
@@ -704,9 +648,7 @@ def iso8608_roads(
                          band_cpm=band_cpm, dx_m=dx_m, tracks=tracks, coherence=coherence,
                          ramp_length_m=ramp_length_m, seed=sd, rng=None, _synthesize=False)
              for c, v, sd in zip(classes, speeds, seed_list, strict=True)]
-    nw = 1 if workers is None else int(workers)
-    if nw < 1:
-        raise ValueError(f"workers={workers!r} must be an integer >= 1")
+    nw = 1 if workers is None else check_count("workers", workers)
     nw = min(nw, len(roads))
     if nw <= 1:
         if roads:
@@ -770,30 +712,43 @@ def _synthesize_iso8608(roads: list[Iso8608Road]) -> None:
 
 # --------------------------------------------------------------------------- bump
 class BumpRoad(_SpatialRoad):
-    """A (1 - cos) bump in distance; see :func:`bump_road`."""
+    """A single (1 - cos) bump: q(x) = h/2 (1 - cos(2 pi (x - x0) / L)) for x0 <= x <= x0 + L.
+
+    Front wheels meet it at t = x0 / v, rear wheels wheelbase / v later.
+
+    Args:
+        height_m: h in m, in [-1, 1] (negative: a pothole).
+        length_m: L in m, in (0, 100].
+        position_m: x0 in m, in [0, 1e6], or
+        time_s: the time the front wheels reach the bump, in [0, 3600] s (x0 = v t).
+            Neither given: time_s = 1 s.
+        speed_mps: v in m/s, in (0, 100].
+        wheelbase_m: rear lag in m, in [0, 100].
+        side: "both" (default), "left" (FL, RL) or "right" (FR, RR).
+    """
 
     def __init__(
         self,
         height_m: float,
         length_m: float,
         *,
-        position_m: float | None,
-        time_s: float | None,
-        speed_mps: float,
-        wheelbase_m: float,
-        side: str,
+        position_m: float | None = None,
+        time_s: float | None = None,
+        speed_mps: float = PAPER_SPEED_MPS,
+        wheelbase_m: float = PAPER_WHEELBASE_M,
+        side: str = "both",
     ) -> None:
-        self.height_m = _num("height_m", height_m, "m", -1.0, 1.0)
-        self.length_m = _num("length_m", length_m, "m", 0.0, 100.0, lo_open=True)
-        self.speed_mps = _num("speed_mps", speed_mps, "m/s", 0.0, 100.0, lo_open=True)
-        self.wheelbase_m = _num("wheelbase_m", wheelbase_m, "m", 0.0, 100.0)
-        self.side = _choice("side", side, ("both", "left", "right"))
+        self.height_m = check_number("height_m", height_m, "m", -1.0, 1.0)
+        self.length_m = check_number("length_m", length_m, "m", 0.0, 100.0, lo_open=True)
+        self.speed_mps = check_number("speed_mps", speed_mps, "m/s", 0.0, 100.0, lo_open=True)
+        self.wheelbase_m = check_number("wheelbase_m", wheelbase_m, "m", 0.0, 100.0)
+        self.side = check_choice("side", side, ("both", "left", "right"))
         if position_m is not None and time_s is not None:
             raise ValueError("give either position_m or time_s for the bump, not both")
         if position_m is None:
-            t0 = 1.0 if time_s is None else _num("time_s", time_s, "s", 0.0, 3600.0)
+            t0 = 1.0 if time_s is None else check_number("time_s", time_s, "s", 0.0, 3600.0)
             position_m = self.speed_mps * t0
-        self.position_m = _num("position_m", position_m, "m", 0.0, 1e6)
+        self.position_m = check_number("position_m", position_m, "m", 0.0, 1e6)
         self._lag = self.wheelbase_m
         self.duration_s = None
 
@@ -825,39 +780,8 @@ class BumpRoad(_SpatialRoad):
         }
 
 
-def bump_road(
-    height_m: float,
-    length_m: float,
-    *,
-    position_m: float | None = None,
-    time_s: float | None = None,
-    speed_mps: float = PAPER_SPEED_MPS,
-    wheelbase_m: float = PAPER_WHEELBASE_M,
-    side: str = "both",
-) -> BumpRoad:
-    """A single (1 - cos) bump: q(x) = h/2 (1 - cos(2 pi (x - x0) / L)) for x0 <= x <= x0 + L.
-
-    Front wheels meet it at t = x0 / v, rear wheels wheelbase / v later.
-
-    Args:
-        height_m: h in m, in [-1, 1] (negative: a pothole).
-        length_m: L in m, in (0, 100].
-        position_m: x0 in m, in [0, 1e6], or
-        time_s: the time the front wheels reach the bump, in [0, 3600] s (x0 = v t).
-            Neither given: time_s = 1 s.
-        speed_mps: v in m/s, in (0, 100].
-        wheelbase_m: rear lag in m, in [0, 100].
-        side: "both" (default), "left" (FL, RL) or "right" (FR, RR).
-    """
-    return BumpRoad(
-        height_m,
-        length_m,
-        position_m=position_m,
-        time_s=time_s,
-        speed_mps=speed_mps,
-        wheelbase_m=wheelbase_m,
-        side=side,
-    )
+#: Builder name of :class:`BumpRoad` (kept: ``bump_road(...)`` is the class).
+bump_road = BumpRoad
 
 
 # --------------------------------------------------------------------------- CSV
@@ -866,26 +790,45 @@ _CSV_HEIGHTS = (("height_m",), ("height_left_m", "height_right_m"))
 
 
 class CsvRoad(Road):
-    """A measured profile from a CSV file; see :func:`csv_road`."""
+    """A road profile from a CSV file, interpolated linearly.
+
+    Accepted headers (exactly, first row): ``time_s,height_m``, ``distance_m,height_m``,
+    ``time_s,height_left_m,height_right_m``, ``distance_m,height_left_m,height_right_m``.
+    The abscissa (s or m, >= 0) must increase strictly; heights in m, |h| <= 10. One
+    ``height_m`` column is used for both tracks. Before the first row and after the last the
+    road holds the first / last height. Front wheels at t (time files) or x = v t (distance
+    files); the rear lags by ``rear_delay_s`` or ``wheelbase_m / speed_mps`` (none: 0).
+
+    Args:
+        path: the CSV file.
+        speed_mps: v in m/s, in (0, 100] (distance files and wheelbase lag).
+        wheelbase_m: rear lag in m, in [0, 100], or
+        rear_delay_s: rear lag in s, in [0, 60].
+
+    Raises:
+        ValueError: not UTF-8 text, wrong header, column count, non-number, NaN/inf,
+            negative or non-increasing abscissa, fewer than 2 rows (message names file, row,
+            column or byte, value).
+        FileNotFoundError: no such file.
+    """
 
     def __init__(
         self,
         path: str | os.PathLike,
         *,
-        speed_mps: float,
-        wheelbase_m: float | None,
-        rear_delay_s: float | None,
+        speed_mps: float = PAPER_SPEED_MPS,
+        wheelbase_m: float | None = None,
+        rear_delay_s: float | None = None,
     ) -> None:
         self.path = os.fspath(path)
-        self.speed_mps = _num("speed_mps", speed_mps, "m/s", 0.0, 100.0, lo_open=True)
+        self.speed_mps = check_number("speed_mps", speed_mps, "m/s", 0.0, 100.0, lo_open=True)
         if wheelbase_m is not None and rear_delay_s is not None:
             raise ValueError("give either wheelbase_m or rear_delay_s for a CSV road, not both")
         self.wheelbase_m = (
-            None if wheelbase_m is None else _num("wheelbase_m", wheelbase_m, "m", 0.0, 100.0)
+            None if wheelbase_m is None
+            else check_number("wheelbase_m", wheelbase_m, "m", 0.0, 100.0)
         )
-        self.rear_delay_s = (
-            None if rear_delay_s is None else _num("rear_delay_s", rear_delay_s, "s", 0.0, 60.0)
-        )
+        self.rear_delay_s = _rear_delay(rear_delay_s)
         self.abscissa, self._u, self._q = _read_profile_csv(self.path)
         delay = (
             self.rear_delay_s
@@ -975,44 +918,18 @@ def _read_profile_csv(path: str) -> tuple[str, np.ndarray, np.ndarray]:
     return header[0], arr[:, 0], arr[:, 1:].T.copy()
 
 
-def csv_road(
-    path: str | os.PathLike,
-    *,
-    speed_mps: float = PAPER_SPEED_MPS,
-    wheelbase_m: float | None = None,
-    rear_delay_s: float | None = None,
-) -> CsvRoad:
-    """A road profile from a CSV file, interpolated linearly.
-
-    Accepted headers (exactly, first row): ``time_s,height_m``, ``distance_m,height_m``,
-    ``time_s,height_left_m,height_right_m``, ``distance_m,height_left_m,height_right_m``.
-    The abscissa (s or m, >= 0) must increase strictly; heights in m, |h| <= 10. One
-    ``height_m`` column is used for both tracks. Before the first row and after the last the
-    road holds the first / last height. Front wheels at t (time files) or x = v t (distance
-    files); the rear lags by ``rear_delay_s`` or ``wheelbase_m / speed_mps`` (none: 0).
-
-    Args:
-        path: the CSV file.
-        speed_mps: v in m/s, in (0, 100] (distance files and wheelbase lag).
-        wheelbase_m: rear lag in m, in [0, 100], or
-        rear_delay_s: rear lag in s, in [0, 60].
-
-    Raises:
-        ValueError: not UTF-8 text, wrong header, column count, non-number, NaN/inf,
-            negative or non-increasing abscissa, fewer than 2 rows (message names file, row,
-            column or byte, value).
-        FileNotFoundError: no such file.
-    """
-    return CsvRoad(path, speed_mps=speed_mps, wheelbase_m=wheelbase_m, rear_delay_s=rear_delay_s)
+#: Builder name of :class:`CsvRoad` (kept: ``csv_road(...)`` is the class).
+csv_road = CsvRoad
 
 
 # --------------------------------------------------------------------------- factory
-ROAD_KINDS: dict[str, Callable[..., Road]] = {
-    "sine": sine_road,
-    "paper-noise": paper_noise_road,
-    "iso8608": iso8608_road,
-    "bump": bump_road,
-    "csv": csv_road,
+#: The road classes by kind (``describe()["kind"]``, the CLI's ``--road``).
+ROAD_KINDS: dict[str, type[Road]] = {
+    "sine": SineRoad,
+    "paper-noise": PaperNoiseRoad,
+    "iso8608": Iso8608Road,
+    "bump": BumpRoad,
+    "csv": CsvRoad,
 }
 
 
@@ -1021,28 +938,29 @@ def make_road(kind: str, **params: Any) -> Road:
 
     Args:
         kind: one of ``"sine"``, ``"paper-noise"``, ``"iso8608"``, ``"bump"``, ``"csv"``.
-        **params: the builder's keyword arguments (see each builder).
+        **params: the class's keyword arguments (see each class).
 
     Raises:
         ValueError: unknown kind, unknown or missing parameter, or a bad value.
     """
     if kind not in ROAD_KINDS:
         raise ValueError(f"road kind {kind!r} is unknown; known kinds: {list(ROAD_KINDS)}")
-    builder = ROAD_KINDS[kind]
-    sig = inspect.signature(builder)
-    names = list(sig.parameters)
-    unknown = [p for p in params if p not in sig.parameters]
+    cls = ROAD_KINDS[kind]
+    parameters = {n: p for n, p in inspect.signature(cls).parameters.items()
+                  if not n.startswith("_")}
+    names = list(parameters)
+    unknown = [p for p in params if p not in parameters]
     if unknown:
         raise ValueError(
             f"road kind {kind!r}: unknown parameter(s) {unknown}; allowed parameters: {names}"
         )
     missing = [
         n
-        for n, p in sig.parameters.items()
+        for n, p in parameters.items()
         if p.default is inspect.Parameter.empty and n not in params
     ]
     if missing:
         raise ValueError(f"road kind {kind!r}: missing required parameter(s) {missing}")
     if "band_cpm" in params and isinstance(params["band_cpm"], list):
         params = {**params, "band_cpm": tuple(params["band_cpm"])}
-    return builder(**params)
+    return cls(**params)

@@ -39,6 +39,27 @@ def test_passive_maps_to_nominal_damping(env):
     np.testing.assert_array_equal(Passive(active).predict(np.zeros((3, 20)))[0], 0.0)
 
 
+def test_passive_is_the_bus_own_dampers_per_axle():
+    from busuq.envs.params import BusParams, with_overrides
+
+    params = with_overrides(BusParams(), {"front.damper.damping_n_s_per_m": 9_000.0,
+                                          "rear.damper.damping_n_s_per_m": 14_000.0})
+    env = BusAirSuspensionEnv(params=params)
+    env.reset(seed=0)
+    env.step(Passive(env).predict(np.zeros(20, np.float32))[0])
+    # the env's damper controls are the bus's coefficients (float32 actions: ~1e-6)
+    np.testing.assert_allclose(env.data.ctrl[env.bus.index.damper],
+                               [9_000.0, 9_000.0, 14_000.0, 14_000.0], rtol=1e-6)
+    np.testing.assert_allclose(Passive(env, damping_n_s_per_m=20_000.0).coefficients(
+        np.zeros((2, 20))), 20_000.0)
+    soft = with_overrides(BusParams(), {"rear.damper.damping_n_s_per_m": 500.0})
+    with pytest.raises(ValueError, match="damping_range_n_s_per_m"):
+        Passive(BusAirSuspensionEnv(params=soft))
+    # in the active mode the coefficients are not used: zero force, no error
+    active = Passive(BusAirSuspensionEnv(params=soft, action_mode="active"))
+    np.testing.assert_array_equal(active.predict(np.zeros(20, np.float32))[0], 0.0)
+
+
 def test_skyhook_realisable_force_only(env):
     sky = Skyhook(env, c_sky_n_s_per_m=20_000.0)
     # v_b d' > 0: c = c_sky v_b / d' (clipped to the range); else c_min

@@ -9,6 +9,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+#: ``--road`` choices: the kinds of :data:`busuq.envs.roads.ROAD_KINDS` (a test checks they
+#: are the same; the parser does not import the roads module).
 ROAD_CHOICES = ("sine", "paper-noise", "iso8608", "bump", "csv")
 
 
@@ -49,8 +51,8 @@ def add_road_arguments(parser: argparse.ArgumentParser, *, default: str = "sine"
                    help="sine frequency, Hz (default 1)")
     g.add_argument("--rear-delay", action="store_true",
                    help="delay the rear wheels by wheelbase / speed (sine, paper-noise)")
-    g.add_argument("--speed-mps", type=float, default=16.67,
-                   help="vehicle speed, m/s (default 16.67)")
+    g.add_argument("--speed-mps", type=float, default=None,
+                   help="vehicle speed, m/s (default: the paper's, roads.PAPER_SPEED_MPS)")
     g.add_argument("--iso-class", default="A", help="ISO 8608 class A-H (default A)")
     g.add_argument("--road-seed", type=int, default=None,
                    help="seed of a random road (default: --seed)")
@@ -64,30 +66,46 @@ def add_road_arguments(parser: argparse.ArgumentParser, *, default: str = "sine"
                    help="road profile CSV for --road csv")
 
 
-def road_from_args(args: argparse.Namespace, params) -> Any:
-    """Build the road of ``args`` for a bus with ``params`` (wheelbase)."""
-    from busuq.envs import roads
+def speed_from_args(args: argparse.Namespace) -> float:
+    """``--speed-mps``, else the paper's speed (:data:`busuq.envs.roads.PAPER_SPEED_MPS`)."""
+    if args.speed_mps is not None:
+        return args.speed_mps
+    from busuq.envs.roads import PAPER_SPEED_MPS
 
+    return PAPER_SPEED_MPS
+
+
+def road_from_args(args: argparse.Namespace, params) -> Any:
+    """Build the road of ``args`` for a bus with ``params`` (wheelbase), by
+    :func:`busuq.envs.roads.make_road` (``--road`` is the road's kind)."""
+    from busuq.envs.roads import ROAD_KINDS, make_road, rear_delay_s
+
+    if args.road not in ROAD_KINDS:
+        raise ValueError(f"--road {args.road!r} is unknown; known: {', '.join(ROAD_KINDS)}")
     wheelbase = params.wheelbase_m
+    speed = speed_from_args(args)
     seed = args.road_seed if args.road_seed is not None else getattr(args, "seed", None)
+
+    def delay() -> float | None:
+        return rear_delay_s(wheelbase, speed) if args.rear_delay else None
+
     if args.road == "sine":
-        delay = roads.rear_delay_s(wheelbase, args.speed_mps) if args.rear_delay else None
-        return roads.sine_road(args.amplitude_m, args.frequency_hz, rear_delay_s=delay)
-    if args.road == "paper-noise":
-        delay = roads.rear_delay_s(wheelbase, args.speed_mps) if args.rear_delay else None
-        return roads.paper_noise_road(speed_mps=args.speed_mps, coefficient=args.coefficient,
-                                      rear_delay_s=delay, seed=seed)
-    if args.road == "iso8608":
-        return roads.iso8608_road(args.iso_class, speed_mps=args.speed_mps,
-                                  wheelbase_m=wheelbase, seed=seed)
-    if args.road == "bump":
-        return roads.bump_road(args.bump_height_m, args.bump_length_m, time_s=args.bump_time_s,
-                               speed_mps=args.speed_mps, wheelbase_m=wheelbase)
-    if args.road == "csv":
+        kw = {"amplitude_m": args.amplitude_m, "frequency_hz": args.frequency_hz,
+              "rear_delay_s": delay()}
+    elif args.road == "paper-noise":
+        kw = {"speed_mps": speed, "coefficient": args.coefficient, "rear_delay_s": delay(),
+              "seed": seed}
+    elif args.road == "iso8608":
+        kw = {"iso_class": args.iso_class, "speed_mps": speed, "wheelbase_m": wheelbase,
+              "seed": seed}
+    elif args.road == "bump":
+        kw = {"height_m": args.bump_height_m, "length_m": args.bump_length_m,
+              "time_s": args.bump_time_s, "speed_mps": speed, "wheelbase_m": wheelbase}
+    else:  # csv
         if not args.road_csv:
             raise ValueError("--road csv needs --csv FILE")
-        return roads.csv_road(args.road_csv, speed_mps=args.speed_mps, wheelbase_m=wheelbase)
-    raise ValueError(f"--road {args.road!r} is unknown; known: {', '.join(ROAD_CHOICES)}")
+        kw = {"path": args.road_csv, "speed_mps": speed, "wheelbase_m": wheelbase}
+    return make_road(args.road, **kw)
 
 
 def positive(name: str, value: float, unit: str) -> float:

@@ -19,6 +19,7 @@ import sys
 from pathlib import Path
 
 from busuq.atomic import atomic_open, atomic_path
+from busuq.validation import check_count
 
 METHOD_CHOICES = ("dnn", "rls", "ls", "paper-dnn")
 
@@ -161,8 +162,8 @@ def run_train(args: argparse.Namespace) -> int:
     from busuq.estimation.model_io import save_model
 
     logs = [read_log(f) for f in _csv_files(args.logs)]
-    if args.crops < 0 or args.epochs < 0:
-        raise ValueError(f"--crops={args.crops} and --epochs={args.epochs} must be >= 0")
+    check_count("--crops", args.crops, 0)
+    check_count("--epochs", args.epochs, 0)
     model = _load(args)
     new = calibrate(
         model,
@@ -363,8 +364,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     from busuq.estimation.evaluate import simulate_fleet
     from busuq.estimation.logs import write_log
 
-    if not 1 <= args.n <= 10_000:
-        raise ValueError(f"--n={args.n} is outside the allowed range [1, 10000]")
+    check_count("--n", args.n, 1, 10_000)
     bus = None
     if args.bus_seed is not None:
         bus = BusVariation.sample(np.random.default_rng(args.bus_seed))

@@ -21,6 +21,7 @@ from busuq.commands._common import (
     params_from_args,
     positive,
     road_from_args,
+    speed_from_args,
 )
 from busuq.validation import check_count
 
@@ -94,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
     record_runs(res, out, params=params, display_rate_hz=rate,
                 lane_spacing_m=args.lane_spacing_m, motion_scale=args.motion_scale,
                 mass_range_kg=tuple(args.mass_range_kg) if args.mass_range_kg else None,
-                speed_mps=args.speed_mps if args.road == "sine" else None,
+                speed_mps=speed_from_args(args) if args.road == "sine" else None,
                 recording_name=f"busuq record --dist {args.dist} --samples {args.samples} "
                                f"--seed {args.seed}")
     t2 = time.perf_counter()

@@ -106,3 +106,17 @@ def test_simulate_divergence_is_reported(capsys) -> None:
     assert code == 3
     err = capsys.readouterr().err
     assert "diverged" in err and "corner" in err
+
+
+def test_road_options_are_the_road_kinds_and_default_to_the_papers_speed(capsys) -> None:
+    from busuq.commands._common import ROAD_CHOICES
+    from busuq.envs.roads import PAPER_SPEED_MPS, PAPER_WHEELBASE_M, ROAD_KINDS, make_road
+
+    assert ROAD_CHOICES == tuple(ROAD_KINDS)  # --road is make_road's kind
+    out = run_json(capsys, ["simulate", "--mass-kg", "15000", "--duration-s", "0.5",
+                            "--road", "bump", "--json"])
+    assert out["road"]["speed_mps"] == PAPER_SPEED_MPS  # no --speed-mps: the paper's
+    assert make_road(**out["road"]).describe() == out["road"]  # the road round-trips
+    out = run_json(capsys, ["simulate", "--mass-kg", "15000", "--duration-s", "0.5",
+                            "--rear-delay", "--json"])
+    assert out["road"]["rear_delay_s"] == PAPER_WHEELBASE_M / PAPER_SPEED_MPS
