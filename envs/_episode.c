@@ -1,7 +1,7 @@
 /*
  * busuq: the per-step episode arithmetic of BusAirSuspension-v0 in native code.
  *
- * EpisodeCore (busuq/envs/bus_env.py) keeps, per row (bus), the state vector
+ * EpisodeCore (envs/episode.py) keeps, per row (bus), the state vector
  *
  *   S = [qpos (7), qvel (7), qvel_prev (7), road (4), wk_state (nz), mass_estimate (1)]
  *
@@ -14,6 +14,9 @@
  *     forces and road slopes into the MuJoCo controls, return the road at the step's end.
  *   busuq_core_observe: advance S, Y = S M (M stored by columns, zeros skipped), the
  *     W_k state, the reward terms, termination, truncation and the float32 observation.
+ *
+ * The specification of this arithmetic is the plain NumPy step of envs/episode_reference.py
+ * (tests/envs/test_episode_reference.py checks the two agree step by step).
  *
  * All arrays are owned by NumPy (C-contiguous float64 unless said), their addresses set
  * once in a busuq_core struct built by busuq/envs/episode_native.py (NativeCore). No global

@@ -1,7 +1,7 @@
 """ctypes binding of ``_episode.c``: the env's per-step arithmetic in native code.
 
 :class:`NativeCore` holds a ``busuq_core`` struct that points at an
-:class:`~busuq.envs.bus_env.EpisodeCore`'s own NumPy arrays and calls the two C functions
+:class:`~busuq.envs.episode.EpisodeCore`'s own NumPy arrays and calls the two C functions
 that do, for every row, what the core's documented NumPy expressions do.
 """
 
@@ -50,7 +50,7 @@ def _address(array: Any, dtype: Any) -> int:
 
 
 class NativeCore:
-    """The native per-step arithmetic of an :class:`~busuq.envs.bus_env.EpisodeCore`.
+    """The native per-step arithmetic of an :class:`~busuq.envs.episode.EpisodeCore`.
 
     Holds a ``busuq_core`` struct pointing at the core's own NumPy arrays (which the core
     never reallocates) and the two C functions. :meth:`controls` and :meth:`observe` do what

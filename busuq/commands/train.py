@@ -75,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
         if args.algo != "ppo":
             raise ValueError("--init-from needs --algo ppo")
     # validate the env arguments before any work
-    from busuq.envs.bus_env import EnvSettings
+    from busuq.envs.settings import EnvSettings
 
     EnvSettings.from_kwargs(**{**kw, "action_mode": args.action_mode})
     quiet = args.json

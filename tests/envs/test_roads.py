@@ -462,3 +462,14 @@ def test_batched_iso8608_roads_errors() -> None:
         R.iso8608_roads(["A", "Z"], speeds_mps=[10.0, 10.0], seeds=[1, 2])
     with pytest.raises(ValueError, match="speed_mps"):
         R.iso8608_roads(["A"], speeds_mps=[-1.0], seeds=[1])
+
+
+def test_builders_are_the_classes_and_make_road_hides_private_arguments():
+    assert (R.sine_road, R.paper_noise_road, R.iso8608_road, R.bump_road, R.csv_road) == (
+        R.SineRoad, R.PaperNoiseRoad, R.Iso8608Road, R.BumpRoad, R.CsvRoad)
+    assert tuple(R.ROAD_KINDS.values()) == (R.SineRoad, R.PaperNoiseRoad, R.Iso8608Road,
+                                            R.BumpRoad, R.CsvRoad)
+    assert R.BumpRoad(0.05, 2.0).speed_mps == R.PAPER_SPEED_MPS  # defaults on the class
+    with pytest.raises(ValueError, match="unknown parameter"):
+        R.make_road("iso8608", seed=1, _synthesize=False)
+    assert R.CORNERS == ("FL", "FR", "RL", "RR")
