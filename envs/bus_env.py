@@ -225,9 +225,13 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.obs_slices = self.core.layout
         self._warn_ids = np.array([int(w) for w in RESET_WARNINGS])
         self._bind_data()
-        self._wk_col = self.core.y_cols["wk"]
-        self._load_cols = self.core.y_cols["load"]
-        self._defl_cols = self.core.y_cols["deflection"]
+        # info: the W_k column, and one block of Y holding the deflections and wheel loads
+        yc = self.core.y_cols
+        self._wk_col = yc["wk"]
+        d0, l0 = yc["deflection"].start, yc["load"].start
+        self._block = slice(min(d0, l0), max(d0, l0) + 4)
+        self._block_defl = slice(d0 - self._block.start, d0 - self._block.start + 4)
+        self._block_load = slice(l0 - self._block.start, l0 - self._block.start + 4)
         self._episode_info: list[Any] = []
         self._renderer = None
         self._viewer = None
@@ -244,6 +248,7 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         # live view of MuJoCo's warning counters (a bad qpos/qvel/qacc resets the data and
         # counts a warning; reset_data clears them)
         self._warn_number = d.warning.number
+        self._no_warnings = bytes(self._warn_number.nbytes)  # all counters 0
         self._a = np.zeros((1, 4))
         self._q1 = np.zeros((1, 4))
         self._obs = np.zeros((1, self.core.obs_dim), np.float32)
@@ -299,7 +304,8 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         if self._userdata[0] != 0.0:
             check_diverged_userdata(self._userdata)
         nonfinite = core.native.observe(*self._obs_args)
-        if nonfinite or self._warn_number.any():
+        # (comparing the counters' bytes with zeros: a third of ``.any()``'s cost per step)
+        if nonfinite or self._warn_number.tobytes() != self._no_warnings:
             check_finite_state(d.qpos[None], d.qvel[None],
                                self._warn_number[self._warn_ids][None].sum(axis=1), d.time)
         term, trunc = bool(self._flags[0]), bool(self._flags[1])
@@ -312,8 +318,9 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     def _info(self) -> dict[str, Any]:
         c = self.core
         y = c.Y[0]
-        values = self._episode_info + [y[self._wk_col].item(), y[self._load_cols].copy(),
-                                       y[self._defl_cols].copy()] + c.terms[0].tolist()
+        block = y[self._block].copy()  # one copy; the two entries are views of it
+        values = self._episode_info + [y[self._wk_col].item(), block[self._block_load],
+                                       block[self._block_defl]] + c.terms[0].tolist()
         return dict(zip(INFO_KEYS, values, strict=True))
 
     # ------------------------------------------------------------------ rendering

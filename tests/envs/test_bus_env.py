@@ -246,6 +246,12 @@ def test_divergence_raises_named_error():
     env.data.qvel[0] = np.nan
     with pytest.raises(SimulationDiverged):
         env.step(np.zeros(4, np.float32))
+    # a huge velocity: MuJoCo resets the data to a finite state and counts a warning
+    env.reset(seed=0)
+    env.data.qvel[3] = 1e11
+    with pytest.raises(SimulationDiverged, match="out-of-range"):
+        env.step(np.zeros(4, np.float32))
+    assert np.isfinite(env.data.qpos).all() and env.data.warning.number.any()
 
 
 @pytest.mark.parametrize("bad", [np.array([0, 0, 0, 1.01]), np.array([0, np.nan, 0, 0]),
