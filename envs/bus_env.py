@@ -47,6 +47,7 @@ __all__ = [
     "BusAirSuspensionEnv",
     "EnvSettings",
     "EpisodeCore",
+    "INFO_KEYS",
     "MassSource",
     "REWARD_TERMS",
     "observation_layout",

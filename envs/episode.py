@@ -29,7 +29,7 @@ from busuq.envs.iso2631 import wk_state_space
 from busuq.envs.mjcf import tyre_preload
 from busuq.envs.model import BusModel, SimulationDiverged
 from busuq.envs.params import MASS_RANGE_KG
-from busuq.envs.roads import ISO8608_GD_N0_M3, bump_road, iso8608_roads
+from busuq.envs.roads import ISO8608_GD_N0_M3, BumpRoad, iso8608_roads
 from busuq.envs.settings import EnvSettings, MassSource
 from busuq.validation import check_choice, check_number
 
@@ -93,7 +93,9 @@ class EpisodeCore:
     weighted acceleration and the filter's next state for all rows at once. The per-step
     arithmetic (:meth:`controls`, :meth:`observe`) runs in C (``envs/_episode.c`` through
     :class:`~busuq.envs.episode_native.NativeCore`, on this object's arrays, which are therefore
-    never reallocated); draws and resets stay in Python.
+    never reallocated); draws and resets stay in Python. What each step computes is
+    specified, one bus and one named quantity at a time, by
+    :class:`~busuq.envs.episode_reference.ReferenceEpisode` (tested equal step by step).
 
     Args:
         settings: validated :class:`EnvSettings`.
@@ -266,8 +268,8 @@ class EpisodeCore:
                 h0, h1 = s.bump_height_range_m
                 bump_h, bump_t = bumps[j]
                 tb = 1.0 + bump_t * max(s.episode_duration_s - 3.0, 0.0)
-                table = table + bump_road(h0 + (h1 - h0) * bump_h, 0.5, time_s=tb,
-                                          speed_mps=speed, wheelbase_m=wb).heights(t)
+                table = table + BumpRoad(h0 + (h1 - h0) * bump_h, 0.5, time_s=tb,
+                                         speed_mps=speed, wheelbase_m=wb).heights(t)
             self.road[row] = table
             self.mass_kg[row] = mass
             self.mass_estimate_kg[row] = mass + s.mass_noise_std_kg * noises[j]

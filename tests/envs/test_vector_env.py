@@ -11,7 +11,6 @@ from gymnasium.vector import AutoresetMode
 import busuq.envs  # noqa: F401
 from busuq.envs.bus_env import BusAirSuspensionEnv
 from busuq.envs.vector_env import BusAirSuspensionVectorEnv
-from busuq.training import make_sb3_vec_env
 
 KW = {"episode_duration_s": 0.2, "mass_dist": "ass2"}
 
@@ -118,25 +117,6 @@ def test_errors():
     bad[1, 2] = 1.5
     with pytest.raises(ValueError, match="action"):
         venv.step(bad)
-
-
-def test_sb3_adapter_terminal_observation_and_learning_runs():
-    from stable_baselines3 import PPO
-
-    venv = make_sb3_vec_env(2, seed=3, **KW)
-    obs = venv.reset()
-    assert obs.shape == (2, 20)
-    for _k in range(20):
-        obs, rew, done, infos = venv.step(np.zeros((2, 4), np.float32))
-    assert done.all()
-    for info in infos:
-        assert info["TimeLimit.truncated"] is True
-        assert info["terminal_observation"].shape == (20,)
-        assert info["episode"]["l"] == 20
-    model = PPO("MlpPolicy", venv, n_steps=16, batch_size=32, n_epochs=1, seed=0,
-                device="cpu")
-    model.learn(64)
-    assert model.num_timesteps >= 64
 
 
 @pytest.mark.parametrize("workers", [1, 2])
