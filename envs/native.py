@@ -2,10 +2,11 @@
 
 MuJoCo calls ``mjcb_act_bias`` for every actuator with ``biastype="user"`` (the spring force
 law) and ``mjcb_act_dyn`` for every actuator with ``dyntype="user"`` (an orifice reservoir's
-state). busuq installs C functions (through ctypes) rather than Python ones: they are about
-twice as fast, and they are the only kind ``mujoco.rollout`` and ``mujoco.batch.Batch``
-accept. The callbacks are process-wide; they read all their constants from the model
-(``actuator_biasprm``), so any number of bus models with different masses share them.
+state). busuq installs C functions (through ctypes) rather than Python ones: they are
+faster (measured in docs/model.md), and they are the only kind ``mujoco.rollout`` and
+``mujoco.batch.Batch`` accept. The callbacks are process-wide; they read all their
+constants from the model (``actuator_biasprm``), so any number of bus models with
+different masses share them.
 Actuators of other models without busuq's tags get zero.
 
 The two extensions (``busuq.envs._airspring``: force law, reservoir, a zero clock;

@@ -124,6 +124,27 @@ def test_uq_paper_writes_every_artifact(capsys, tmp_path) -> None:
                                / t4["wheel_load_n"]["real"]["mvr"])
     report = (tmp_path / "report.md").read_text()
     assert "cannot be reproduced" in report and "Table 4" in report
+    # the assumptions beside Table 4, and the delayed case computed by the study
+    assert "without subtracting the four unsprung masses (1,740 kg" in report
+    assert "drives all four wheels in phase" in report
+    delayed = results["rear_delay"]
+    assert delayed["delay_s"] == pytest.approx(8.85 / 16.67)
+    assert delayed["road"]["rear_delay_s"] == pytest.approx(8.85 / 16.67)
+    assert set(delayed["table4_pce"]) == set(t4)
+    for name in ("real", "ass1", "ass2"):  # the body pitches instead of heaving
+        assert (delayed["table4_pce"]["cg_accel_mps2"][name]["mvr"]
+                < t4["cg_accel_mps2"][name]["mvr"] / 3)
+    peak = delayed["peak_cg_accel_mps2_at_real_mean"]
+    from busuq.envs.roads import sine_road
+    from busuq.envs.simulate import simulate
+
+    for key, road in (("in_phase", sine_road(0.05, 1.0)),
+                      ("rear_delay", sine_road(0.05, 1.0, rear_delay_s=8.85 / 16.67))):
+        acc = simulate(np.array([peak["mass_kg"]]), road, 5.0)["cg_accel_mps2"]
+        assert peak[key] == pytest.approx(np.max(np.abs(acc)), rel=1e-9)
+        assert f"{peak[key]:.3g} m/s²" in report
+    assert "PCE validation error, the relative generalisation error" in report
+    assert "leave-one-out" not in report
 
 
 def test_uq_sobol_contract_and_invariants(capsys) -> None:
@@ -164,3 +185,30 @@ def test_uq_sobol_errors(capsys) -> None:
     assert "cv['tyre_stiffness_n_per_m']=0.5 must be in (0, 0.3]" in capsys.readouterr().err
     assert main(["uq", "sobol", "--samples", "5", "--no-progress"]) == 2
     assert "--samples=5" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("method", ["mc", "qmc"])
+def test_full_rate_campaign_equals_the_run_without_one_bit_for_bit(capsys, tmp_path,
+                                                                     method) -> None:
+    """Same masses, same simulations (chunking and threads change nothing): with the series
+    stored at every step in float64 the campaign's statistics are the run's, bit for bit;
+    the default 10 ms float32 storage differs only by its grid and rounding."""
+    base = ["uq", "run", "--dist", "real", "--method", method, "--samples", "40", "--seed",
+            "5", *SHORT]
+    plain = run_json(capsys, base)
+    full = run_json(capsys, [*base, "--campaign-dir", str(tmp_path / "full"), "--chunk-size",
+                             "16", "--record-every", "1"])
+    assert full["campaign"]["chunks"] == 3 and full["campaign"]["series_dtype"] == "float64"
+    assert full["responses"] == plain["responses"]
+    assert full["mass_kg"] == plain["mass_kg"]
+    coarse = run_json(capsys, [*base, "--campaign-dir", str(tmp_path / "coarse"),
+                               "--chunk-size", "16"])
+    assert coarse["campaign"]["series_dtype"] == "float32"
+    assert coarse["campaign"]["record_dt_s"] == pytest.approx(0.01)
+    for name, r in plain["responses"].items():
+        c = coarse["responses"][name]
+        # a maximum over the coarser grid can only be lower (up to float32 rounding)
+        assert c["max_abs_mean"] <= r["max_abs_mean"] * (1 + 1e-6)
+        assert c["max_abs_mean"] == pytest.approx(r["max_abs_mean"], rel=2e-3)
+        assert round(c["t_max_abs_mean_s"] / 0.01) * 0.01 == pytest.approx(
+            c["t_max_abs_mean_s"])  # on the stored grid
