@@ -176,7 +176,7 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     | ``mass_dist`` | ``"real"`` | name, file, ``busuq.uq`` distribution or fixed mass (kg) |
     | ``action_mode`` | ``"semi_active"`` | ``"semi_active"`` or ``"active"`` |
     | ``control_period_s`` | 0.01 | control period (s), a multiple of ``timestep_s`` |
-    | ``timestep_s`` | 0.002 | physics step (s); sine maxima within 0.26 % at 2 ms |
+    | ``timestep_s`` | 0.002 | physics step (s); its accuracy: docs/model.md |
     | ``episode_duration_s`` | 10.0 | horizon (s) |
     | ``road_classes`` | ``("A", "B", "C")`` | ISO 8608 classes drawn uniformly |
     | ``speed_range_mps`` | (8, 20) | bus speed range (m/s), uniform |

@@ -57,7 +57,8 @@ def make_bus(settings: EnvSettings, *, visual: bool = True) -> BusModel:
     The bus has no constraints (no contacts, limits or equalities: the tyres are springs),
     so disabling MuJoCo's constraint stage changes no number and saves its fixed cost; it
     has no passive springs or dampers either (air springs, dampers and tyres are
-    actuators), so the passive spring and damper stages are off too (7 % of ``mj_step``).
+    actuators), so the passive spring and damper stages are off too (what each saves:
+    docs/env.md, measured by ``benchmarks/bench_env.py``).
     In ``semi_active`` mode the four active force actuators (always zero force there) are
     put in :data:`ACTIVE_ACTUATOR_GROUP` and that group is disabled
     (``opt.disableactuator``), which again changes no number.

@@ -23,9 +23,10 @@ def no_time_callback() -> ctypes._CFuncPtr:
 class _TimersOff:
     """Context manager: MuJoCo's profiling timers off (``mjcb_time`` reads 0) inside it.
 
-    MuJoCo fills ``MjData.timer`` by reading ``mjcb_time`` about 30 times per ``mj_step``;
-    MuJoCo's Python bindings install a real clock there, and for the 7-DOF bus those reads
-    cost about a fifth of a step. Inside this context ``mjcb_time`` is busuq's C clock that
+    MuJoCo fills ``MjData.timer`` by reading ``mjcb_time`` many times per ``mj_step``;
+    MuJoCo's Python bindings install a real clock there, and for the small 7-DOF bus those
+    reads are a measurable share of a step (docs/model.md, "MuJoCo's profiling clock").
+    Inside this context ``mjcb_time`` is busuq's C clock that
     always reads 0; on leaving, the previous callback (the bindings' clock or the user's) is
     restored. No simulated number depends on it; only ``MjData.timer`` durations read 0 for
     the steps taken inside (their counts still advance). Re-entrant and thread-safe: the

@@ -50,14 +50,17 @@ def test_pce_reproduces_monte_carlo_on_the_bus(capsys) -> None:
                              "24", *SHORT])
     qmc = run_json(capsys, ["uq", "run", "--dist", "real", "--method", "qmc", "--samples",
                             "4096", *SHORT])
-    assert pce["n_evaluations"] == 12 and pce["pce"]["degree"] == 11
+    assert pce["pce"]["degree"] == 11 and pce["pce"]["n_fit_evaluations"] == 12
+    assert pce["pce"]["validation_method"] == "independent"
+    assert pce["n_evaluations"] == 12 + pce["pce"]["n_validation"] == 32
     for name in pce["responses"]:
         a, b, c = pce["responses"][name], qmc["responses"][name], fine["responses"][name]
         assert a["max_abs_mean"] == pytest.approx(b["max_abs_mean"], rel=1e-3), name
         assert a["max_var"] == pytest.approx(b["max_var"], rel=2e-2), name
         assert a["max_abs_mean"] == pytest.approx(c["max_abs_mean"], rel=1e-4), name
         assert a["max_var"] == pytest.approx(c["max_var"], rel=1e-3), name
-        assert pce["pce"]["loo_error"][name] < 1e-3
+        assert pce["pce"]["validation_error"][name] < 1e-3
+        assert "loo_error" not in pce["pce"]  # no standard LOO for a quadrature fit
 
 
 def test_uq_run_rejection_sampler_and_outputs(capsys, tmp_path) -> None:
@@ -121,6 +124,27 @@ def test_uq_paper_writes_every_artifact(capsys, tmp_path) -> None:
                                / t4["wheel_load_n"]["real"]["mvr"])
     report = (tmp_path / "report.md").read_text()
     assert "cannot be reproduced" in report and "Table 4" in report
+    # the assumptions beside Table 4, and the delayed case computed by the study
+    assert "without subtracting the four unsprung masses (1,740 kg" in report
+    assert "drives all four wheels in phase" in report
+    delayed = results["rear_delay"]
+    assert delayed["delay_s"] == pytest.approx(8.85 / 16.67)
+    assert delayed["road"]["rear_delay_s"] == pytest.approx(8.85 / 16.67)
+    assert set(delayed["table4_pce"]) == set(t4)
+    for name in ("real", "ass1", "ass2"):  # the body pitches instead of heaving
+        assert (delayed["table4_pce"]["cg_accel_mps2"][name]["mvr"]
+                < t4["cg_accel_mps2"][name]["mvr"] / 3)
+    peak = delayed["peak_cg_accel_mps2_at_real_mean"]
+    from busuq.envs.roads import sine_road
+    from busuq.envs.simulate import simulate
+
+    for key, road in (("in_phase", sine_road(0.05, 1.0)),
+                      ("rear_delay", sine_road(0.05, 1.0, rear_delay_s=8.85 / 16.67))):
+        acc = simulate(np.array([peak["mass_kg"]]), road, 5.0)["cg_accel_mps2"]
+        assert peak[key] == pytest.approx(np.max(np.abs(acc)), rel=1e-9)
+        assert f"{peak[key]:.3g} m/s²" in report
+    assert "PCE validation error, the relative generalisation error" in report
+    assert "leave-one-out" not in report
 
 
 def test_uq_sobol_contract_and_invariants(capsys) -> None:
@@ -141,12 +165,16 @@ def test_uq_sobol_contract_and_invariants(capsys) -> None:
 
 def test_uq_sobol_nearly_fixed_parameters_leave_the_mass_alone(capsys) -> None:
     """With the other inputs (nearly) fixed, the variance is the mass's alone: a check that
-    the PCE does not leak variance into inputs that have none (needs a fit whose LOO error
-    is small: 80 points, degree 3)."""
+    the PCE does not leak variance into inputs that have none (needs a fit whose corrected
+    leave-one-out error is small: 80 points, degree 3)."""
     out = run_json(capsys, ["uq", "sobol", "--samples", "80", "--duration-s", "1.0",
                             "--cv-damping", "0.001", "--cv-tyre", "0.001", "--cv-pressure",
                             "0.001", "--no-progress", "--json"])
-    assert max(out["loo_error"].values()) < 0.01
+    assert max(out["validation_error"].values()) < 0.05  # corrected LOO; standard ~5x lower
+    assert out["validation_method"] == "corrected_loo"
+    assert out["validation_error"] == out["corrected_loo_error"]
+    for name, v in out["loo_error"].items():
+        assert 0 < v < out["corrected_loo_error"][name]
     for r in out["responses"].values():
         assert r["total_aggregated"]["mass_kg"] > 0.99
         assert r["first_order_aggregated"]["damping_n_s_per_m"] < 0.01
@@ -157,3 +185,30 @@ def test_uq_sobol_errors(capsys) -> None:
     assert "cv['tyre_stiffness_n_per_m']=0.5 must be in (0, 0.3]" in capsys.readouterr().err
     assert main(["uq", "sobol", "--samples", "5", "--no-progress"]) == 2
     assert "--samples=5" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("method", ["mc", "qmc"])
+def test_full_rate_campaign_equals_the_run_without_one_bit_for_bit(capsys, tmp_path,
+                                                                     method) -> None:
+    """Same masses, same simulations (chunking and threads change nothing): with the series
+    stored at every step in float64 the campaign's statistics are the run's, bit for bit;
+    the default 10 ms float32 storage differs only by its grid and rounding."""
+    base = ["uq", "run", "--dist", "real", "--method", method, "--samples", "40", "--seed",
+            "5", *SHORT]
+    plain = run_json(capsys, base)
+    full = run_json(capsys, [*base, "--campaign-dir", str(tmp_path / "full"), "--chunk-size",
+                             "16", "--record-every", "1"])
+    assert full["campaign"]["chunks"] == 3 and full["campaign"]["series_dtype"] == "float64"
+    assert full["responses"] == plain["responses"]
+    assert full["mass_kg"] == plain["mass_kg"]
+    coarse = run_json(capsys, [*base, "--campaign-dir", str(tmp_path / "coarse"),
+                               "--chunk-size", "16"])
+    assert coarse["campaign"]["series_dtype"] == "float32"
+    assert coarse["campaign"]["record_dt_s"] == pytest.approx(0.01)
+    for name, r in plain["responses"].items():
+        c = coarse["responses"][name]
+        # a maximum over the coarser grid can only be lower (up to float32 rounding)
+        assert c["max_abs_mean"] <= r["max_abs_mean"] * (1 + 1e-6)
+        assert c["max_abs_mean"] == pytest.approx(r["max_abs_mean"], rel=2e-3)
+        assert round(c["t_max_abs_mean_s"] / 0.01) * 0.01 == pytest.approx(
+            c["t_max_abs_mean_s"])  # on the stored grid
