@@ -343,18 +343,20 @@ def load_preset(path_or_name: str | Path) -> BusParams:
 
     Raises:
         FileNotFoundError: no such file / preset.
-        ValueError: an unknown key or an out-of-range value (names the key).
+        ValueError: an unknown key or an out-of-range value (names the key), invalid TOML,
+            or a file that is not UTF-8 (names the file, line and byte).
     """
     p = Path(path_or_name)
     if not p.suffix:
         from busuq.assets import path as asset_path
 
         p = asset_path("presets", f"{path_or_name}.toml")
-    with open(p, "rb") as fh:
-        try:
-            data = tomllib.load(fh)
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"{p}: invalid TOML: {exc}") from exc
+    from busuq.textio import read_text
+
+    try:
+        data = tomllib.loads(read_text(p, line_word="line"))
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{p}: invalid TOML: {exc}") from exc
     try:
         return from_dict(data)
     except ValueError as exc:

@@ -451,3 +451,10 @@ def test_physical_mass_range() -> None:
         with_overrides(p, {"body.laden_mass_kg": 10_000.0})
     with pytest.raises(ValueError, match=r"empty_mass_kg=100.0 kg"):
         with_overrides(p, {"body.empty_mass_kg": 100.0})
+
+
+def test_a_preset_that_is_not_utf8_names_file_and_line(tmp_path) -> None:
+    f = tmp_path / "p.toml"
+    f.write_bytes(b"[body]\nsprung_mass_kg = 15000.0 # \x9e\n")
+    with pytest.raises(ValueError, match=r"p\.toml: line 2, byte 28: not UTF-8"):
+        load_preset(f)
