@@ -15,7 +15,7 @@ Usage:
     .venv/bin/python benchmarks/bench_env.py [--blocks 7] [--steps 3000] [--num-envs 64]
         [--nthread N] [--json]
 
-Goals (issue 5): single env >= 1.0x HalfCheetah-v5; vector env (64 buses) >= 5x
+Goals: single env >= 1.0x HalfCheetah-v5; vector env (64 buses) >= 5x
 HalfCheetah-v5 in total env steps per second.
 """
 

@@ -27,7 +27,7 @@ from busuq.estimation.model_io import load_model
 from busuq.estimation.physics import M_REF_KG
 
 METHODS = ("paper-dnn", "dnn", "ls", "rls")
-GOALS = {  # issue 3 goals: (mean, max) in %
+GOALS = {  # the estimator's accuracy goals: (mean, max) |error| in %
     "nominal road": (0.3, 0.9),
     "varying road": (1.8, 4.5),
     "calibrated road": (0.6, 1.5),

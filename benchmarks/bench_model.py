@@ -113,6 +113,29 @@ def interleaved_steps_per_second(buses: list[BusModel], steps: int,
     return [steps / b for b in best]
 
 
+def python_callback_steps_per_second(bus: BusModel, steps: int, repeats: int) -> float:
+    """Steps/s of the same model with the force law as a Python ``mjcb_act_bias`` (the
+    alternative to the C callback), best of ``repeats``; the C callback is restored after."""
+    from busuq.envs import mjcf, native
+
+    def bias(m, d, i):  # the same law as _airspring.c, for a closed chamber
+        prm = m.actuator_biasprm[i]
+        if prm[0] != mjcf.BIAS_TAG:
+            return 0.0
+        h = prm[mjcf.BIAS_HM0] + d.actuator_length[i]
+        e = prm[mjcf.BIAS_OFFSET]
+        return prm[1] * (prm[2] * ((prm[3] + e) / (h + e)) ** prm[4] - prm[5])
+
+    mujoco.set_mjcb_act_bias(None)
+    mujoco.set_mjcb_act_bias(bias)
+    try:
+        best = min(_one_run(bus, steps) for _ in range(repeats))
+    finally:
+        mujoco.set_mjcb_act_bias(None)
+        native.install()
+    return steps / best
+
+
 def batch_steps_per_second(bus: BusModel, nsim: int, steps: int, repeats: int,
                            nthread: int) -> float:
     masses = np.linspace(12_200.0, 20_000.0, nsim)
@@ -145,11 +168,14 @@ def main() -> None:
     b1 = batch_steps_per_second(air, args.nsim, b_steps, args.repeats, 1)
     b2 = batch_steps_per_second(air, args.nsim, b_steps, args.repeats, 2)
     springs = spring_model_costs(args.steps // 4, args.repeats, args.nsim)
+    r_py = python_callback_steps_per_second(air, max(1000, args.steps // 10), args.repeats)
     out = {
         "spring_models": springs,
         "air_spring_steps_per_s": r_air,
         "linear_spring_steps_per_s": r_lin,
         "cost_ratio_air_over_linear": r_lin / r_air,
+        "python_callback_steps_per_s": r_py,
+        "cost_ratio_python_over_c_callback": r_air / r_py,
         "goal_cost_ratio_max": 1.5,
         f"batch{args.nsim}_1thread_bus_steps_per_s": b1,
         f"batch{args.nsim}_2threads_bus_steps_per_s": b2,
@@ -160,6 +186,8 @@ def main() -> None:
     print(f"air-spring model (C callback) : {r_air:12,.0f} physics steps/s")
     print(f"linear-spring model (native)  : {r_lin:12,.0f} physics steps/s")
     print(f"cost ratio air / linear        : {r_lin / r_air:12.3f}x  (goal <= 1.5x)")
+    print(f"same law as a Python callback  : {r_py:12,.0f} physics steps/s "
+          f"({r_air / r_py:.2f}x the C callback's cost)")
     print(f"batch of {args.nsim}, 1 thread      : {b1:12,.0f} bus-steps/s")
     print(f"batch of {args.nsim}, 2 threads     : {b2:12,.0f} bus-steps/s")
     print("\nspring models, cost relative to the closed chamber (same run):")
