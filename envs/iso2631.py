@@ -30,7 +30,7 @@ since no discrete frequency corresponds to them. The upward step keeps its analo
 factor (w5/w6)^2, so the discrete response is exact at DC of that section. Each of the four
 sections is one second-order section (scipy ``sos`` layout ``[b0, b1, b2, 1, a1, a2]``).
 
-Pure numpy/scipy; nothing else from busuq is imported.
+Pure numpy/scipy; from busuq only the shared validators are imported.
 """
 
 from __future__ import annotations
@@ -40,12 +40,15 @@ import math
 import numpy as np
 from scipy import signal
 
+from busuq.validation import check_count, check_number
+
 __all__ = [
     "WK_CORNERS_HZ",
     "WkFilter",
     "wk_filter",
     "wk_response",
     "wk_sos",
+    "wk_state_space",
     "wk_weighted_rms",
 ]
 
@@ -69,17 +72,7 @@ _PREWARP_MAX_FRACTION = 0.49
 
 
 def _check_fs(fs_hz: float) -> float:
-    try:
-        fs = float(fs_hz)
-    except (TypeError, ValueError):
-        raise ValueError(
-            f"fs_hz={fs_hz!r} Hz is not a number; allowed range [{_FS_MIN_HZ:g}, {_FS_MAX_HZ:g}] Hz"
-        ) from None
-    if not (math.isfinite(fs) and _FS_MIN_HZ <= fs <= _FS_MAX_HZ):
-        raise ValueError(
-            f"fs_hz={fs_hz!r} Hz is outside the allowed range [{_FS_MIN_HZ:g}, {_FS_MAX_HZ:g}] Hz"
-        )
-    return fs
+    return check_number("fs_hz", fs_hz, "Hz", _FS_MIN_HZ, _FS_MAX_HZ)
 
 
 def _analogue_sections(warp: callable) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -163,6 +156,46 @@ def wk_sos(fs_hz: float) -> np.ndarray:
     return np.array(rows)
 
 
+def wk_state_space(fs_hz: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """The W_k SOS cascade of :func:`wk_sos` as one state-space filter (8 states).
+
+    Each direct-form-II-transposed section ``y = b0 x + z0, z0' = b1 x - a1 y + z1,
+    z1' = b2 x - a2 y`` is ``z' = A_i z + B_i x, y = C_i z + D_i x`` with
+    ``A_i = [[-a1, 1], [-a2, 0]]``, ``B_i = [b1 - a1 b0, b2 - a2 b0]``, ``C_i = [1, 0]``,
+    ``D_i = b0``; the sections are chained (the output of one is the input of the next).
+    The same filter as :class:`WkFilter`, in one matrix product per step (the env's
+    episode core carries its state in its linear map).
+
+    Args:
+        fs_hz: sample rate in Hz, in [10, 1e7].
+
+    Returns:
+        ``(A^T (8, 8), B (8,), C (8,), D)`` for row-vector states ``z' = z A^T + x B``.
+    """
+    sos = wk_sos(fs_hz)
+    ns = sos.shape[0]
+    A = np.zeros((2 * ns, 2 * ns))
+    B = np.zeros(2 * ns)
+    # Running output map of the cascade so far: y_prev = Cp z + Dp x.
+    Cp = np.zeros(2 * ns)
+    Dp = 1.0
+    for i in range(ns):
+        b0, b1, b2, _, a1, a2 = sos[i]
+        r = slice(2 * i, 2 * i + 2)
+        Ai = np.array([[-a1, 1.0], [-a2, 0.0]])
+        Bi = np.array([b1 - a1 * b0, b2 - a2 * b0])
+        A[r, r] = Ai
+        A[r, :] += np.outer(Bi, Cp)  # input of section i is the previous output
+        B[r] = Bi * Dp
+        # output of section i: y_i = z_i0 + b0 y_{i-1}
+        Cn = b0 * Cp
+        Cn[2 * i] += 1.0
+        Dp = b0 * Dp
+        Cp = Cn
+    C, D = Cp, Dp
+    return A.T.copy(), B, C, float(D)
+
+
 def wk_filter(accel: np.ndarray, fs_hz: float) -> np.ndarray:
     """W_k-weight acceleration signals sampled at ``fs_hz`` (filter starts at rest).
 
@@ -231,9 +264,7 @@ class WkFilter:
 
     def __init__(self, fs_hz: float, shape: tuple[int, ...] = ()) -> None:
         self.fs_hz = _check_fs(fs_hz)
-        self.shape = tuple(int(s) for s in shape)
-        if any(s < 1 for s in self.shape):
-            raise ValueError(f"shape={shape!r} has a dimension < 1; allowed: positive ints")
+        self.shape = tuple(check_count(f"shape[{i}]", s) for i, s in enumerate(shape))
         sos = wk_sos(self.fs_hz)
         self._b = sos[:, :3].copy()
         self._a = sos[:, 3:].copy()

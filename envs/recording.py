@@ -37,7 +37,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 import uuid
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -52,9 +51,12 @@ import rerun.blueprint as rrb
 from numpy.typing import ArrayLike, NDArray
 from rerun.components import LineStrip3DBatch
 
+from busuq.atomic import PendingFile
 from busuq.envs import names as N
 from busuq.envs.mjcf import corner_geometry
 from busuq.envs.params import BusParams
+from busuq.envs.roads import PAPER_SPEED_MPS
+from busuq.validation import check_count, check_number
 
 __all__ = [
     "APPLICATION_ID",
@@ -83,8 +85,9 @@ APPLICATION_ID = "busuq"
 TIMELINE = "sim_time"
 #: Default display rate of the recorded series, Hz (the physics runs at 1 kHz).
 DEFAULT_DISPLAY_RATE_HZ = 100.0
-#: Speed used to lay out a time-domain road in space when the road gives none, m/s.
-DEFAULT_SPEED_MPS = 16.67
+#: Speed used to lay out a time-domain road in space when the road gives none, m/s: the
+#: paper's (:data:`busuq.envs.roads.PAPER_SPEED_MPS`).
+DEFAULT_SPEED_MPS = PAPER_SPEED_MPS
 #: Entity prefixes of batch runs and of environment episodes.
 RUN_PREFIX = "runs"
 EPISODE_PREFIX = "episodes"
@@ -118,14 +121,10 @@ def decimation_step(timestep_s: float, display_rate_hz: float | None) -> int:
     Raises:
         ValueError: a non-positive or non-finite rate or timestep.
     """
-    if not (math.isfinite(timestep_s) and timestep_s > 0):
-        raise ValueError(f"timestep_s={timestep_s!r} s must be > 0 s")
+    check_number("timestep_s", timestep_s, "s", 0.0, math.inf, lo_open=True)
     if display_rate_hz is None:
         return 1
-    if isinstance(display_rate_hz, bool) or not (
-        math.isfinite(display_rate_hz) and display_rate_hz > 0
-    ):
-        raise ValueError(f"display_rate_hz={display_rate_hz!r} Hz must be > 0 Hz (or None)")
+    check_number("display_rate_hz", display_rate_hz, "Hz", 0.0, math.inf, lo_open=True)
     return max(1, int(round(1.0 / (timestep_s * display_rate_hz))))
 
 
@@ -236,9 +235,7 @@ def _road_speed(road_desc: dict[str, Any] | None, wheelbase_m: float,
     """Speed that lays a road out in space: explicit, the road's own, wheelbase / delay, or
     :data:`DEFAULT_SPEED_MPS`."""
     if speed_mps is not None:
-        if not (math.isfinite(speed_mps) and speed_mps > 0):
-            raise ValueError(f"speed_mps={speed_mps!r} m/s must be > 0 m/s")
-        return float(speed_mps)
+        return check_number("speed_mps", speed_mps, "m/s", 0.0, math.inf, lo_open=True)
     d = road_desc or {}
     if isinstance(d.get("speed_mps"), (int, float)) and d["speed_mps"] > 0:
         return float(d["speed_mps"])
@@ -392,7 +389,7 @@ def log_runs(rec: rr.RecordingStream, result: Any, *, params: BusParams | None =
         cmap: matplotlib colormap of the mass scale.
         lane_spacing_m: lateral distance between the runs' buses in 3D, m (0 overlays them).
         speed_mps: speed laying the road out in space, m/s (default: the road's own speed,
-            else wheelbase / rear delay, else 16.67).
+            else wheelbase / rear delay, else :data:`DEFAULT_SPEED_MPS`).
         motion_scale: factor on every displayed displacement (1 = true scale); the series
             are never scaled.
         first_index: index of the first run in the entity names.
@@ -407,9 +404,8 @@ def log_runs(rec: rr.RecordingStream, result: Any, *, params: BusParams | None =
     missing = [c for c in _REQUIRED if c not in result.channels]
     if missing:
         raise ValueError(f"result lacks channel(s) {missing} needed for a recording")
-    for name, v in (("lane_spacing_m", lane_spacing_m), ("motion_scale", motion_scale)):
-        if not (math.isfinite(v) and v >= 0):
-            raise ValueError(f"{name}={v!r} must be finite and >= 0")
+    check_number("lane_spacing_m", lane_spacing_m, "m", 0.0, math.inf, hi_open=True)
+    check_number("motion_scale", motion_scale, "", 0.0, math.inf, hi_open=True)
     params = params or BusParams()
     geo = _Geometry.of(params)
     dt = result.dt_s
@@ -504,69 +500,61 @@ def runs_blueprint(entities: Sequence[str], *, quantities: Sequence[str] | None 
 
 
 # --------------------------------------------------------------------------- files
-def _temp_in(path: Path) -> Path:
-    """Create (and return) an empty temporary file next to ``path``; ValueError if not
-    writable."""
+def _pending(path: Path) -> PendingFile:
+    """A :class:`~busuq.atomic.PendingFile` next to ``path``; ValueError if ``path`` is a
+    folder or its folder is missing (errors about the folder name ``path``)."""
     if path.is_dir():
         raise ValueError(f"path {str(path)!r} is a directory, expected an .rrd file")
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
         raise ValueError(f"path {str(path)!r}: folder {str(parent)!r} does not exist")
-    try:
-        fd, tmp = tempfile.mkstemp(dir=parent, prefix=f".{path.name}.", suffix=".tmp")
-    except OSError as exc:
-        raise ValueError(f"path {str(path)!r}: folder {str(parent)!r} is not writable "
-                         f"({exc.strerror})") from None
-    os.close(fd)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual mode
-    return Path(tmp)
+    return PendingFile(path, suffix=".tmp")
 
 
 def open_file_stream(path: str | os.PathLike, blueprint: rrb.Blueprint | None = None,
-                     *, recording_name: str | None = None) -> tuple[rr.RecordingStream, Path]:
+                     *, recording_name: str | None = None
+                     ) -> tuple[rr.RecordingStream, PendingFile]:
     """A new :class:`rerun.RecordingStream` saving to a temporary file next to ``path``.
 
     Log into the stream, then call :func:`close_file_stream` (or use :func:`record_runs` /
     :class:`RecordEpisodes`, which do) to close it and rename the file into place.
 
     Returns:
-        ``(stream, temporary path)``.
+        ``(stream, pending file)`` (:class:`busuq.atomic.PendingFile`; ``.tmp`` is where
+        the stream writes).
 
     Raises:
-        ValueError: ``path`` is a directory or its folder is missing or not writable.
+        ValueError: ``path`` is a directory or its folder is missing.
+        OSError: the folder is not writable (names ``path``).
     """
-    tmp = _temp_in(Path(path))
+    pending = _pending(Path(path))
     try:
         rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
-        rec.save(tmp, default_blueprint=blueprint)
+        rec.save(pending.tmp, default_blueprint=blueprint)
         if recording_name:
             rec.send_recording_name(recording_name)
     except BaseException:
-        tmp.unlink(missing_ok=True)
+        pending.discard()
         raise
-    return rec, tmp
+    return rec, pending
 
 
-def close_file_stream(rec: rr.RecordingStream, tmp: Path, path: Path, ok: bool) -> None:
-    """Flush and close the file sink; rename ``tmp`` to ``path`` if ``ok``, else delete it.
+def close_file_stream(rec: rr.RecordingStream, pending: PendingFile, ok: bool) -> None:
+    """Flush and close the file sink; rename the file into place if ``ok``, else delete it.
 
     Args:
-        rec, tmp: what :func:`open_file_stream` returned.
-        path: the final file.
+        rec, pending: what :func:`open_file_stream` returned.
         ok: True to keep the recording, False to discard it (after an error).
     """
     try:
         rec.flush()
         rr.disconnect(recording=rec)
         if ok:
-            if tmp.stat().st_size == 0:
-                raise ValueError(f"rerun wrote nothing to {str(tmp)!r}")
-            os.replace(tmp, path)
+            if pending.tmp.stat().st_size == 0:
+                raise ValueError(f"rerun wrote nothing to {str(pending.path)!r}")
+            pending.commit()
     finally:
-        if tmp.exists():
-            tmp.unlink()
+        pending.discard()
 
 
 def record_runs(result: Any, path: str | os.PathLike, *, blueprint: bool = True,
@@ -631,7 +619,7 @@ def record_sets(results: Mapping[str, Any], path: str | os.PathLike, *,
         allm = np.concatenate([np.asarray(r.mass_kg, float) for r in results.values()])
         log_kwargs["mass_range_kg"] = (float(allm.min()), float(allm.max()))
     bp = runs_blueprint(entities) if blueprint else None
-    rec, tmp = open_file_stream(path, bp, recording_name=recording_name or path.name)
+    rec, pending = open_file_stream(path, bp, recording_name=recording_name or path.name)
     ok = False
     try:
         lane = 0
@@ -640,7 +628,7 @@ def record_sets(results: Mapping[str, Any], path: str | os.PathLike, *,
             lane += result.n
         ok = True
     finally:
-        close_file_stream(rec, tmp, path, ok)
+        close_file_stream(rec, pending, ok)
     return path
 
 
@@ -656,7 +644,7 @@ class RecordEpisodes(gym.Wrapper):
     ``episodes/<NNNN>_m<mass>kg`` (the mass is ``info["mass_kg"]`` of ``reset``, else
     ``bus.mass_kg``) with the same 3D layout as :func:`log_runs`, plus ``obs``, ``action``,
     ``reward/total`` and ``reward/<term>`` series. The road is laid out in 3D with
-    ``speed_mps``, else the episode's ``info["speed_mps"]``, else 16.67 m/s.
+    ``speed_mps``, else the episode's ``info["speed_mps"]``, else :data:`DEFAULT_SPEED_MPS`.
     The timeline is ``data.time`` in simulated seconds (one row per env step; not
     decimated). Data is buffered during an episode and sent with ``send_columns`` when the
     episode ends (terminated or truncated), at the next ``reset`` or at :meth:`close`.
@@ -690,8 +678,8 @@ class RecordEpisodes(gym.Wrapper):
         if not (hasattr(base, "bus") and hasattr(base, "data")):
             raise ValueError(f"env {type(base).__name__} exposes no .bus/.data (BusModel, "
                              "MjData) to record")
-        if max_episodes is not None and max_episodes < 1:
-            raise ValueError(f"max_episodes={max_episodes!r} must be >= 1 (or None)")
+        if max_episodes is not None:
+            check_count("max_episodes", max_episodes)
         from busuq.envs.params import MASS_RANGE_KG
 
         self._prefix, self._label, self._cmap = prefix, label, cmap
@@ -701,15 +689,15 @@ class RecordEpisodes(gym.Wrapper):
         self._bp = blueprint
         self._geo = _Geometry.of(base.bus.params)
         self._path: Path | None = None
-        self._tmp: Path | None = None
+        self._pending: PendingFile | None = None
         if isinstance(path_or_stream, rr.RecordingStream):
             self._rec = path_or_stream
         else:
             self._path = Path(path_or_stream)
             # the blueprint lists entities, which are not known yet: a generic one, sent at
             # close, covers every recorded episode
-            self._rec, self._tmp = open_file_stream(self._path,
-                                                    recording_name=self._path.name)
+            self._rec, self._pending = open_file_stream(self._path,
+                                                        recording_name=self._path.name)
         self.episode_count = 0
         """episodes recorded so far (finished and sent)."""
         self.entities: list[str] = []
@@ -726,10 +714,9 @@ class RecordEpisodes(gym.Wrapper):
         qpos, qvel, qacc, act = (np.array(d.qpos), np.array(d.qvel), np.array(d.qacc),
                                  np.array(d.act))
         st = bus.static_state()
-        hm0, pm0 = np.asarray(st.height_m), np.asarray(st.pressure_pa)
         snap = {"time_s": float(d.time)}
         for name in (*_MOTION_CHANNELS, *SERIES_QUANTITIES):
-            snap[name] = np.asarray(channel_values(bus, name, qpos, qvel, qacc, act, hm0, pm0))
+            snap[name] = np.asarray(channel_values(bus, name, qpos, qvel, qacc, act, st))
         return snap
 
     def _start(self, obs: Any, info: dict[str, Any]) -> None:
@@ -809,8 +796,8 @@ class RecordEpisodes(gym.Wrapper):
         leaves any existing file at the path untouched; then the env is closed."""
         if not self._closed:
             self._closed = True
-            if self._path is not None and self._tmp is not None:
-                close_file_stream(self._rec, self._tmp, self._path, ok=False)
+            if self._pending is not None:
+                close_file_stream(self._rec, self._pending, ok=False)
         super().close()
 
     def close(self) -> None:
@@ -827,6 +814,6 @@ class RecordEpisodes(gym.Wrapper):
                         name="busuq episodes"))
                 ok = True
             finally:
-                if self._path is not None and self._tmp is not None:
-                    close_file_stream(self._rec, self._tmp, self._path, ok=ok)
+                if self._pending is not None:
+                    close_file_stream(self._rec, self._pending, ok=ok)
         super().close()

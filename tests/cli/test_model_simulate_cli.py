@@ -24,14 +24,20 @@ def test_model_json_contract(capsys) -> None:
     s = static_state(BusParams(), 15742.0)
     for axle, k in (("front", 0), ("rear", 2)):
         got = out["static"][axle]
-        assert set(got) == {"height_m", "pressure_pa", "stiffness_n_per_m", "load_n"}
+        assert set(got) == {"height_m", "pressure_pa", "stiffness_n_per_m", "load_n",
+                            "gauge_pressure_pa", "volume_m3", "spring_model"}
         assert got["height_m"] == pytest.approx(s.height_m[k])
         assert got["load_n"] == pytest.approx(s.load_n[k])
+        assert got["gauge_pressure_pa"] == pytest.approx(s.load_n[k] / 0.042)
+        assert got["volume_m3"] == pytest.approx(0.042 * s.height_m[k])
+        assert got["spring_model"] == "closed"
+    assert out["limits"] == []
     names = [m["name"] for m in out["modes"]]
     assert names == [m.name for m in modal_analysis(BusParams(), 15742.0)]
     assert len(names) == 7 and "bounce" in names
     for m in out["modes"]:
-        assert set(m) == {"name", "frequency_hz", "undamped_frequency_hz", "damping_ratio"}
+        assert set(m) == {"name", "frequency_hz", "natural_frequency_hz",
+                          "undamped_frequency_hz", "damping_ratio"}
 
 
 def test_model_human_table(capsys) -> None:
@@ -100,3 +106,17 @@ def test_simulate_divergence_is_reported(capsys) -> None:
     assert code == 3
     err = capsys.readouterr().err
     assert "diverged" in err and "corner" in err
+
+
+def test_road_options_are_the_road_kinds_and_default_to_the_papers_speed(capsys) -> None:
+    from busuq.commands._common import ROAD_CHOICES
+    from busuq.envs.roads import PAPER_SPEED_MPS, PAPER_WHEELBASE_M, ROAD_KINDS, make_road
+
+    assert ROAD_CHOICES == tuple(ROAD_KINDS)  # --road is make_road's kind
+    out = run_json(capsys, ["simulate", "--mass-kg", "15000", "--duration-s", "0.5",
+                            "--road", "bump", "--json"])
+    assert out["road"]["speed_mps"] == PAPER_SPEED_MPS  # no --speed-mps: the paper's
+    assert make_road(**out["road"]).describe() == out["road"]  # the road round-trips
+    out = run_json(capsys, ["simulate", "--mass-kg", "15000", "--duration-s", "0.5",
+                            "--rear-delay", "--json"])
+    assert out["road"]["rear_delay_s"] == PAPER_WHEELBASE_M / PAPER_SPEED_MPS

@@ -10,7 +10,7 @@ from gymnasium.vector import AutoresetMode
 
 import busuq.envs  # noqa: F401
 from busuq.envs.bus_env import BusAirSuspensionEnv
-from busuq.envs.vector_env import BusAirSuspensionVectorEnv, make_sb3_vec_env
+from busuq.envs.vector_env import BusAirSuspensionVectorEnv
 
 KW = {"episode_duration_s": 0.2, "mass_dist": "ass2"}
 
@@ -119,29 +119,11 @@ def test_errors():
         venv.step(bad)
 
 
-def test_sb3_adapter_terminal_observation_and_learning_runs():
-    from stable_baselines3 import PPO
-
-    venv = make_sb3_vec_env(2, seed=3, **KW)
-    obs = venv.reset()
-    assert obs.shape == (2, 20)
-    for _k in range(20):
-        obs, rew, done, infos = venv.step(np.zeros((2, 4), np.float32))
-    assert done.all()
-    for info in infos:
-        assert info["TimeLimit.truncated"] is True
-        assert info["terminal_observation"].shape == (20,)
-        assert info["episode"]["l"] == 20
-    model = PPO("MlpPolicy", venv, n_steps=16, batch_size=32, n_epochs=1, seed=0,
-                device="cpu")
-    model.learn(64)
-    assert model.num_timesteps >= 64
-
-
 @pytest.mark.parametrize("workers", [1, 2])
 def test_batched_episode_draws_equal_one_at_a_time(workers):
     """draw_episodes for many rows = one row at a time, bumps and options included."""
-    from busuq.envs.bus_env import EnvSettings, EpisodeCore, make_bus
+    from busuq.envs.episode import EpisodeCore, make_bus
+    from busuq.envs.settings import EnvSettings
 
     settings = EnvSettings.from_kwargs(bump_probability=0.5, mass_noise_std_kg=300.0,
                                        episode_duration_s=2.0)
