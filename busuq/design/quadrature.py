@@ -1,0 +1,156 @@
+"""Quadrature over the sprung mass: expectations exact to well below 1e-4 relative.
+
+The fleet's mass distribution, truncated to the bus's physical range, enters the design as
+expectations ``E[g(M)]`` of smooth responses ``g``. Three Gauss rules, each of them the
+quadrature of a polynomial chaos on a germ (:mod:`busuq.uq.propagation`):
+
+- ``"gauss"`` (default): the Gauss rule of the mass distribution itself, the ``n`` nodes and
+  weights that integrate every polynomial in ``M`` of degree ``< 2 n`` exactly under the
+  (truncated) distribution. Its three-term recurrence is computed by the discretised
+  Stieltjes procedure (Gautschi 2004, Sec. 2.2.3) on the measure discretised by 2,048
+  composite Gauss-Legendre points of its density (or, for a discrete distribution without
+  one, its inverse CDF at Gauss-Legendre points of the uniform germ); its eigenvalue
+  problem is Golub-Welsch. These are the
+  orthogonal polynomials a generalised PCE uses for a non-standard input (chaospy builds
+  them the same way). For the smooth responses of the bus, 12 nodes give the mean to
+  ~1e-7 and the standard deviation to ~1e-5 relative for ``real``, ``ass1`` and ``ass2``.
+- ``"legendre"``: Gauss-Legendre nodes of the uniform germ mapped by ``F^-1`` (the PCE's
+  ``germ="uniform"``). Converges more slowly where the truncated density is small at an end
+  of the range (the map ``F^-1`` has a steep boundary layer there): ``ass1``, with 0.06 %
+  of its probability in the last 1,000 kg below 20 t, needs ~24 nodes for 1e-4.
+- ``"hermite"``: Gauss-Hermite nodes of the standard normal germ mapped by
+  ``F^-1(Phi(xi))`` (the PCE's ``germ="normal"``).
+
+All three converge to the same expectations (tests).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from busuq.uq.distributions import Distribution
+
+__all__ = ["MASS_RULES", "MassRule", "mass_rule"]
+
+#: The quadrature rules :func:`mass_rule` knows.
+MASS_RULES: tuple[str, ...] = ("gauss", "legendre", "hermite")
+#: Panels and Gauss-Legendre nodes per panel that discretise the mass measure for Stieltjes.
+STIELTJES_PANELS: int = 128
+STIELTJES_NODES: int = 16
+
+
+@dataclass(frozen=True)
+class MassRule:
+    """Nodes (kg) and weights (summing to 1) of a quadrature over the mass distribution."""
+
+    mass_kg: NDArray[np.float64]
+    weight: NDArray[np.float64]
+    rule: str
+
+    def mean(self, values: NDArray) -> NDArray:
+        """``E[g]`` from ``g`` at the nodes (first axis)."""
+        return np.tensordot(self.weight, values, axes=(0, 0))
+
+    def std(self, values: NDArray) -> NDArray:
+        """Standard deviation of ``g`` over the distribution."""
+        mu = self.mean(values)
+        return np.sqrt(np.maximum(np.tensordot(self.weight, (values - mu) ** 2, axes=(0, 0)),
+                                  0.0))
+
+
+def _stieltjes_gauss(x: NDArray, w: NDArray, n: int) -> tuple[NDArray, NDArray]:
+    """n-point Gauss rule of the discrete measure ``sum w_i delta(x_i)`` (x scaled ~[-1, 1]).
+
+    Discretised Stieltjes procedure for the recurrence coefficients, then Golub-Welsch.
+    """
+    a = np.zeros(n)
+    b = np.zeros(n)
+    p_prev = np.zeros_like(x)
+    p = np.ones_like(x)
+    norm_prev = 1.0
+    for k in range(n):
+        norm = float(w @ (p * p))
+        a[k] = float(w @ (x * p * p)) / norm
+        if k > 0:
+            b[k] = norm / norm_prev
+        p_next = (x - a[k]) * p - (b[k] * p_prev if k > 0 else 0.0)
+        p_prev, p, norm_prev = p, p_next, norm
+    jac = np.diag(a) + np.diag(np.sqrt(b[1:]), 1) + np.diag(np.sqrt(b[1:]), -1)
+    nodes, vec = np.linalg.eigh(jac)
+    return nodes, vec[0] ** 2
+
+
+def _discretised_measure(dist: Distribution) -> tuple[NDArray, NDArray]:
+    """Points and weights (summing to 1) that discretise ``dist`` on its finite support.
+
+    With a density: composite Gauss-Legendre in the mass, :data:`STIELTJES_PANELS` panels of
+    :data:`STIELTJES_NODES` nodes, weights ``w_i pdf(m_i)``. Without one (an empirical,
+    discrete distribution): the inverse CDF at Gauss-Legendre points of the uniform germ.
+    """
+    lo, hi = (float(v) for v in dist.support)
+    if not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo:
+        raise ValueError("rule='gauss' needs a distribution with a finite, non-degenerate "
+                         "support (truncate it to the bus's mass range)")
+    try:
+        x, w = np.polynomial.legendre.leggauss(STIELTJES_NODES)
+        edges = np.linspace(lo, hi, STIELTJES_PANELS + 1)
+        half = 0.5 * np.diff(edges)
+        m = (0.5 * (edges[1:] + edges[:-1]))[:, None] + half[:, None] * x[None, :]
+        wm = half[:, None] * w[None, :] * np.asarray(dist.pdf(m), dtype=float)
+        m, wm = m.ravel(), wm.ravel()
+    except ValueError:  # no density: the germ mapped by the inverse CDF
+        x, w = np.polynomial.legendre.leggauss(STIELTJES_NODES * STIELTJES_PANELS)
+        m = np.asarray(dist.ppf(0.5 * (x + 1.0)), dtype=float)
+        wm = 0.5 * w
+    if not (np.all(np.isfinite(wm)) and wm.sum() > 0):
+        raise ValueError("the mass distribution has no probability on its support")
+    return m, wm / wm.sum()
+
+
+def mass_rule(dist: Distribution, n: int = 12, rule: str = "gauss") -> MassRule:
+    """Quadrature of ``n`` nodes over the mass distribution ``dist``.
+
+    Args:
+        dist: the (truncated) mass distribution, kg; must have a finite support for
+            ``"gauss"`` (truncate it to the bus's range first).
+        n: number of nodes (1-200).
+        rule: one of :data:`MASS_RULES`.
+
+    Returns:
+        :class:`MassRule` with nodes sorted by mass.
+
+    Raises:
+        ValueError: an unknown rule, a bad ``n``, or a distribution whose nodes collapse
+            (fewer distinct support points than ``n``).
+    """
+    if rule not in MASS_RULES:
+        raise ValueError(f"rule={rule!r} is not one of {', '.join(MASS_RULES)}")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= 200:
+        raise ValueError(f"n={n!r} nodes is outside the allowed range [1, 200]")
+    n = int(n)
+    if rule == "legendre":
+        xi, w = np.polynomial.legendre.leggauss(n)
+        m = dist.ppf(0.5 * (xi + 1.0))
+        w = 0.5 * w
+    elif rule == "hermite":
+        xi, w = np.polynomial.hermite_e.hermegauss(n)
+        m = dist.from_normal_germ(xi)
+        w = w / math.sqrt(2.0 * math.pi)
+    else:
+        mu, wu = _discretised_measure(dist)
+        lo, hi = float(mu.min()), float(mu.max())
+        c, h = 0.5 * (hi + lo), 0.5 * (hi - lo)
+        t, w = _stieltjes_gauss((mu - c) / h, wu, n)
+        m = c + h * t
+    m = np.asarray(m, dtype=float)
+    w = np.asarray(w, dtype=float)
+    order = np.argsort(m)
+    m, w = m[order], w[order]
+    if not (np.all(np.isfinite(m)) and np.all(w >= 0)) or (n > 1 and np.any(np.diff(m) <= 0)):
+        raise ValueError(f"the {rule} rule of {n} nodes has repeated or invalid nodes for this "
+                         "distribution (it has too few distinct masses); use fewer nodes")
+    return MassRule(mass_kg=m, weight=w / w.sum(), rule=rule)
