@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 from busuq.uq.distributions import Distribution
 
-__all__ = ["MASS_RULES", "MassRule", "mass_rule"]
+__all__ = ["MASS_RULES", "MassRule", "discretised_measure", "mass_rule"]
 
 #: The quadrature rules :func:`mass_rule` knows.
 MASS_RULES: tuple[str, ...] = ("gauss", "legendre", "hermite")
@@ -84,7 +84,7 @@ def _stieltjes_gauss(x: NDArray, w: NDArray, n: int) -> tuple[NDArray, NDArray]:
     return nodes, vec[0] ** 2
 
 
-def _discretised_measure(dist: Distribution) -> tuple[NDArray, NDArray]:
+def discretised_measure(dist: Distribution) -> tuple[NDArray, NDArray]:
     """Points and weights (summing to 1) that discretise ``dist`` on its finite support.
 
     With a density: composite Gauss-Legendre in the mass, :data:`STIELTJES_PANELS` panels of
@@ -141,7 +141,7 @@ def mass_rule(dist: Distribution, n: int = 12, rule: str = "gauss") -> MassRule:
         m = dist.from_normal_germ(xi)
         w = w / math.sqrt(2.0 * math.pi)
     else:
-        mu, wu = _discretised_measure(dist)
+        mu, wu = discretised_measure(dist)
         lo, hi = float(mu.min()), float(mu.max())
         c, h = 0.5 * (hi + lo), 0.5 * (hi - lo)
         t, w = _stieltjes_gauss((mu - c) / h, wu, n)

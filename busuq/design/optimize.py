@@ -1,0 +1,445 @@
+"""Optimisers of a :class:`~busuq.design.problem.Problem`: library methods, not a hand search.
+
+- :func:`optimize` (default ``method="slsqp"``): scipy's SLSQP from several starts (the
+  baseline clipped to the bounds and a scrambled Sobol sequence seeded by ``seed``) on the
+  variables scaled to [0, 1], with forward-difference gradients of the objective and of
+  every per-mass, per-corner constraint. The constraints are a semi-infinite family (every
+  mass of the band): SLSQP sees them at the band's ends and the quadrature nodes inside it;
+  the best design is then checked on the band grid and any mass where it violates a
+  constraint is added to the set and the design re-polished (an exchange method), so the
+  reported optimum meets every limit on the whole grid. ``method="de"``: scipy's
+  differential evolution with the same constraints (a global method; used to confirm the
+  SLSQP optimum in the benchmark and the tests).
+- :func:`pareto`: pymoo's NSGA-II on (robust comfort objective, ``dlc_worst``) under the
+  other constraints.
+
+Every limit is met with a relative safety margin ``tolerance`` (default 1e-4), so that an
+independent model of the same problem, whose RMS integrals differ in the sixth digit, finds
+the design feasible too. An infeasible problem raises :class:`InfeasibleProblem` with the
+closest design found (the one whose largest scaled violation is least).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import optimize as sopt
+from scipy.stats import qmc
+
+from busuq.design.problem import (
+    Evaluation,
+    Problem,
+    constraint_vector,
+    evaluate,
+    evaluate_params,
+    measure_value,
+    take_masses,
+)
+from busuq.design.spectral import responses
+
+__all__ = ["OPTIMIZERS", "InfeasibleProblem", "OptimizeResult", "ParetoResult", "optimize",
+           "pareto"]
+
+#: Single-objective methods of :func:`optimize`.
+OPTIMIZERS: tuple[str, ...] = ("slsqp", "de")
+_FD_STEP = 1e-6  # forward-difference step in the scaled variables
+_FEASIBLE_TOL = 1e-9  # scaled constraint value counted as met
+
+
+class InfeasibleProblem(RuntimeError):
+    """No design within the bounds meets every constraint.
+
+    Attributes:
+        closest: the :class:`Evaluation` of the design with the least largest violation.
+        violated: ``[(name, value, limit, margin)]`` of its violated constraints, worst
+            first.
+    """
+
+    def __init__(self, closest: Evaluation, evaluations: int):
+        self.closest = closest
+        self.evaluations = evaluations
+        self.violated = sorted(
+            ((k, c["value"], c["limit"], c["margin"]) for k, c in closest.constraints.items()
+             if c["margin"] < 0), key=lambda t: t[3])
+        parts = [f"{k} = {v:.6g} against the limit {lim:.6g} (margin {m:.3g})"
+                 for k, v, lim, m in self.violated]
+        design = ", ".join(f"{k}={v:.6g}" for k, v in closest.design.items())
+        least = self.violated[-1][0] if self.violated else "none"
+        super().__init__(
+            "infeasible design problem: no design within the bounds meets every constraint; "
+            f"the closest design found ({design}) violates " + "; ".join(parts)
+            + f" (least violated: {least})")
+
+
+@dataclass
+class OptimizeResult:
+    """The optimum with its evidence.
+
+    Attributes:
+        problem: the problem solved.
+        best: evaluation of the optimum (statistics on the band grid).
+        baseline: evaluation of the baseline parameters.
+        method: ``"slsqp"`` or ``"de"``.
+        evaluations: design evaluations (objective + constraints at one design), all told.
+        wall_s: wall time of the optimisation, s.
+        starts: per start: ``x0``, ``x``, ``objective``, ``feasible``, ``evaluations``,
+            ``message``.
+        history: ``(evaluation index, start, objective, largest scaled violation)`` of every
+            design the optimiser stepped to (finite-difference probes excluded).
+        added_masses_kg: masses the exchange step added to the constraint set.
+    """
+
+    problem: Problem
+    best: Evaluation
+    baseline: Evaluation
+    method: str
+    evaluations: int
+    wall_s: float
+    starts: list[dict[str, Any]] = field(default_factory=list)
+    history: list[tuple[int, int, float, float]] = field(default_factory=list)
+    added_masses_kg: list[float] = field(default_factory=list)
+
+    @property
+    def design(self) -> dict[str, float]:
+        return dict(self.best.design)
+
+    def improvement(self) -> dict[str, float]:
+        """Relative change of objective, mean and std against the baseline (negative = better)."""
+        b, o = self.baseline.statistics, self.best.statistics
+        return {"objective": o["objective"] / b["objective"] - 1.0,
+                "wk_rms_mean_mps2": o["wk_rms_mean_mps2"] / b["wk_rms_mean_mps2"] - 1.0,
+                "wk_rms_std_mps2": o["wk_rms_std_mps2"] / b["wk_rms_std_mps2"] - 1.0}
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``busuq design run --json`` object (without ``verify``)."""
+        return {
+            "design": self.design,
+            "statistics": dict(self.best.statistics),
+            "baseline": {"design": dict(self.baseline.design),
+                         "statistics": dict(self.baseline.statistics),
+                         "constraints": self.baseline.to_dict()["constraints"]},
+            "improvement": self.improvement(),
+            "constraints": self.best.to_dict()["constraints"],
+            "evaluations": int(self.evaluations),
+            "wall_s": float(self.wall_s),
+            "method": self.method,
+            "problem": self.problem.describe(),
+        }
+
+
+class _Evaluator:
+    """Objective and constraints of scaled designs, cached, with forward-difference Jacobians."""
+
+    def __init__(self, problem: Problem, tolerance: float,
+                 extra_masses: list[float] | None = None) -> None:
+        self.problem = problem
+        self.tolerance = float(tolerance)
+        self.lo, self.hi = problem.lower, problem.upper
+        self.n_nodes = problem.rule.mass_kg.size
+        self.set_extra(extra_masses or [])
+        self.count = 0
+        self._cache: dict[bytes, tuple[float, NDArray]] = {}
+        self._jac: dict[bytes, tuple[NDArray, NDArray]] = {}
+        self.history: list[tuple[int, int, float, float]] = []
+        self.start = 0
+        ref = evaluate_params(problem, problem.baseline).statistics["objective"]
+        self.count += 1
+        self.scale = ref if ref > 0 else 1.0
+
+    def set_extra(self, extra: list[float]) -> None:
+        """Constraint masses: the problem's plus ``extra``; responses at each mass once."""
+        self.extra = list(extra)
+        nodes = self.problem.rule.mass_kg
+        cm = np.unique(np.concatenate([self.problem.constraint_masses_kg, self.extra]))
+        new = cm[~np.isin(cm, nodes)]
+        self.masses = np.concatenate([nodes, new])
+        where = {float(m): i for i, m in enumerate(self.masses)}
+        self.cons_index = np.array([where[float(m)] for m in cm])
+        self.n_cons_masses = cm.size
+        self._cache = {}
+        self._jac = {}
+
+    def x_of(self, z: NDArray) -> NDArray:
+        return self.lo + np.clip(z, 0.0, 1.0) * (self.hi - self.lo)
+
+    def values(self, z: NDArray) -> tuple[float, NDArray]:
+        """(scaled objective, constraint vector >= 0) at scaled design ``z``."""
+        key = np.asarray(z, dtype=float).tobytes()
+        hit = self._cache.get(key)
+        if hit is not None:
+            return hit
+        params = self.problem.params_for(self.x_of(z))
+        r = responses(params, self.masses, self.problem.road)
+        self.count += 1
+        n = self.n_nodes
+        _, _, obj = measure_value(self.problem, r.wk_rms_mps2[:n])
+        c = constraint_vector(self.problem, take_masses(r, self.cons_index), self.tolerance)
+        c = np.where(np.isfinite(c), c, -1e6)
+        out = (obj / self.scale, c)
+        if len(self._cache) > 256:
+            self._cache.clear()
+        self._cache[key] = out
+        return out
+
+    def jacobians(self, z: NDArray) -> tuple[NDArray, NDArray]:
+        key = np.asarray(z, dtype=float).tobytes()
+        hit = self._jac.get(key)
+        if hit is not None:
+            return hit
+        f0, c0 = self.values(z)
+        gf = np.empty(z.size)
+        gc = np.empty((c0.size, z.size))
+        for i in range(z.size):
+            h = _FD_STEP if z[i] + _FD_STEP <= 1.0 else -_FD_STEP
+            zi = np.array(z, dtype=float)
+            zi[i] += h
+            fi, ci = self.values(zi)
+            gf[i] = (fi - f0) / h
+            gc[:, i] = (ci - c0) / h
+        self._jac[key] = (gf, gc)
+        return gf, gc
+
+    def record(self, z: NDArray) -> None:
+        f, c = self.values(z)
+        self.history.append((self.count, self.start, f * self.scale,
+                             float(max(0.0, -np.min(c)))))
+
+
+def _starts(problem: Problem, n: int, seed: int) -> NDArray:
+    lo, hi = problem.lower, problem.upper
+    base = np.array([problem.baseline_design()[v.path] for v in problem.variables])
+    z0 = np.clip((base - lo) / (hi - lo), 0.0, 1.0)
+    pts = [z0]
+    if n > 1:
+        sob = qmc.Sobol(len(problem.variables), scramble=True, seed=seed)
+        pts += list(sob.random_base2(max(0, math.ceil(math.log2(n - 1))))[:n - 1])
+    return np.array(pts[:max(1, n)])
+
+
+def _slsqp(ev: _Evaluator, z0: NDArray, maxiter: int, ftol: float) -> Any:
+    cons = {"type": "ineq", "fun": lambda z: ev.values(z)[1],
+            "jac": lambda z: ev.jacobians(z)[1]}
+    return sopt.minimize(lambda z: ev.values(z)[0], z0, jac=lambda z: ev.jacobians(z)[0],
+                         method="SLSQP", bounds=[(0.0, 1.0)] * z0.size, constraints=[cons],
+                         callback=ev.record, options={"maxiter": maxiter, "ftol": ftol})
+
+
+def _min_violation(ev: _Evaluator, z0: NDArray, maxiter: int) -> NDArray:
+    """The design minimising the largest scaled violation (slack formulation, SLSQP)."""
+    d = z0.size
+
+    def cons(y):
+        return ev.values(y[:d])[1] + y[d]
+
+    def cons_jac(y):
+        gc = ev.jacobians(y[:d])[1]
+        return np.hstack([gc, np.ones((gc.shape[0], 1))])
+
+    s0 = max(0.0, -float(np.min(ev.values(z0)[1])))
+    res = sopt.minimize(lambda y: y[d], np.append(z0, s0),
+                        jac=lambda y: np.append(np.zeros(d), 1.0), method="SLSQP",
+                        bounds=[(0.0, 1.0)] * d + [(0.0, None)],
+                        constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
+                        options={"maxiter": maxiter, "ftol": 1e-10})
+    return np.clip(res.x[:d], 0.0, 1.0)
+
+
+def _violation(ev: _Evaluator, z: NDArray) -> float:
+    return float(max(0.0, -np.min(ev.values(z)[1])))
+
+
+def _exchange_masses(problem: Problem, best: Evaluation, tolerance: float) -> list[float]:
+    """Band-grid masses where ``best`` violates a constraint (with half the margin)."""
+    c = constraint_vector(problem, best.band, 0.5 * tolerance)
+    n = best.band.mass_kg.size
+    # constraint_vector stacks 5 families of (n, 4) blocks
+    blocks = c.reshape(5, n, 4).min(axis=2)
+    out = []
+    for fam in blocks:
+        if np.min(fam) < -_FEASIBLE_TOL:
+            out.append(float(best.band.mass_kg[int(np.argmin(fam))]))
+    return sorted(set(out))
+
+
+def optimize(problem: Problem, *, method: str = "slsqp", starts: int = 8, seed: int = 0,
+             tolerance: float = 1e-4, maxiter: int = 200,
+             progress: Callable[[int, int], None] | None = None,
+             de_options: dict[str, Any] | None = None) -> OptimizeResult:
+    """Minimise the problem's robust objective under its constraints.
+
+    Args:
+        problem: the design problem.
+        method: ``"slsqp"`` (multi-start, default) or ``"de"`` (differential evolution).
+        starts: SLSQP starts (the baseline and ``starts - 1`` Sobol points), 1-64.
+        seed: seed of the Sobol starts / of differential evolution.
+        tolerance: relative safety margin every limit is met by, in [0, 0.01].
+        maxiter: SLSQP iterations per start.
+        progress: called as ``progress(done, total)`` after each start.
+        de_options: extra keyword arguments of ``scipy.optimize.differential_evolution``.
+
+    Returns:
+        :class:`OptimizeResult`.
+
+    Raises:
+        InfeasibleProblem: no start reaches a feasible design.
+        ValueError: bad options.
+    """
+    if method not in OPTIMIZERS:
+        raise ValueError(f"method={method!r} is not one of {', '.join(OPTIMIZERS)}")
+    if isinstance(starts, bool) or not isinstance(starts, int) or not 1 <= starts <= 64:
+        raise ValueError(f"starts={starts!r} is outside the allowed range [1, 64]")
+    if not (0.0 <= tolerance <= 0.01):
+        raise ValueError(f"tolerance={tolerance!r} is outside the allowed range [0, 0.01]")
+    t0 = time.perf_counter()
+    ev = _Evaluator(problem, tolerance)
+    baseline = evaluate_params(problem, problem.baseline)
+    ev.count += 1
+    records: list[dict[str, Any]] = []
+    candidates: list[NDArray] = []
+    if method == "slsqp":
+        z_starts = _starts(problem, starts, seed)
+        for i, z0 in enumerate(z_starts):
+            ev.start = i
+            n0 = ev.count
+            res = _slsqp(ev, z0, maxiter, 1e-10)
+            z = np.clip(res.x, 0.0, 1.0)
+            candidates.append(z)
+            records.append({"x0": ev.x_of(z0).tolist(), "x": ev.x_of(z).tolist(),
+                            "objective": ev.values(z)[0] * ev.scale,
+                            "feasible": _violation(ev, z) <= _FEASIBLE_TOL,
+                            "evaluations": ev.count - n0, "message": str(res.message)})
+            if progress:
+                progress(i + 1, len(z_starts))
+    else:
+        opts = {"popsize": 15, "maxiter": 300, "tol": 1e-8, "polish": False,
+                "init": "sobol"}
+        opts.update(de_options or {})
+        nlc = sopt.NonlinearConstraint(lambda z: ev.values(z)[1], 0.0, np.inf)
+        res = sopt.differential_evolution(lambda z: ev.values(z)[0],
+                                          [(0.0, 1.0)] * len(problem.variables),
+                                          constraints=(nlc,), rng=seed, **opts)
+        z = np.clip(res.x, 0.0, 1.0)
+        ev.start = 0
+        pol = _slsqp(ev, z, maxiter, 1e-10)  # local polish of the DE optimum
+        zp = np.clip(pol.x, 0.0, 1.0)
+        if _violation(ev, zp) <= _FEASIBLE_TOL and ev.values(zp)[0] <= ev.values(z)[0]:
+            z = zp
+        candidates.append(z)
+        records.append({"x0": None, "x": ev.x_of(z).tolist(),
+                        "objective": ev.values(z)[0] * ev.scale,
+                        "feasible": _violation(ev, z) <= _FEASIBLE_TOL,
+                        "evaluations": ev.count, "message": str(res.message)})
+        if progress:
+            progress(1, 1)
+    feasible = [z for z in candidates if _violation(ev, z) <= _FEASIBLE_TOL]
+    if not feasible:
+        closest = min(candidates, key=lambda z: _violation(ev, z))
+        closest = _min_violation(ev, closest, maxiter)
+        raise InfeasibleProblem(evaluate(problem, ev.x_of(closest)), ev.count)
+    z_best = min(feasible, key=lambda z: ev.values(z)[0])
+    best = evaluate(problem, ev.x_of(z_best))
+    ev.count += 1
+    added: list[float] = []
+    for _ in range(8):  # exchange: masses of the band grid where a limit is exceeded
+        new = [m for m in _exchange_masses(problem, best, tolerance) if m not in added]
+        if not new:
+            break
+        added += new
+        ev.set_extra(added)
+        ev.start = len(records)
+        res = _slsqp(ev, z_best, maxiter, 1e-10)
+        z = np.clip(res.x, 0.0, 1.0)
+        if _violation(ev, z) > _FEASIBLE_TOL:
+            z = _min_violation(ev, z, maxiter)
+            if _violation(ev, z) > _FEASIBLE_TOL:
+                raise InfeasibleProblem(evaluate(problem, ev.x_of(z)), ev.count)
+        z_best = z
+        best = evaluate(problem, ev.x_of(z_best))
+        ev.count += 1
+    return OptimizeResult(problem=problem, best=best, baseline=baseline, method=method,
+                          evaluations=ev.count, wall_s=time.perf_counter() - t0,
+                          starts=records, history=list(ev.history),
+                          added_masses_kg=added)
+
+
+@dataclass
+class ParetoResult:
+    """A front of (robust comfort objective, worst DLC) from NSGA-II.
+
+    Attributes:
+        front: evaluations of the non-dominated designs, sorted by ``dlc_worst``.
+        evaluations: design evaluations.
+        wall_s: wall time, s.
+    """
+
+    problem: Problem
+    front: list[Evaluation]
+    evaluations: int
+    wall_s: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"front": [{"design": e.design, "objective": e.statistics["objective"],
+                           "dlc_worst": e.statistics["dlc_worst"],
+                           "statistics": dict(e.statistics)} for e in self.front],
+                "evaluations": int(self.evaluations), "wall_s": float(self.wall_s)}
+
+
+def pareto(problem: Problem, *, pop_size: int = 40, generations: int = 40, seed: int = 0,
+           tolerance: float = 1e-4) -> ParetoResult:
+    """NSGA-II front of the robust objective against ``dlc_worst`` (pymoo).
+
+    The DLC limit is not a constraint here (it is the second objective); every other
+    constraint is.
+
+    Args:
+        problem: the design problem.
+        pop_size: population size (4-1000).
+        generations: generations (1-1000).
+        seed: pymoo's seed (same seed, same front).
+        tolerance: relative safety margin of the other constraints.
+    """
+    from pymoo.algorithms.moo.nsga2 import NSGA2
+    from pymoo.core.problem import Problem as PymooProblem
+    from pymoo.optimize import minimize as pymoo_minimize
+
+    for name, v, lo, hi in (("pop_size", pop_size, 4, 1000),
+                            ("generations", generations, 1, 1000)):
+        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+            raise ValueError(f"{name}={v!r} is outside the allowed range [{lo}, {hi}]")
+    t0 = time.perf_counter()
+    ev = _Evaluator(problem, tolerance)
+    n_var = len(problem.variables)
+
+    def objectives(z: NDArray) -> tuple[float, float, NDArray]:
+        f, c = ev.values(z)
+        blocks = c.reshape(5, ev.n_cons_masses, 4)
+        # the worst DLC from its constraint family c = 1 - dlc / limit - tolerance
+        dlc = float(np.max((1.0 - ev.tolerance - blocks[3]) * problem.limits.dlc_max))
+        other = np.concatenate([blocks[i].ravel() for i in (0, 1, 2, 4)])
+        return f * ev.scale, dlc, other
+
+    class _P(PymooProblem):
+        def __init__(self) -> None:
+            nc = objectives(np.full(n_var, 0.5))[2].size
+            super().__init__(n_var=n_var, n_obj=2, n_ieq_constr=nc, xl=0.0, xu=1.0)
+
+        def _evaluate(self, X, out, *args, **kwargs):
+            rows = [objectives(np.asarray(x, dtype=float)) for x in X]
+            out["F"] = np.array([[r[0], r[1]] for r in rows])
+            out["G"] = -np.array([r[2] for r in rows])
+
+    res = pymoo_minimize(_P(), NSGA2(pop_size=pop_size), ("n_gen", generations), seed=seed,
+                         verbose=False)
+    X = np.atleast_2d(res.X) if res.X is not None else np.empty((0, n_var))
+    front = [evaluate(problem, ev.x_of(x)) for x in X]
+    ev.count += len(front)
+    front.sort(key=lambda e: e.statistics["dlc_worst"])
+    return ParetoResult(problem=problem, front=front, evaluations=ev.count,
+                        wall_s=time.perf_counter() - t0)
+
