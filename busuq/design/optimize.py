@@ -50,6 +50,8 @@ __all__ = ["OPTIMIZERS", "InfeasibleProblem", "OptimizeResult", "ParetoResult", 
 OPTIMIZERS: tuple[str, ...] = ("slsqp", "de")
 _FD_STEP = 1e-6  # forward-difference step in the scaled variables
 _FEASIBLE_TOL = 1e-9  # scaled constraint value counted as met
+_INVALID_OBJECTIVE = 1e3  # scaled objective of a design that is not a valid bus
+_INVALID_VIOLATION = 1e3  # scaled violation of every constraint of such a design
 
 
 class InfeasibleProblem(RuntimeError):
@@ -162,11 +164,27 @@ class _Evaluator:
         where = {float(m): i for i, m in enumerate(self.masses)}
         self.cons_index = np.array([where[float(m)] for m in cm])
         self.n_cons_masses = cm.size
+        self.n_constraints = 5 * 4 * cm.size
         self._cache = {}
         self._jac = {}
 
     def x_of(self, z: NDArray) -> NDArray:
-        return self.lo + np.clip(z, 0.0, 1.0) * (self.hi - self.lo)
+        """Design values of scaled variables ``z`` in [0, 1]: logarithmic between positive
+        bounds (pressures, areas, heights, damping: relative changes matter), linear where
+        the lower bound is 0 or below (an auxiliary volume that may vanish)."""
+        z = np.clip(np.asarray(z, dtype=float), 0.0, 1.0)
+        x = self.lo + z * (self.hi - self.lo)
+        pos = self.lo > 0
+        x[pos] = self.lo[pos] * (self.hi[pos] / self.lo[pos]) ** z[pos]
+        return x
+
+    def z_of(self, x: NDArray) -> NDArray:
+        """Inverse of :meth:`x_of` (values outside the bounds are clipped to them)."""
+        x = np.clip(np.asarray(x, dtype=float), self.lo, self.hi)
+        z = (x - self.lo) / (self.hi - self.lo)
+        pos = self.lo > 0
+        z[pos] = np.log(x[pos] / self.lo[pos]) / np.log(self.hi[pos] / self.lo[pos])
+        return np.clip(z, 0.0, 1.0)
 
     def values(self, z: NDArray) -> tuple[float, NDArray]:
         """(scaled objective, constraint vector >= 0) at scaled design ``z``."""
@@ -174,9 +192,14 @@ class _Evaluator:
         hit = self._cache.get(key)
         if hit is not None:
             return hit
-        params = self.problem.params_for(self.x_of(z))
-        r = responses(params, self.masses, self.problem.road)
         self.count += 1
+        try:
+            params = self.problem.params_for(self.x_of(z))
+            r = responses(params, self.masses, self.problem.road)
+        except ValueError:  # not a bus (e.g. a chamber that cannot carry the load)
+            out = (_INVALID_OBJECTIVE, np.full(self.n_constraints, -_INVALID_VIOLATION))
+            self._cache[key] = out
+            return out
         n = self.n_nodes
         _, _, obj = measure_value(self.problem, r.wk_rms_mps2[:n])
         c = constraint_vector(self.problem, take_masses(r, self.cons_index), self.tolerance)
@@ -211,15 +234,32 @@ class _Evaluator:
                              float(max(0.0, -np.min(c)))))
 
 
-def _starts(problem: Problem, n: int, seed: int) -> NDArray:
-    lo, hi = problem.lower, problem.upper
-    base = np.array([problem.baseline_design()[v.path] for v in problem.variables])
-    z0 = np.clip((base - lo) / (hi - lo), 0.0, 1.0)
-    pts = [z0]
+def _starts(ev: _Evaluator, n: int, seed: int) -> NDArray:
+    """The baseline (clipped to the bounds) and ``n - 1`` scrambled Sobol points."""
+    problem = ev.problem
+    base = problem.baseline_design()
+    # an unset baseline value (a levelled design from a closed baseline) starts mid-range
+    mid = ev.x_of(np.full(len(problem.variables), 0.5))
+    x0 = np.array([mid[i] if base[v.path] is None else base[v.path]
+                   for i, v in enumerate(problem.variables)])
+    pts = [ev.z_of(x0)]
     if n > 1:
         sob = qmc.Sobol(len(problem.variables), scramble=True, seed=seed)
         pts += list(sob.random_base2(max(0, math.ceil(math.log2(n - 1))))[:n - 1])
     return np.array(pts[:max(1, n)])
+
+
+def _valid(ev: _Evaluator, z: NDArray) -> bool:
+    return ev.values(z)[0] < _INVALID_OBJECTIVE
+
+
+def _valid_start(ev: _Evaluator, z0: NDArray, z_ref: NDArray) -> NDArray:
+    """``z0``, or the first point towards ``z_ref`` (the baseline) that is a valid bus."""
+    for t in np.linspace(0.0, 1.0, 9):
+        z = z0 + t * (z_ref - z0)
+        if _valid(ev, z):
+            return z
+    return z0
 
 
 def _slsqp(ev: _Evaluator, z0: NDArray, maxiter: int, ftol: float) -> Any:
@@ -303,10 +343,11 @@ def optimize(problem: Problem, *, method: str = "slsqp", starts: int = 8, seed: 
     records: list[dict[str, Any]] = []
     candidates: list[NDArray] = []
     if method == "slsqp":
-        z_starts = _starts(problem, starts, seed)
+        z_starts = _starts(ev, starts, seed)
         for i, z0 in enumerate(z_starts):
             ev.start = i
             n0 = ev.count
+            z0 = _valid_start(ev, z0, z_starts[0])
             res = _slsqp(ev, z0, maxiter, 1e-10)
             z = np.clip(res.x, 0.0, 1.0)
             candidates.append(z)

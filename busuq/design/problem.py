@@ -104,6 +104,21 @@ def _resolve(obj: Any, parts: list[str], dotted: str) -> Any:
     return obj
 
 
+def _optional_float(params: BusParams, full_path: str) -> bool:
+    """True if the field at ``full_path`` is declared ``float | None``."""
+    *groups, name = full_path.split(".")
+    obj = _resolve(params, groups, full_path) if groups else params
+    f = {f.name: f for f in fields(obj)}[name]
+    return "float" in str(f.type) and "None" in str(f.type)
+
+
+def spring_overrides(spring: str) -> dict[str, Any]:
+    """Parameter overrides that select the spring model (both axles)."""
+    if spring == "levelled":
+        return {"front.air_spring.levelling": True, "rear.air_spring.levelling": True}
+    return {}
+
+
 def expand_path(params: BusParams, path: str) -> tuple[str, ...]:
     """The full parameter paths a design-variable path sets.
 
@@ -131,6 +146,8 @@ def expand_path(params: BusParams, path: str) -> tuple[str, ...]:
         targets = (f"front.{path}", f"rear.{path}")
     if is_dataclass(value):
         raise ValueError(f"parameter path {path!r} is a group, not a value")
+    if value is None and _optional_float(params, targets[0]):
+        return targets  # an unset optional number (e.g. ride_height_m of a closed chamber)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ValueError(f"parameter {path!r} = {value!r} is not numeric; a design variable "
                          "must be a numeric parameter")
@@ -162,16 +179,21 @@ class Variable:
         return ""
 
 
-def _make_variable(params: BusParams, path: str, lower: float, upper: float) -> Variable:
+def _make_variable(params: BusParams, path: str, lower: float, upper: float,
+                   spring: str = "closed") -> Variable:
     lo = check_number(f"{path} lower bound", lower, "", -math.inf, math.inf)
     hi = check_number(f"{path} upper bound", upper, "", -math.inf, math.inf)
     if not lo < hi:
         raise ValueError(f"design variable {path}: bounds {lo:g}:{hi:g} are inverted or empty "
                          "(need lower < upper)")
     targets = expand_path(params, path)
+    context = spring_overrides(spring)
+    if spring == "levelled" and not any(t.endswith("ride_height_m") for t in targets):
+        context.update({"front.air_spring.ride_height_m": 0.3,
+                        "rear.air_spring.ride_height_m": 0.3})
     for bound in (lo, hi):
         try:
-            with_overrides(params, {t: bound for t in targets})
+            with_overrides(params, {**context, **{t: bound for t in targets}})
         except ValueError as exc:
             raise ValueError(f"design variable {path}: bound {bound:g} is outside the "
                              f"parameter's valid range ({exc})") from None
@@ -201,7 +223,7 @@ def default_variables(params: BusParams, spring: str = "closed", *,
     for name in names:
         lo, hi = _DEFAULT_BOUNDS[name]
         paths = [f"front.{name}", f"rear.{name}"] if per_axle else [name]
-        out += [_make_variable(params, p, lo, hi) for p in paths]
+        out += [_make_variable(params, p, lo, hi, spring) for p in paths]
     return out
 
 
@@ -413,10 +435,7 @@ class Problem:
             ValueError: a value outside a parameter's valid range (names it).
         """
         x = self.design_vector(design)
-        over: dict[str, Any] = {}
-        if self.spring == "levelled":
-            over["front.air_spring.levelling"] = True
-            over["rear.air_spring.levelling"] = True
+        over: dict[str, Any] = spring_overrides(self.spring)
         for path, value in self.fixed.items():
             for t in expand_path(self.baseline, path):
                 over[t] = float(value)
@@ -425,11 +444,13 @@ class Problem:
                 over[t] = float(xv)
         return with_overrides(self.baseline, over)
 
-    def baseline_design(self) -> dict[str, float]:
-        """The baseline's value of every variable (not clipped to the bounds)."""
-        out = {}
+    def baseline_design(self) -> dict[str, float | None]:
+        """The baseline's value of every variable (not clipped to the bounds; ``None`` for
+        an unset optional one, e.g. the ride height of a closed chamber)."""
+        out: dict[str, float | None] = {}
         for v in self.variables:
-            out[v.path] = float(_resolve(self.baseline, v.targets[0].split("."), v.targets[0]))
+            val = _resolve(self.baseline, v.targets[0].split("."), v.targets[0])
+            out[v.path] = None if val is None else float(val)
         return out
 
     def describe(self) -> dict[str, Any]:
@@ -488,11 +509,11 @@ def make_problem(params: BusParams | None = None, dist: Distribution | None = No
         except ValueError as exc:
             raise ValueError(f"fixed {path}={value!r}: {exc}") from None
     for path, (lo, hi) in (variables or {}).items():
-        new = _make_variable(params, path, lo, hi)
+        new = _make_variable(params, path, lo, hi, spring)
         # a variable replaces every default that sets one of the same parameters
         var_list = [v for v in var_list if not set(v.targets) & set(new.targets)]
         if per_axle and len(new.targets) == 2:
-            var_list += [_make_variable(params, t, lo, hi) for t in new.targets]
+            var_list += [_make_variable(params, t, lo, hi, spring) for t in new.targets]
         else:
             var_list.append(new)
     fixed_targets = {t for p in fixed for t in expand_path(params, p)}
@@ -642,7 +663,8 @@ def evaluate_params(problem: Problem, params: BusParams,
     if design is None:
         design = {}
         for v in problem.variables:
-            design[v.path] = float(_resolve(params, v.targets[0].split("."), v.targets[0]))
+            val = _resolve(params, v.targets[0].split("."), v.targets[0])
+            design[v.path] = None if val is None else float(val)
     return Evaluation(design=dict(design), statistics=stats,
                       constraints=constraint_table(stats, problem.limits), nodes=nodes,
                       band=band)
