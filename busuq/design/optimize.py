@@ -1,9 +1,11 @@
 """Optimisers of a :class:`~busuq.design.problem.Problem`: library methods, not a hand search.
 
 - :func:`optimize` (default ``method="slsqp"``): scipy's SLSQP from several starts (the
-  baseline clipped to the bounds and a scrambled Sobol sequence seeded by ``seed``) on the
-  variables scaled to [0, 1], with forward-difference gradients of the objective and of
-  every per-mass, per-corner constraint. The constraints are a semi-infinite family (every
+  baseline clipped to the bounds and a scrambled Sobol sequence seeded by ``seed``), each
+  run to a loose tolerance (objective change 1e-4), then the two best polished to 1e-10;
+  on the variables scaled to [0, 1] (logarithmically between positive bounds), with
+  forward-difference gradients of the objective and of every per-mass, per-corner
+  constraint. The constraints are a semi-infinite family (every
   mass of the band): SLSQP sees them at the band's ends and the quadrature nodes inside it;
   the best design is then checked on the band grid and any mass where it violates a
   constraint is added to the set and the design re-polished (an exchange method), so the
@@ -50,6 +52,10 @@ __all__ = ["OPTIMIZERS", "InfeasibleProblem", "OptimizeResult", "ParetoResult", 
 OPTIMIZERS: tuple[str, ...] = ("slsqp", "de")
 _FD_STEP = 1e-6  # forward-difference step in the scaled variables
 _FEASIBLE_TOL = 1e-9  # scaled constraint value counted as met
+_EXPLORE_FTOL = 1e-4  # SLSQP ftol of the exploring starts (objective within ~0.2 %)
+_POLISH_FTOL = 1e-10  # SLSQP ftol of the polished runs
+_POLISHED = 2  # best explored starts that are polished
+_NEAR_FEASIBLE = 1e-3  # scaled violation below which an explored start may be polished
 _INVALID_OBJECTIVE = 1e3  # scaled objective of a design that is not a valid bus
 _INVALID_VIOLATION = 1e3  # scaled violation of every constraint of such a design
 
@@ -90,7 +96,9 @@ class OptimizeResult:
         method: ``"slsqp"`` or ``"de"``.
         evaluations: design evaluations (objective + constraints at one design), all told.
         wall_s: wall time of the optimisation, s.
-        starts: per start: ``x0``, ``x``, ``objective``, ``feasible``, ``evaluations``,
+        starts: per SLSQP run: ``stage`` (``explore``: a start to a loose tolerance;
+            ``polish``: one of the best explored points to a tight one; ``de``), ``x0``,
+            ``x``, ``objective``, ``violation`` (largest scaled), ``evaluations``,
             ``message``.
         history: ``(evaluation index, start, objective, largest scaled violation)`` of every
             design the optimiser stepped to (finite-difference probes excluded).
@@ -343,20 +351,39 @@ def optimize(problem: Problem, *, method: str = "slsqp", starts: int = 8, seed: 
     records: list[dict[str, Any]] = []
     candidates: list[NDArray] = []
     if method == "slsqp":
+        # stage 1: every start to a loose tolerance; stage 2: polish the best POLISHED
         z_starts = _starts(ev, starts, seed)
+        explored = []
         for i, z0 in enumerate(z_starts):
             ev.start = i
             n0 = ev.count
             z0 = _valid_start(ev, z0, z_starts[0])
-            res = _slsqp(ev, z0, maxiter, 1e-10)
+            res = _slsqp(ev, z0, maxiter, _EXPLORE_FTOL)
+            z = np.clip(res.x, 0.0, 1.0)
+            explored.append(z)
+            records.append({"stage": "explore", "x0": ev.x_of(z0).tolist(),
+                            "x": ev.x_of(z).tolist(), "objective": ev.values(z)[0] * ev.scale,
+                            "violation": _violation(ev, z), "evaluations": ev.count - n0,
+                            "message": str(res.message)})
+            if progress:
+                progress(i + 1, len(z_starts) + _POLISHED)
+        order = sorted(range(len(explored)),
+                       key=lambda j: (_violation(ev, explored[j]) > _NEAR_FEASIBLE,
+                                      ev.values(explored[j])[0]))
+        for k, j in enumerate(order[:_POLISHED]):
+            ev.start = len(z_starts) + k
+            n0 = ev.count
+            res = _slsqp(ev, explored[j], maxiter, _POLISH_FTOL)
             z = np.clip(res.x, 0.0, 1.0)
             candidates.append(z)
-            records.append({"x0": ev.x_of(z0).tolist(), "x": ev.x_of(z).tolist(),
+            records.append({"stage": "polish", "from_start": j,
+                            "x0": ev.x_of(explored[j]).tolist(), "x": ev.x_of(z).tolist(),
                             "objective": ev.values(z)[0] * ev.scale,
-                            "feasible": _violation(ev, z) <= _FEASIBLE_TOL,
-                            "evaluations": ev.count - n0, "message": str(res.message)})
+                            "violation": _violation(ev, z), "evaluations": ev.count - n0,
+                            "message": str(res.message)})
             if progress:
-                progress(i + 1, len(z_starts))
+                progress(len(z_starts) + k + 1, len(z_starts) + _POLISHED)
+        candidates += explored
     else:
         opts = {"popsize": 15, "maxiter": 300, "tol": 1e-8, "polish": False,
                 "init": "sobol"}
@@ -372,10 +399,10 @@ def optimize(problem: Problem, *, method: str = "slsqp", starts: int = 8, seed: 
         if _violation(ev, zp) <= _FEASIBLE_TOL and ev.values(zp)[0] <= ev.values(z)[0]:
             z = zp
         candidates.append(z)
-        records.append({"x0": None, "x": ev.x_of(z).tolist(),
+        records.append({"stage": "de", "x0": None, "x": ev.x_of(z).tolist(),
                         "objective": ev.values(z)[0] * ev.scale,
-                        "feasible": _violation(ev, z) <= _FEASIBLE_TOL,
-                        "evaluations": ev.count, "message": str(res.message)})
+                        "violation": _violation(ev, z), "evaluations": ev.count,
+                        "message": str(res.message)})
         if progress:
             progress(1, 1)
     feasible = [z for z in candidates if _violation(ev, z) <= _FEASIBLE_TOL]

@@ -49,6 +49,7 @@ __all__ = [
     "evaluate",
     "expand_path",
     "make_problem",
+    "constraint_values",
     "truncate_distribution",
 ]
 
@@ -307,6 +308,7 @@ class Problem:
         mass_nodes: nodes of the mass quadrature.
         mass_rule: one of :data:`~busuq.design.quadrature.MASS_RULES`.
         cut_probability: probability of the untruncated distribution outside the range.
+        mass_range_kg: the bus's physical mass range the distribution is truncated to, kg.
     """
 
     baseline: BusParams
@@ -323,6 +325,7 @@ class Problem:
     mass_nodes: int = 12
     mass_rule: str = "gauss"
     cut_probability: float = 0.0
+    mass_range_kg: tuple[float, float] = (12_200.0, 20_000.0)
 
     def __post_init__(self) -> None:
         if self.spring not in SPRINGS:
@@ -463,6 +466,7 @@ class Problem:
             "distribution": {"name": d.name, "mean_kg": float(d.mean()),
                              "std_kg": float(d.std()), "support_kg": list(d.support),
                              "cut_probability": self.cut_probability},
+            "mass_range_kg": list(self.mass_range_kg),
             "band_kg": list(self.band_kg),
             "band_quantiles": list(self.band_quantiles),
             "measure": self.measure, "k": self.k, "quantile": self.quantile,
@@ -525,7 +529,8 @@ def make_problem(params: BusParams | None = None, dist: Distribution | None = No
                              f"{list(v.targets)} or use --per-axle")
     var_list = [v for v in var_list if v not in removed]
     return Problem(baseline=params, variables=tuple(var_list), distribution=tdist,
-                   spring=spring, fixed=fixed, cut_probability=cut, **options)
+                   spring=spring, fixed=fixed, cut_probability=cut,
+                   mass_range_kg=(float(rng_kg[0]), float(rng_kg[1])), **options)
 
 
 @dataclass(frozen=True)
@@ -595,7 +600,7 @@ def surrogate_on_measure(problem: Problem, values_at_nodes: NDArray
     return cheb((m - c) / h), w
 
 
-def _constraint_values(r: Responses, limits: Limits) -> dict[str, NDArray[np.float64]]:
+def constraint_values(r: Responses, limits: Limits) -> dict[str, NDArray[np.float64]]:
     """Per-mass worst-corner values of each constrained statistic, ``(n,)``."""
     return {
         "static_height_min_m": r.static_height_m.min(axis=1),
@@ -649,7 +654,7 @@ def evaluate_params(problem: Problem, params: BusParams,
     r = responses(params, masses, problem.road)
     nodes, band = split_responses(r, n_nodes)
     mean, std, obj = measure_value(problem, nodes.wk_rms_mps2)
-    cv = _constraint_values(band, problem.limits)
+    cv = constraint_values(band, problem.limits)
     stats = {
         "wk_rms_mean_mps2": mean,
         "wk_rms_std_mps2": std,

@@ -1,0 +1,173 @@
+"""Optimise under assumed mass distributions, judge the optima under the true one.
+
+:func:`compare` optimises the same problem under each of several mass distributions and
+evaluates every optimum under the ``truth`` distribution: its statistics, its constraints
+on the truth's band, and, for every constraint, the probability mass of the truth (over the
+whole physical range) for which the design violates it (:func:`violated_probability`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from busuq.design.optimize import OptimizeResult, optimize
+from busuq.design.problem import (
+    CONSTRAINTS,
+    Evaluation,
+    Problem,
+    constraint_values,
+    evaluate,
+    truncate_distribution,
+)
+from busuq.design.spectral import responses
+from busuq.uq.distributions import Distribution
+
+__all__ = ["CompareResult", "compare", "violated_probability", "with_distribution"]
+
+#: Masses over the truth's range on which the constraint functions are tabulated.
+VIOLATION_GRID_POINTS: int = 161
+
+
+def with_distribution(problem: Problem, dist: Distribution) -> Problem:
+    """The same problem under another (untruncated) distribution, truncated to the
+    problem's mass range."""
+    t, cut = truncate_distribution(dist, problem.mass_range_kg)
+    return dataclasses.replace(problem, distribution=t, cut_probability=cut)
+
+
+def violated_probability(problem: Problem, params: Any) -> dict[str, float]:
+    """Probability under the problem's distribution that each constraint is violated.
+
+    The constraint functions (worst corner) are tabulated on
+    :data:`VIOLATION_GRID_POINTS` masses over the distribution's whole support (the bus's
+    physical range), each crossing of a limit is located by linear interpolation, and the
+    probability of the violated intervals is summed from the CDF.
+
+    Returns:
+        ``{constraint: probability}`` for every name in :data:`CONSTRAINTS`.
+    """
+    lo, hi = problem.distribution.support
+    m = np.linspace(lo, hi, VIOLATION_GRID_POINTS)
+    cv = constraint_values(responses(params, m, problem.road), problem.limits)
+    out = {}
+    for name, sense in CONSTRAINTS.items():
+        lim = problem.limits.limit(name)
+        g = (lim - cv[name]) if sense == ">=" else (cv[name] - lim)  # > 0: violated
+        out[name] = _probability_positive(problem.distribution, m, g)
+    return out
+
+
+def _probability_positive(dist: Distribution, m: NDArray, g: NDArray) -> float:
+    """P(g(M) > 0) for g tabulated at masses m (linear between the points)."""
+    g = np.where(np.isfinite(g), g, 1e300)
+    pos = g > 0
+    if not pos.any():
+        return 0.0
+    edges: list[tuple[float, float]] = []
+    start = float(m[0]) if pos[0] else None
+    for i in range(1, m.size):
+        if pos[i] != pos[i - 1]:
+            # crossing between m[i-1] and m[i]
+            t = g[i - 1] / (g[i - 1] - g[i])
+            x = float(m[i - 1] + t * (m[i] - m[i - 1]))
+            if pos[i]:
+                start = x
+            else:
+                edges.append((start, x))
+                start = None
+    if start is not None:
+        edges.append((start, float(m[-1])))
+    cdf = np.asarray(dist.cdf(np.array(edges).ravel()), dtype=float).reshape(-1, 2)
+    return float(np.clip(np.sum(cdf[:, 1] - cdf[:, 0]), 0.0, 1.0))
+
+
+@dataclass
+class CompareResult:
+    """Optima under each distribution and their evaluation under the truth."""
+
+    truth: str
+    optima: dict[str, OptimizeResult]
+    under_real: dict[str, Evaluation]
+    violated: dict[str, dict[str, float]]
+    baseline_under_real: Evaluation
+    baseline_violated: dict[str, float]
+    wall_s: float
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``busuq design compare --json`` object."""
+        optima = {}
+        for name, res in self.optima.items():
+            own = res.best.to_dict()
+            real = self.under_real[name].to_dict()
+            optima[name] = {
+                "design": own["design"],
+                "under_own": {"statistics": own["statistics"],
+                              "constraints": own["constraints"]},
+                "under_real": {"statistics": real["statistics"],
+                               "constraints": real["constraints"],
+                               "violated_probability": dict(self.violated[name])},
+                "evaluations": res.evaluations,
+                "wall_s": res.wall_s,
+            }
+        b = self.baseline_under_real.to_dict()
+        return {"truth": self.truth, "optima": optima,
+                "baseline": {"design": b["design"],
+                             "under_real": {"statistics": b["statistics"],
+                                            "constraints": b["constraints"],
+                                            "violated_probability":
+                                                dict(self.baseline_violated)}},
+                "wall_s": self.wall_s}
+
+
+def compare(problem: Problem, dists: Mapping[str, Distribution], truth: str = "real", *,
+            truth_dist: Distribution | None = None,
+            progress: Callable[[str], None] | None = None,
+            **optimize_options: Any) -> CompareResult:
+    """Optimise under each distribution; judge every optimum under ``truth``.
+
+    Args:
+        problem: the problem (its own distribution is replaced by each of ``dists``).
+        dists: name -> untruncated distribution to design under.
+        truth: the name of the distribution the optima are judged under (one of ``dists``
+            or given as ``truth_dist``).
+        truth_dist: the truth's distribution if it is not among ``dists``.
+        progress: called with each distribution's name before it is optimised.
+        **optimize_options: passed to :func:`busuq.design.optimize.optimize`.
+
+    Raises:
+        ValueError: no truth distribution.
+        InfeasibleProblem: a distribution under which no design is feasible.
+    """
+    import time
+
+    t0 = time.perf_counter()
+    if truth_dist is None:
+        if truth not in dists:
+            raise ValueError(f"truth={truth!r} is not one of the distributions "
+                             f"{', '.join(dists)}; give truth_dist")
+        truth_dist = dists[truth]
+    p_truth = with_distribution(problem, truth_dist)
+    optima: dict[str, OptimizeResult] = {}
+    under: dict[str, Evaluation] = {}
+    viol: dict[str, dict[str, float]] = {}
+    for name, dist in dists.items():
+        if progress:
+            progress(name)
+        p = with_distribution(problem, dist)
+        res = optimize(p, **optimize_options)
+        optima[name] = res
+        under[name] = evaluate(p_truth, res.design)
+        viol[name] = violated_probability(p_truth, p.params_for(res.design))
+    from busuq.design.problem import evaluate_params
+
+    base = evaluate_params(p_truth, p_truth.baseline)
+    return CompareResult(truth=truth, optima=optima, under_real=under, violated=viol,
+                         baseline_under_real=base,
+                         baseline_violated=violated_probability(p_truth, p_truth.baseline),
+                         wall_s=time.perf_counter() - t0)
