@@ -25,6 +25,7 @@ COMMANDS: tuple[str, ...] = (
     "model",
     "simulate",
     "uq",
+    "design",
     "estimate",
     "record",
     "play",

@@ -271,6 +271,7 @@ def _valid_start(ev: _Evaluator, z0: NDArray, z_ref: NDArray) -> NDArray:
 
 
 def _slsqp(ev: _Evaluator, z0: NDArray, maxiter: int, ftol: float) -> Any:
+    ev.record(z0)
     cons = {"type": "ineq", "fun": lambda z: ev.values(z)[1],
             "jac": lambda z: ev.jacobians(z)[1]}
     return sopt.minimize(lambda z: ev.values(z)[0], z0, jac=lambda z: ev.jacobians(z)[0],
