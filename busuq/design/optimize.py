@@ -53,9 +53,12 @@ OPTIMIZERS: tuple[str, ...] = ("slsqp", "de")
 _FD_STEP = 1e-6  # forward-difference step in the scaled variables
 _FEASIBLE_TOL = 1e-9  # scaled constraint value counted as met
 _EXPLORE_FTOL = 1e-4  # SLSQP ftol of the exploring starts (objective within ~0.2 %)
+_EXPLORE_MAXITER = 40  # SLSQP iterations of an exploring start
 _POLISH_FTOL = 1e-10  # SLSQP ftol of the polished runs
 _POLISHED = 2  # best explored starts that are polished
 _NEAR_FEASIBLE = 1e-3  # scaled violation below which an explored start may be polished
+_STALL_ITERATIONS = 4  # an infeasible run stops after this many iterations without
+_STALL_IMPROVEMENT = 0.01  # this relative decrease of its largest violation
 _INVALID_OBJECTIVE = 1e3  # scaled objective of a design that is not a valid bus
 _INVALID_VIOLATION = 1e3  # scaled violation of every constraint of such a design
 
@@ -271,12 +274,23 @@ def _valid_start(ev: _Evaluator, z0: NDArray, z_ref: NDArray) -> NDArray:
 
 
 def _slsqp(ev: _Evaluator, z0: NDArray, maxiter: int, ftol: float) -> Any:
+    """SLSQP from ``z0``; stops early when it stalls at an infeasible point."""
     ev.record(z0)
+    stall: list[float] = []
+
+    def callback(z: NDArray) -> None:
+        ev.record(z)
+        v = ev.history[-1][3]
+        stall.append(v)
+        if (v > _NEAR_FEASIBLE and len(stall) > _STALL_ITERATIONS
+                and v > (1.0 - _STALL_IMPROVEMENT) * stall[-1 - _STALL_ITERATIONS]):
+            raise StopIteration  # infeasible and no longer getting closer
+
     cons = {"type": "ineq", "fun": lambda z: ev.values(z)[1],
             "jac": lambda z: ev.jacobians(z)[1]}
     return sopt.minimize(lambda z: ev.values(z)[0], z0, jac=lambda z: ev.jacobians(z)[0],
                          method="SLSQP", bounds=[(0.0, 1.0)] * z0.size, constraints=[cons],
-                         callback=ev.record, options={"maxiter": maxiter, "ftol": ftol})
+                         callback=callback, options={"maxiter": maxiter, "ftol": ftol})
 
 
 def _min_violation(ev: _Evaluator, z0: NDArray, maxiter: int) -> NDArray:
@@ -290,13 +304,14 @@ def _min_violation(ev: _Evaluator, z0: NDArray, maxiter: int) -> NDArray:
         gc = ev.jacobians(y[:d])[1]
         return np.hstack([gc, np.ones((gc.shape[0], 1))])
 
-    s0 = max(0.0, -float(np.min(ev.values(z0)[1])))
+    s0 = _violation(ev, z0)
     res = sopt.minimize(lambda y: y[d], np.append(z0, s0),
                         jac=lambda y: np.append(np.zeros(d), 1.0), method="SLSQP",
                         bounds=[(0.0, 1.0)] * d + [(0.0, None)],
                         constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
-                        options={"maxiter": maxiter, "ftol": 1e-10})
-    return np.clip(res.x[:d], 0.0, 1.0)
+                        options={"maxiter": maxiter, "ftol": 1e-8})
+    z = np.clip(res.x[:d], 0.0, 1.0)
+    return z if _violation(ev, z) <= s0 else z0
 
 
 def _violation(ev: _Evaluator, z: NDArray) -> float:
@@ -359,7 +374,7 @@ def optimize(problem: Problem, *, method: str = "slsqp", starts: int = 8, seed: 
             ev.start = i
             n0 = ev.count
             z0 = _valid_start(ev, z0, z_starts[0])
-            res = _slsqp(ev, z0, maxiter, _EXPLORE_FTOL)
+            res = _slsqp(ev, z0, min(maxiter, _EXPLORE_MAXITER), _EXPLORE_FTOL)
             z = np.clip(res.x, 0.0, 1.0)
             explored.append(z)
             records.append({"stage": "explore", "x0": ev.x_of(z0).tolist(),
@@ -409,7 +424,7 @@ def optimize(problem: Problem, *, method: str = "slsqp", starts: int = 8, seed: 
     feasible = [z for z in candidates if _violation(ev, z) <= _FEASIBLE_TOL]
     if not feasible:
         closest = min(candidates, key=lambda z: _violation(ev, z))
-        closest = _min_violation(ev, closest, maxiter)
+        closest = _min_violation(ev, closest, min(maxiter, 50))
         raise InfeasibleProblem(evaluate(problem, ev.x_of(closest)), ev.count)
     z_best = min(feasible, key=lambda z: ev.values(z)[0])
     best = evaluate(problem, ev.x_of(z_best))
