@@ -150,7 +150,9 @@ def mass_rule(dist: Distribution, n: int = 12, rule: str = "gauss") -> MassRule:
     w = np.asarray(w, dtype=float)
     order = np.argsort(m)
     m, w = m[order], w[order]
-    if not (np.all(np.isfinite(m)) and np.all(w >= 0)) or (n > 1 and np.any(np.diff(m) <= 0)):
+    # (germ rules may map far-tail nodes onto the same end of a truncated range: valid)
+    repeated = rule == "gauss" and n > 1 and np.any(np.diff(m) <= 0)
+    if not (np.all(np.isfinite(m)) and np.all(w >= 0)) or repeated:
         raise ValueError(f"the {rule} rule of {n} nodes has repeated or invalid nodes for this "
                          "distribution (it has too few distinct masses); use fewer nodes")
     return MassRule(mass_kg=m, weight=w / w.sum(), rule=rule)
