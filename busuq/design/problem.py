@@ -507,11 +507,17 @@ def make_problem(params: BusParams | None = None, dist: Distribution | None = No
     tdist, cut = truncate_distribution(dist, rng_kg)
     var_list = default_variables(params, spring, per_axle=per_axle)
     fixed = dict(fixed or {})
+    fixed_by: dict[str, str] = {}
     for path, value in fixed.items():
         try:
             with_overrides(params, {t: float(value) for t in expand_path(params, path)})
         except ValueError as exc:
             raise ValueError(f"fixed {path}={value!r}: {exc}") from None
+        for t in expand_path(params, path):
+            if t in fixed_by:
+                raise ValueError(f"fixed paths {fixed_by[t]!r} and {path!r} both set {t!r} "
+                                 "(it is fixed twice)")
+            fixed_by[t] = path
     for path, (lo, hi) in (variables or {}).items():
         new = _make_variable(params, path, lo, hi, spring)
         # a variable replaces every default that sets one of the same parameters
