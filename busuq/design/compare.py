@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.optimize import brentq
 
 from busuq.design.optimize import OptimizeResult, optimize
 from busuq.design.problem import (
@@ -46,8 +47,9 @@ def violated_probability(problem: Problem, params: Any) -> dict[str, float]:
 
     The constraint functions (worst corner) are tabulated on
     :data:`VIOLATION_GRID_POINTS` masses over the distribution's whole support (the bus's
-    physical range), each crossing of a limit is located by linear interpolation, and the
-    probability of the violated intervals is summed from the CDF.
+    physical range); each crossing of a limit between two grid masses is located by
+    Brent's method on the model itself (to 1e-3 kg), and the probability of the violated
+    intervals is summed from the CDF.
 
     Returns:
         ``{constraint: probability}`` for every name in :data:`CONSTRAINTS`.
@@ -58,14 +60,23 @@ def violated_probability(problem: Problem, params: Any) -> dict[str, float]:
     out = {}
     for name, sense in CONSTRAINTS.items():
         lim = problem.limits.limit(name)
-        g = (lim - cv[name]) if sense == ">=" else (cv[name] - lim)  # > 0: violated
-        out[name] = _probability_positive(problem.distribution, m, g)
+
+        def excess(values: NDArray, name: str = name, sense: str = sense,
+                   lim: float = lim) -> NDArray:
+            g = (lim - values) if sense == ">=" else (values - lim)  # > 0: violated
+            return np.where(np.isfinite(g), g, 1e300)
+
+        def at(mass: float, name: str = name, excess=excess) -> float:
+            r = responses(params, np.array([mass]), problem.road)
+            return float(excess(constraint_values(r, problem.limits)[name])[0])
+
+        out[name] = _probability_positive(problem.distribution, m, excess(cv[name]), at)
     return out
 
 
-def _probability_positive(dist: Distribution, m: NDArray, g: NDArray) -> float:
-    """P(g(M) > 0) for g tabulated at masses m (linear between the points)."""
-    g = np.where(np.isfinite(g), g, 1e300)
+def _probability_positive(dist: Distribution, m: NDArray, g: NDArray,
+                          fn: Callable[[float], float]) -> float:
+    """P(g(M) > 0) for g tabulated at masses m; crossings refined on ``fn`` (= g)."""
     pos = g > 0
     if not pos.any():
         return 0.0
@@ -73,9 +84,7 @@ def _probability_positive(dist: Distribution, m: NDArray, g: NDArray) -> float:
     start = float(m[0]) if pos[0] else None
     for i in range(1, m.size):
         if pos[i] != pos[i - 1]:
-            # crossing between m[i-1] and m[i]
-            t = g[i - 1] / (g[i - 1] - g[i])
-            x = float(m[i - 1] + t * (m[i] - m[i - 1]))
+            x = float(brentq(fn, float(m[i - 1]), float(m[i]), xtol=1e-3))
             if pos[i]:
                 start = x
             else:
