@@ -131,14 +131,13 @@ class OptimizeResult:
 
     def to_dict(self) -> dict[str, Any]:
         """The ``busuq design run --json`` object (without ``verify``)."""
+        best, base = self.best.to_dict(), self.baseline.to_dict()
         return {
             "design": self.design,
-            "statistics": dict(self.best.statistics),
-            "baseline": {"design": dict(self.baseline.design),
-                         "statistics": dict(self.baseline.statistics),
-                         "constraints": self.baseline.to_dict()["constraints"]},
+            "statistics": best["statistics"],
+            "baseline": base,
             "improvement": self.improvement(),
-            "constraints": self.best.to_dict()["constraints"],
+            "constraints": best["constraints"],
             "evaluations": int(self.evaluations),
             "wall_s": float(self.wall_s),
             "method": self.method,

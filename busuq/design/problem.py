@@ -568,8 +568,14 @@ class Evaluation:
         return self.statistics["objective"]
 
     def to_dict(self) -> dict[str, Any]:
-        return {"design": dict(self.design), "statistics": dict(self.statistics),
-                "constraints": {k: dict(v) for k, v in self.constraints.items()}}
+        """JSON-able: a non-finite value (``travel_ratio_max`` of a spring with no travel
+        left above the bump stop) is ``None``."""
+        def clean(d: Mapping[str, Any]) -> dict[str, Any]:
+            return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                    for k, v in d.items()}
+
+        return {"design": dict(self.design), "statistics": clean(self.statistics),
+                "constraints": {k: clean(v) for k, v in self.constraints.items()}}
 
 
 def measure_value(problem: Problem, wk_at_nodes: NDArray) -> tuple[float, float, float]:
@@ -699,21 +705,28 @@ def split_responses(r: Responses, n: int) -> tuple[Responses, Responses]:
 def check_valid(problem: Problem, params: BusParams, what: str) -> None:
     """Raise ValueError if ``params`` is not a valid bus over the whole mass range.
 
-    Valid: every static height positive and every response finite at the range's ends and
-    the band grid (the linear model exists). ``what`` names the parameter set.
+    Valid: at every mass of the range (its ends and the band grid) every spring carries its
+    load within its travel (static height between its ``bump_stop_height_m`` and
+    ``rebound_height_m``) and every response is finite. ``what`` names the parameter set.
     """
-    lo, hi = problem.distribution.support
+    lo, hi = problem.mass_range_kg
     masses = np.concatenate([[lo, hi], problem.band_grid_kg])
     try:
         r = responses(params, masses, problem.road)
     except ValueError as exc:
         raise ValueError(f"{what}: {exc}") from None
-    bad = ~np.isfinite(r.wk_rms_mps2) | np.any(r.static_height_m <= 0, axis=1)
+    springs = [params.front.air_spring] * 2 + [params.rear.air_spring] * 2
+    stop = np.array([s.bump_stop_height_m for s in springs])
+    rebound = np.array([s.rebound_height_m for s in springs])
+    h = r.static_height_m
+    bad = (~np.isfinite(r.wk_rms_mps2) | np.any(h <= stop, axis=1)
+           | np.any(h >= rebound, axis=1))
     if np.any(bad):
-        m = float(masses[np.flatnonzero(bad)[0]])
-        raise ValueError(f"{what} is not a valid bus at mass_kg={m:g} kg (static height "
-                         f"{float(np.min(r.static_height_m[np.flatnonzero(bad)[0]])):.4g} m "
-                         "or a non-finite response)")
+        i = int(np.flatnonzero(bad)[0])
+        raise ValueError(
+            f"{what} is not a valid bus at mass_kg={float(masses[i]):g} kg: static spring "
+            f"heights {', '.join(f'{v:.4g}' for v in h[i])} m must lie within the springs' "
+            f"travel ({stop.min():g}, {rebound.max():g}) m (bump stop to rebound stop)")
 
 
 def constraint_vector(problem: Problem, r: Responses, tolerance: float
