@@ -103,8 +103,10 @@ def _add_problem_arguments(p: argparse.ArgumentParser, *, dist: bool = True) -> 
                    help="frequency band of the RMS integrals, Hz (default 0.1:40)")
     g.add_argument("--mass-nodes", type=int, default=12,
                    help="nodes of the mass quadrature (default 12)")
-    g.add_argument("--mass-rule", choices=("gauss", "legendre", "hermite"), default="gauss",
-                   help="mass quadrature (default gauss: the distribution's own Gauss rule)")
+    g.add_argument("--mass-rule", choices=("gauss", "legendre", "hermite", "grid"),
+                   default="gauss",
+                   help="mass quadrature (default gauss: the distribution's own Gauss rule; "
+                        "grid: the brute-force Simpson grid)")
     o = p.add_argument_group("optimiser")
     o.add_argument("--method", choices=("slsqp", "de"), default="slsqp",
                    help="multi-start SLSQP (default) or differential evolution")

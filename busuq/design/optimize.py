@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -333,7 +333,8 @@ def _exchange_masses(problem: Problem, best: Evaluation, tolerance: float) -> li
 def optimize(problem: Problem, *, method: str = "slsqp", starts: int = 8, seed: int = 0,
              tolerance: float = 1e-4, maxiter: int = 200,
              progress: Callable[[int, int], None] | None = None,
-             de_options: dict[str, Any] | None = None) -> OptimizeResult:
+             de_options: dict[str, Any] | None = None,
+             x0: Mapping[str, float] | None = None) -> OptimizeResult:
     """Minimise the problem's robust objective under its constraints.
 
     Args:
@@ -345,6 +346,7 @@ def optimize(problem: Problem, *, method: str = "slsqp", starts: int = 8, seed: 
         maxiter: SLSQP iterations per start.
         progress: called as ``progress(done, total)`` after each start.
         de_options: extra keyword arguments of ``scipy.optimize.differential_evolution``.
+        x0: a design to start from instead of the baseline (SLSQP's first start).
 
     Returns:
         :class:`OptimizeResult`.
@@ -368,6 +370,8 @@ def optimize(problem: Problem, *, method: str = "slsqp", starts: int = 8, seed: 
     if method == "slsqp":
         # stage 1: every start to a loose tolerance; stage 2: polish the best POLISHED
         z_starts = _starts(ev, starts, seed)
+        if x0 is not None:
+            z_starts[0] = ev.z_of(problem.design_vector(x0))
         explored = []
         for i, z0 in enumerate(z_starts):
             ev.start = i

@@ -21,7 +21,10 @@ quadrature of a polynomial chaos on a germ (:mod:`busuq.uq.propagation`):
 - ``"hermite"``: Gauss-Hermite nodes of the standard normal germ mapped by
   ``F^-1(Phi(xi))`` (the PCE's ``germ="normal"``).
 
-All three converge to the same expectations (tests).
+- ``"grid"``: the brute-force baseline, composite Simpson weights times the density on
+  ``n`` equally spaced masses over the support (``n`` odd, up to 4001).
+
+All of them converge to the same expectations (tests).
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ from busuq.uq.distributions import Distribution
 __all__ = ["MASS_RULES", "MassRule", "discretised_measure", "mass_rule"]
 
 #: The quadrature rules :func:`mass_rule` knows.
-MASS_RULES: tuple[str, ...] = ("gauss", "legendre", "hermite")
+MASS_RULES: tuple[str, ...] = ("gauss", "legendre", "hermite", "grid")
 #: Panels and Gauss-Legendre nodes per panel that discretise the mass measure for Stieltjes.
 STIELTJES_PANELS: int = 128
 STIELTJES_NODES: int = 16
@@ -129,10 +132,21 @@ def mass_rule(dist: Distribution, n: int = 12, rule: str = "gauss") -> MassRule:
     """
     if rule not in MASS_RULES:
         raise ValueError(f"rule={rule!r} is not one of {', '.join(MASS_RULES)}")
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= 200:
-        raise ValueError(f"n={n!r} nodes is outside the allowed range [1, 200]")
+    n_max = 4001 if rule == "grid" else 200
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= n_max:
+        raise ValueError(f"n={n!r} nodes is outside the allowed range [1, {n_max}]")
     n = int(n)
-    if rule == "legendre":
+    if rule == "grid":
+        if n < 3 or n % 2 == 0:
+            raise ValueError(f"n={n!r} nodes: the grid rule needs an odd n >= 3 (Simpson)")
+        lo, hi = (float(v) for v in dist.support)
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            raise ValueError("rule='grid' needs a distribution with a finite support")
+        m = np.linspace(lo, hi, n)
+        w = np.ones(n)
+        w[1:-1:2], w[2:-1:2] = 4.0, 2.0
+        w = w * np.asarray(dist.pdf(m), dtype=float)
+    elif rule == "legendre":
         xi, w = np.polynomial.legendre.leggauss(n)
         m = dist.ppf(0.5 * (xi + 1.0))
         w = 0.5 * w
