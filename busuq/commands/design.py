@@ -360,10 +360,6 @@ def pareto_cmd(args: argparse.Namespace) -> int:
     _check_common(args)
     problem = _problem(args, args.dist)
     check_valid(problem, problem.baseline, "the baseline (--preset/--set)")
-    bar = _bar(args, "busuq design pareto")
-    res = pareto(problem, pop_size=args.pop_size, generations=args.generations,
-                 seed=args.seed, tolerance=args.tolerance)
-    bar.close()
     marks = {"baseline": evaluate_params(problem, problem.baseline)}
     try:
         opt = optimize(problem, method=args.method, starts=args.starts, seed=args.seed,
@@ -371,6 +367,8 @@ def pareto_cmd(args: argparse.Namespace) -> int:
         marks["single-objective optimum"] = opt.best
     except InfeasibleProblem as exc:
         return _infeasible(args, exc)
+    res = pareto(problem, pop_size=args.pop_size, generations=args.generations,
+                 seed=args.seed, tolerance=args.tolerance, initial=[opt.design])
     out = res.to_dict()
     out["marks"] = {k: {"design": e.design, "objective": e.statistics["objective"],
                         "dlc_worst": e.statistics["dlc_worst"]} for k, e in marks.items()}

@@ -478,7 +478,8 @@ class ParetoResult:
 
 
 def pareto(problem: Problem, *, pop_size: int = 40, generations: int = 40, seed: int = 0,
-           tolerance: float = 1e-4) -> ParetoResult:
+           tolerance: float = 1e-4,
+           initial: list[Mapping[str, float]] | None = None) -> ParetoResult:
     """NSGA-II front of the robust objective against ``dlc_worst`` (pymoo).
 
     The DLC limit is not a constraint here (it is the second objective); every other
@@ -490,6 +491,9 @@ def pareto(problem: Problem, *, pop_size: int = 40, generations: int = 40, seed:
         generations: generations (1-1000).
         seed: pymoo's seed (same seed, same front).
         tolerance: relative safety margin of the other constraints.
+        initial: designs put into the first population (e.g. the single-objective
+            optimum, which then anchors the front's low-comfort end); the rest of the
+            population is a Latin hypercube drawn with ``seed``.
     """
     from pymoo.algorithms.moo.nsga2 import NSGA2
     from pymoo.core.problem import Problem as PymooProblem
@@ -519,10 +523,13 @@ def pareto(problem: Problem, *, pop_size: int = 40, generations: int = 40, seed:
         def _evaluate(self, X, out, *args, **kwargs):
             rows = [objectives(np.asarray(x, dtype=float)) for x in X]
             out["F"] = np.array([[r[0], r[1]] for r in rows])
-            out["G"] = -np.array([r[2] for r in rows])
+            out["G"] = -np.array([r[2] for r in rows]) - _FEASIBLE_TOL
 
-    res = pymoo_minimize(_P(), NSGA2(pop_size=pop_size), ("n_gen", generations), seed=seed,
-                         verbose=False)
+    x0 = qmc.LatinHypercube(n_var, seed=seed).random(pop_size)
+    for i, design in enumerate((initial or [])[:pop_size]):
+        x0[i] = ev.z_of(problem.design_vector(design))
+    res = pymoo_minimize(_P(), NSGA2(pop_size=pop_size, sampling=x0), ("n_gen", generations),
+                         seed=seed, verbose=False)
     X = np.atleast_2d(res.X) if res.X is not None else np.empty((0, n_var))
     front = [evaluate(problem, ev.x_of(x)) for x in X]
     ev.count += len(front)
