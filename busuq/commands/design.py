@@ -173,6 +173,8 @@ def _problem(args: argparse.Namespace, dist_name: str | None):
                         band_hz=_pair("--band-hz", args.band_hz, "Hz"))
     rng = _pair("--mass-range", args.mass_range, "kg") if args.mass_range else None
     dist = load_distribution(dist_name) if dist_name is not None else None
+    if dist is not None and dist.name is None:
+        dist.name = Path(dist_name).stem  # a fleet file without a name: its file name
     return make_problem(params, dist, spring=args.spring, per_axle=args.per_axle,
                         variables=variables, fixed=fixed, mass_range_kg=rng, road=road,
                         limits=limits, measure=args.measure, k=args.k,
@@ -311,6 +313,9 @@ def compare_cmd(args: argparse.Namespace) -> int:
         raise ValueError(f"--dists {args.dists!r}: give distinct, comma-separated names")
     dists = {n: load_distribution(n) for n in names}
     truth = load_distribution(args.truth)
+    for n, d in [*dists.items(), (args.truth, truth)]:
+        if d.name is None:
+            d.name = Path(n).stem
     problem = _problem(args, args.truth)
     check_valid(problem, problem.baseline, "the baseline (--preset/--set)")
     bar = _bar(args, "busuq design compare")
