@@ -44,6 +44,7 @@ from busuq.design.problem import (
     take_masses,
 )
 from busuq.design.spectral import responses
+from busuq.validation import check_choice, check_count, check_number
 
 __all__ = ["OPTIMIZERS", "InfeasibleProblem", "OptimizeResult", "ParetoResult", "optimize",
            "pareto"]
@@ -355,12 +356,10 @@ def optimize(problem: Problem, *, method: str = "slsqp", starts: int = 8, seed: 
         InfeasibleProblem: no start reaches a feasible design.
         ValueError: bad options.
     """
-    if method not in OPTIMIZERS:
-        raise ValueError(f"method={method!r} is not one of {', '.join(OPTIMIZERS)}")
-    if isinstance(starts, bool) or not isinstance(starts, int) or not 1 <= starts <= 64:
-        raise ValueError(f"starts={starts!r} is outside the allowed range [1, 64]")
-    if not (0.0 <= tolerance <= 0.01):
-        raise ValueError(f"tolerance={tolerance!r} is outside the allowed range [0, 0.01]")
+    check_choice("method", method, OPTIMIZERS)
+    starts = check_count("starts", starts, 1, 64)
+    maxiter = check_count("maxiter", maxiter, 1, 10_000)
+    tolerance = check_number("tolerance", tolerance, "", 0.0, 0.01)
     t0 = time.perf_counter()
     ev = _Evaluator(problem, tolerance)
     baseline = evaluate_params(problem, problem.baseline)
@@ -499,10 +498,9 @@ def pareto(problem: Problem, *, pop_size: int = 40, generations: int = 40, seed:
     from pymoo.core.problem import Problem as PymooProblem
     from pymoo.optimize import minimize as pymoo_minimize
 
-    for name, v, lo, hi in (("pop_size", pop_size, 4, 1000),
-                            ("generations", generations, 1, 1000)):
-        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
-            raise ValueError(f"{name}={v!r} is outside the allowed range [{lo}, {hi}]")
+    pop_size = check_count("pop_size", pop_size, 4, 1000)
+    generations = check_count("generations", generations, 1, 1000)
+    tolerance = check_number("tolerance", tolerance, "", 0.0, 0.01)
     t0 = time.perf_counter()
     ev = _Evaluator(problem, tolerance)
     n_var = len(problem.variables)

@@ -34,7 +34,7 @@ from busuq.design.quadrature import MASS_RULES, MassRule, discretised_measure, m
 from busuq.design.spectral import Responses, RoadSpectrum, responses
 from busuq.envs.params import AirSpringParams, BusParams, with_overrides
 from busuq.uq.distributions import Distribution, Truncated
-from busuq.validation import check_number
+from busuq.validation import check_choice, check_count, check_number
 
 __all__ = [
     "CONSTRAINTS",
@@ -210,8 +210,7 @@ def default_variables(params: BusParams, spring: str = "closed", *,
     ``AirSpringParams`` has that field). ``levelled``: the ride height [0.2, 0.5] m replaces
     the free pressure and height. The same spring at all four corners unless ``per_axle``.
     """
-    if spring not in SPRINGS:
-        raise ValueError(f"spring={spring!r} is not one of {', '.join(SPRINGS)}")
+    check_choice("spring", spring, SPRINGS)
     if spring == "closed":
         names = ["air_spring.free_pressure_pa", "air_spring.effective_area_m2",
                  "air_spring.free_height_m", "damper.damping_n_s_per_m"]
@@ -328,8 +327,7 @@ class Problem:
     mass_range_kg: tuple[float, float] = (12_200.0, 20_000.0)
 
     def __post_init__(self) -> None:
-        if self.spring not in SPRINGS:
-            raise ValueError(f"spring={self.spring!r} is not one of {', '.join(SPRINGS)}")
+        check_choice("spring", self.spring, SPRINGS)
         if self.spring == "levelled" and not spring_models_available()["levelling"]:
             raise ValueError("spring='levelled' needs the levelled air spring "
                              "(AirSpringParams.levelling / ride_height_m, the spring-models "
@@ -343,16 +341,14 @@ class Problem:
                     raise ValueError(f"design variables {seen[t]!r} and {v.path!r} both set "
                                      f"{t!r}")
                 seen[t] = v.path
-        if self.measure not in MEASURES:
-            raise ValueError(f"measure={self.measure!r} is not one of {', '.join(MEASURES)}")
+        check_choice("measure", self.measure, MEASURES)
         check_number("k", self.k, "", 0.0, 10.0)
         check_number("quantile", self.quantile, "", 0.0, 1.0, lo_open=True, hi_open=True)
         q0, q1 = self.band_quantiles
         check_number("band_quantiles[0]", q0, "", 0.0, 0.5)
         check_number("band_quantiles[1]", q1, "", 0.5, 1.0, lo_open=True)
-        if self.mass_rule not in MASS_RULES:
-            raise ValueError(f"mass_rule={self.mass_rule!r} is not one of "
-                             f"{', '.join(MASS_RULES)}")
+        check_choice("mass_rule", self.mass_rule, MASS_RULES)
+        check_count("mass_nodes", self.mass_nodes, 1, 4001)
         lo, hi = self.distribution.support
         if not (math.isfinite(lo) and math.isfinite(hi)):
             raise ValueError("the problem's mass distribution must be truncated to the bus's "

@@ -36,6 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from busuq.uq.distributions import Distribution
+from busuq.validation import check_choice, check_count
 
 __all__ = ["MASS_RULES", "MassRule", "discretised_measure", "mass_rule"]
 
@@ -130,12 +131,8 @@ def mass_rule(dist: Distribution, n: int = 12, rule: str = "gauss") -> MassRule:
         ValueError: an unknown rule, a bad ``n``, or a distribution whose nodes collapse
             (fewer distinct support points than ``n``).
     """
-    if rule not in MASS_RULES:
-        raise ValueError(f"rule={rule!r} is not one of {', '.join(MASS_RULES)}")
-    n_max = 4001 if rule == "grid" else 200
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 1 <= n <= n_max:
-        raise ValueError(f"n={n!r} nodes is outside the allowed range [1, {n_max}]")
-    n = int(n)
+    check_choice("rule", rule, MASS_RULES)
+    n = check_count("n", n, 1, 4001 if rule == "grid" else 200)
     if rule == "grid":
         if n < 3 or n % 2 == 0:
             raise ValueError(f"n={n!r} nodes: the grid rule needs an odd n >= 3 (Simpson)")

@@ -49,7 +49,7 @@ from busuq.envs.iso2631 import wk_response
 from busuq.envs.linear import system_matrices
 from busuq.envs.params import BusParams
 from busuq.envs.roads import ISO8608_GD_N0_M3, ISO8608_N0_CPM
-from busuq.validation import check_number
+from busuq.validation import check_choice, check_number
 
 __all__ = [
     "LOG_PANEL_END_HZ",
@@ -221,17 +221,14 @@ class RoadSpectrum:
     tracks: str = "independent"
 
     def __post_init__(self) -> None:
-        if self.iso_class not in ISO8608_GD_N0_M3:
-            raise ValueError(f"iso_class={self.iso_class!r} is not one of "
-                             f"{', '.join(ISO8608_GD_N0_M3)}")
+        check_choice("iso_class", self.iso_class, tuple(ISO8608_GD_N0_M3))
         if self.gd_n0_m3 is not None:
             check_number("gd_n0_m3", self.gd_n0_m3, "m^3", 0.0, 1.0, lo_open=True)
         check_number("speed_mps", self.speed_mps, "m/s", 0.0, 100.0, lo_open=True)
         lo, hi = self.band_hz
         check_number("band_hz[0]", lo, "Hz", 0.0, 1000.0, lo_open=True)
         check_number("band_hz[1]", hi, "Hz", lo, 1000.0, lo_open=True)
-        if self.tracks not in ("independent", "identical"):
-            raise ValueError(f"tracks={self.tracks!r} is not one of 'independent', 'identical'")
+        check_choice("tracks", self.tracks, ("independent", "identical"))
 
     @property
     def gd(self) -> float:

@@ -28,16 +28,9 @@ from numpy.typing import NDArray
 from busuq.design.problem import Problem
 from busuq.design.spectral import responses
 from busuq.envs.params import BusParams
-from busuq.validation import check_number
+from busuq.validation import check_count, check_number
 
 __all__ = ["reduce_statistics", "simulate_rms", "verify"]
-
-
-def _count(name: str, value: Any, lo: int, hi: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not (
-            lo <= value <= hi):
-        raise ValueError(f"{name}={value!r} is outside the allowed range [{lo}, {hi}]")
-    return int(value)
 
 
 def simulate_rms(params: BusParams, masses_kg: NDArray, seeds: NDArray, *, iso_class: str,
@@ -122,13 +115,13 @@ def verify(problem: Problem, designs: Mapping[str, BusParams], n: int, *, seed: 
         ``{name: {"linear": stats, "nonlinear": stats, "relative_difference": {...}},
         "masses_kg": [...], "settings": {...}}``.
     """
-    n = _count("n", n, 1, 10_000)
-    batch = _count("batch", batch, 1, 10_000)
+    n = check_count("n", n, 1, 10_000)
+    batch = check_count("batch", batch, 1, 10_000)
     f1, f2 = problem.road.band_hz
     check_number("settle_s", settle_s, "s", 0.0, 600.0)
     check_number("window_s", window_s, "s", 10.0 / f1, 3600.0)
     if workers is not None:
-        _count("workers", workers, 1, 256)
+        check_count("workers", workers, 1, 256)
     if scheduler is not None and not str(scheduler).startswith(("tcp://", "inproc://")):
         raise ValueError(f"scheduler={scheduler!r} is not an address like tcp://host:port")
     iso = iso_class or problem.road.iso_class

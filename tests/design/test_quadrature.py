@@ -59,11 +59,12 @@ def test_mean_and_std_converge_to_1e_4_and_beyond(name: str) -> None:
 @pytest.mark.parametrize("rule", MASS_RULES)
 def test_the_germ_rules_converge_to_the_same_expectations(rule: str) -> None:
     """Gauss-Legendre on the uniform germ and Gauss-Hermite on the normal germ, mapped by
-    the inverse CDF (the PCE's germs), converge to the Gauss rule's values."""
+    the inverse CDF (the PCE's germs), and the brute-force Simpson grid converge to the
+    same expectations."""
     d = _truncated("real")
     mean = _exact(d, _g)
     std = np.sqrt(_exact(d, lambda m: (_g(m) - mean) ** 2))
-    n = 12 if rule == "gauss" else 48
+    n = {"gauss": 12, "legendre": 48, "hermite": 48, "grid": 401}[rule]
     r = mass_rule(d, n, rule)
     y = _g(r.mass_kg)
     assert abs(r.mean(y) / mean - 1) < 1e-6
