@@ -73,14 +73,32 @@ def test_default_problem_runs_and_is_feasible(capsys) -> None:
 
 
 @pytest.mark.slow
-def test_levelled_run(capsys) -> None:
+def test_levelled_run_and_its_preset(capsys, tmp_path) -> None:
     out = run_json(capsys, ["design", "run", "--spring", "levelled", "--json", "--mass-nodes",
-                            "8", "--starts", "3", "--no-progress"])
+                            "8", "--starts", "3", "--no-progress", "--out", str(tmp_path)])
     assert "air_spring.ride_height_m" in out["design"]
     assert "air_spring.free_pressure_pa" not in out["design"]
     s = out["statistics"]
     assert s["static_height_min_m"] == pytest.approx(s["static_height_max_m"])
     assert all(c["margin"] >= 0 for c in out["constraints"].values())
+    params = load_preset(tmp_path / "design.toml")
+    assert params.rear.air_spring.levelling
+    assert params.rear.air_spring.ride_height_m == out["design"]["air_spring.ride_height_m"]
+    model = run_json(capsys, ["model", "--mass-kg", "19000", "--preset",
+                              str(tmp_path / "design.toml"), "--json"])
+    assert model["static"]["front"]["height_m"] == pytest.approx(
+        out["design"]["air_spring.ride_height_m"])
+
+
+@pytest.mark.slow
+def test_run_verify_reports_linear_and_nonlinear(capsys) -> None:
+    out = run_json(capsys, ["design", "run", *SMALL, "--verify", "2", "--verify-iso-class",
+                            "A", "--json"])
+    v = out["verify"]
+    for name in ("optimum", "baseline"):
+        assert set(v[name]["linear"]) == set(STATISTICS) == set(v[name]["nonlinear"])
+        assert abs(v[name]["relative_difference"]["wk_rms_mean_mps2"]) < 0.05
+    assert len(v["masses_kg"]) == 2 and v["settings"]["iso_class"] == "A"
 
 
 @pytest.mark.parametrize("extra, message", [
