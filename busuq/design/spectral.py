@@ -304,8 +304,18 @@ def responses(params: BusParams, mass_kg: ArrayLike, road: RoadSpectrum | None =
 
     Returns:
         :class:`Responses`.
+
+    Raises:
+        ValueError: an orifice-connected reservoir (frequency-dependent stiffness, not
+            modelled here), or a mass the static state refuses.
     """
     road = road or RoadSpectrum()
+    for axle in ("front", "rear"):
+        if getattr(getattr(params, axle).air_spring, "has_reservoir", False):
+            raise ValueError(f"{axle}.air_spring.orifice_conductance_m3_per_s_pa is set: an "
+                             "orifice-connected reservoir makes the stiffness depend on "
+                             "frequency, which the design's spectral model does not include; "
+                             "use a rigid auxiliary volume (leave the conductance unset)")
     m = np.atleast_1d(np.asarray(mass_kg, dtype=float))
     state = static_state(params, m)
     M, C, K, B = system_matrices(params, m)

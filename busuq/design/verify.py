@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from busuq.design.problem import Problem
-from busuq.design.spectral import responses
+from busuq.design.spectral import RoadSpectrum, responses
 from busuq.envs.params import BusParams
 from busuq.validation import check_count, check_number
 
@@ -102,7 +102,8 @@ def verify(problem: Problem, designs: Mapping[str, BusParams], n: int, *, seed: 
         designs: name -> parameters, e.g. ``{"optimum": ..., "baseline": ...}``.
         n: masses sampled from the distribution (1-10,000).
         seed: seed of the masses and of the roads.
-        iso_class: ISO 8608 class of the roads (default: the problem's).
+        iso_class: ISO 8608 class of the roads (default: the problem's); the linear
+            prediction uses the same class (its ``G_d(n0)``).
         window_s: RMS window and road period, s, at least ``10 / f1`` (ten periods of the
             band's lowest frequency; 100 s for the default 0.1 Hz).
         settle_s: fade-in and filter settling time before the window, s.
@@ -125,6 +126,9 @@ def verify(problem: Problem, designs: Mapping[str, BusParams], n: int, *, seed: 
     if scheduler is not None and not str(scheduler).startswith(("tcp://", "inproc://")):
         raise ValueError(f"scheduler={scheduler!r} is not an address like tcp://host:port")
     iso = iso_class or problem.road.iso_class
+    # the linear prediction on the roads that are simulated: the class's G_d(n0)
+    lin_road = RoadSpectrum(iso_class=iso, speed_mps=problem.road.speed_mps,
+                            band_hz=tuple(problem.road.band_hz))
     rng = np.random.default_rng(seed)
     masses = np.asarray(problem.distribution.sample(n, rng), dtype=float)
     seeds = np.random.SeedSequence(seed).spawn(1)[0].generate_state(n, dtype=np.uint32)
@@ -164,7 +168,7 @@ def verify(problem: Problem, designs: Mapping[str, BusParams], n: int, *, seed: 
     for name, params in designs.items():
         parts = [results[(name, a)] for _, a, _ in [t for t in tasks if t[0] == name]]
         nl = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
-        lin = responses(params, masses, problem.road)
+        lin = responses(params, masses, lin_road)
         common = {"static_height": lin.static_height_m, "gauge_pressure": lin.gauge_pressure_pa,
                   "static_wheel_load": lin.static_wheel_load_n}
         s_lin = reduce_statistics(problem, lin.wk_rms_mps2, lin.deflection_rms_m,

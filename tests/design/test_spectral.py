@@ -207,3 +207,10 @@ def test_rms_equals_a_time_domain_simulation_of_the_linear_system() -> None:
     got = _ours(params, [mass])[0]
     pred = np.concatenate([got[:2], np.sqrt((got[2:].reshape(2, 2, 2) ** 2).mean(axis=2)).ravel()])
     np.testing.assert_allclose(sim, pred, rtol=0.015)
+
+
+def test_an_orifice_reservoir_is_refused_by_name() -> None:
+    p = _both(BusParams(), air_spring__auxiliary_volume_m3=0.02,
+              air_spring__orifice_conductance_m3_per_s_pa=1e-6)
+    with pytest.raises(ValueError, match="orifice_conductance_m3_per_s_pa"):
+        responses(p, [15_000.0])
