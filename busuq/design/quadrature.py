@@ -93,23 +93,27 @@ def discretised_measure(dist: Distribution) -> tuple[NDArray, NDArray]:
 
     With a density: composite Gauss-Legendre in the mass, :data:`STIELTJES_PANELS` panels of
     :data:`STIELTJES_NODES` nodes, weights ``w_i pdf(m_i)``. Without one (an empirical,
-    discrete distribution): the inverse CDF at Gauss-Legendre points of the uniform germ.
+    discrete distribution): the inverse CDF at the same composite points of the uniform
+    germ on [0, 1].
     """
     lo, hi = (float(v) for v in dist.support)
     if not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo:
         raise ValueError("rule='gauss' needs a distribution with a finite, non-degenerate "
                          "support (truncate it to the bus's mass range)")
-    try:
-        x, w = np.polynomial.legendre.leggauss(STIELTJES_NODES)
-        edges = np.linspace(lo, hi, STIELTJES_PANELS + 1)
+    x, w = np.polynomial.legendre.leggauss(STIELTJES_NODES)
+
+    def composite(a: float, b: float) -> tuple[NDArray, NDArray]:
+        edges = np.linspace(a, b, STIELTJES_PANELS + 1)
         half = 0.5 * np.diff(edges)
-        m = (0.5 * (edges[1:] + edges[:-1]))[:, None] + half[:, None] * x[None, :]
-        wm = half[:, None] * w[None, :] * np.asarray(dist.pdf(m), dtype=float)
-        m, wm = m.ravel(), wm.ravel()
-    except ValueError:  # no density: the germ mapped by the inverse CDF
-        x, w = np.polynomial.legendre.leggauss(STIELTJES_NODES * STIELTJES_PANELS)
-        m = np.asarray(dist.ppf(0.5 * (x + 1.0)), dtype=float)
-        wm = 0.5 * w
+        pts = (0.5 * (edges[1:] + edges[:-1]))[:, None] + half[:, None] * x[None, :]
+        return pts.ravel(), (half[:, None] * w[None, :]).ravel()
+
+    try:
+        m, wm = composite(lo, hi)
+        wm = wm * np.asarray(dist.pdf(m), dtype=float)
+    except ValueError:  # no density: the uniform germ mapped by the inverse CDF
+        u, wm = composite(0.0, 1.0)
+        m = np.asarray(dist.ppf(u), dtype=float)
     if not (np.all(np.isfinite(wm)) and wm.sum() > 0):
         raise ValueError("the mass distribution has no probability on its support")
     return m, wm / wm.sum()
