@@ -50,7 +50,7 @@ def _simulate_time(params: BusParams, nsim: int) -> float:
     from busuq.envs.simulate import simulate
 
     t0 = time.perf_counter()
-    simulate(np.linspace(12_200.0, 20_000.0, nsim), sine_road(0.03, 1.0), 2.0, params=params,
+    simulate(np.linspace(12_200.0, 20_000.0, nsim), sine_road(0.03, 1.0), 6.0, params=params,
              channels=["cg_accel_mps2", "deflection_m", "wheel_load_n"])
     return time.perf_counter() - t0
 
@@ -78,7 +78,7 @@ def spring_model_costs(steps: int, repeats: int, nsim: int) -> dict[str, dict[st
     rates = interleaved_steps_per_second(buses, steps, repeats)
     sim = {k: np.inf for k in variants}
     env = {k: np.inf for k in variants}
-    env_steps = max(200, steps // 100)
+    env_steps = max(2_000, steps // 10)
     for _ in range(repeats):
         for k, p in variants.items():
             sim[k] = min(sim[k], _simulate_time(p, nsim))
