@@ -52,8 +52,9 @@ def check_number(field: str, value: Any, unit: str, lo: float, hi: float, *,
     except (TypeError, ValueError):
         raise ValueError(
             f"{field}={value!r} {unit} is not a number; allowed range {allowed}") from None
-    ok = math.isfinite(v) and (v > lo if lo_open else v >= lo) and (v < hi if hi_open
-                                                                     else v <= hi)
+    if not math.isfinite(v):
+        raise ValueError(f"{field}={v!r} {unit} is not finite; allowed range {allowed}")
+    ok = (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
     if not ok:
         raise ValueError(f"{field}={v!r} {unit} is outside the allowed range {allowed}")
     return v

@@ -20,14 +20,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from busuq.validation import check_number
+
 KMH_PER_MPS = 3.6
-
-
-def _check_range(name: str, value: float, lo: float, hi: float, unit: str) -> None:
-    if not (np.isfinite(value) and lo <= value <= hi):
-        raise ValueError(
-            f"{name}={value!r} {unit} is outside the allowed range [{lo}, {hi}] {unit}"
-        )
 
 
 @dataclass(frozen=True)
@@ -88,14 +83,14 @@ class BusSpec:
     max_mass_kg: float = 20_000.0
 
     def __post_init__(self) -> None:
-        _check_range("wheel_radius_m", self.wheel_radius_m, 0.1, 2.0, "m")
-        _check_range("final_drive_ratio", self.final_drive_ratio, 0.5, 50.0, "-")
-        _check_range("driveline_efficiency", self.driveline_efficiency, 0.5, 1.0, "-")
-        _check_range("drag_coefficient", self.drag_coefficient, 0.1, 2.0, "-")
-        _check_range("frontal_area_m2", self.frontal_area_m2, 1.0, 20.0, "m2")
-        _check_range("rotational_mass_kg", self.rotational_mass_kg, 0.0, 5000.0, "kg")
-        _check_range("max_torque_nm", self.max_torque_nm, 1.0, 1e5, "N m")
-        _check_range("min_torque_nm", self.min_torque_nm, -1e5, 0.0, "N m")
+        check_number("wheel_radius_m", self.wheel_radius_m, "m", 0.1, 2.0)
+        check_number("final_drive_ratio", self.final_drive_ratio, "-", 0.5, 50.0)
+        check_number("driveline_efficiency", self.driveline_efficiency, "-", 0.5, 1.0)
+        check_number("drag_coefficient", self.drag_coefficient, "-", 0.1, 2.0)
+        check_number("frontal_area_m2", self.frontal_area_m2, "m2", 1.0, 20.0)
+        check_number("rotational_mass_kg", self.rotational_mass_kg, "kg", 0.0, 5000.0)
+        check_number("max_torque_nm", self.max_torque_nm, "N m", 1.0, 1e5)
+        check_number("min_torque_nm", self.min_torque_nm, "N m", -1e5, 0.0)
         if not self.min_mass_kg < self.max_mass_kg:
             raise ValueError(
                 f"min_mass_kg={self.min_mass_kg} kg must be below max_mass_kg={self.max_mass_kg} kg"

@@ -19,7 +19,7 @@ def test_doctests(module) -> None:
 
 
 @pytest.mark.parametrize(("value", "kwargs", "needle"), [
-    (float("nan"), {}, "x_m=nan m is outside the allowed range [0, 1] m"),
+    (float("nan"), {}, "x_m=nan m is not finite; allowed range [0, 1] m"),
     (True, {}, "x_m=True m is not a number; allowed range [0, 1] m"),
     ("abc", {}, "x_m='abc' m is not a number"),
     (0.0, {"lo_open": True}, "outside the allowed range (0, 1] m"),

@@ -29,6 +29,8 @@ from typing import Any
 import numpy as np
 from scipy import integrate, special, stats
 
+from busuq.validation import check_count, check_number
+
 __all__ = [
     "Distribution",
     "Normal",
@@ -64,23 +66,6 @@ def as_rng(rng: np.random.Generator | int | np.random.SeedSequence | None) -> np
     raise ValueError(
         f"rng={rng!r} is not a numpy Generator, an integer seed or None"
     )
-
-
-def _finite(name: str, value: Any, unit: str = "") -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}={value!r} is not a number") from None
-    if not math.isfinite(v):
-        raise ValueError(f"{name}={v} {unit} is not finite; allowed range (-inf, inf) {unit}")
-    return v
-
-
-def _positive(name: str, value: Any, unit: str = "") -> float:
-    v = _finite(name, value, unit)
-    if v <= 0.0:
-        raise ValueError(f"{name}={v} {unit} is outside the allowed range (0, inf) {unit}")
-    return v
 
 
 def _samples_1d(samples: Any, name: str = "samples", min_n: int = 2) -> np.ndarray:
@@ -182,7 +167,7 @@ class Distribution(ABC):
 
     def sample(self, n: int, rng: np.random.Generator | int | None = None) -> np.ndarray:
         """Draw ``n`` samples, shape ``(n,)``, by inverse-CDF on ``rng.random(n)``."""
-        n = _count(n)
+        n = check_count("n", n, lo=0)
         return self._ppf(as_rng(rng).random(n))
 
     def from_normal_germ(self, xi: Any) -> np.ndarray:
@@ -263,12 +248,6 @@ class Distribution(ABC):
         return None
 
 
-def _count(n: Any) -> int:
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
-        raise ValueError(f"n={n!r} samples is not a non-negative integer")
-    return int(n)
-
-
 class Normal(Distribution):
     """Normal distribution N(mean, std**2).
 
@@ -282,8 +261,8 @@ class Normal(Distribution):
 
     def __init__(self, mean: float, std: float, **meta: Any):
         super().__init__(**meta)
-        self.mu = _finite("mean", mean, self.unit)
-        self.sigma = _positive("std", std, self.unit)
+        self.mu = check_number("mean", mean, self.unit, -math.inf, math.inf)
+        self.sigma = check_number("std", std, self.unit, 0.0, math.inf, lo_open=True)
 
     def _pdf(self, x):
         z = (x - self.mu) / self.sigma
@@ -309,7 +288,7 @@ class Normal(Distribution):
         return (np.asarray(x, dtype=float) - self.mu) / self.sigma
 
     def sample(self, n, rng=None):
-        return self.mu + self.sigma * as_rng(rng).standard_normal(_count(n))
+        return self.mu + self.sigma * as_rng(rng).standard_normal(check_count("n", n, lo=0))
 
     def _params(self):
         return {"mean": self.mu, "std": self.sigma}
@@ -355,9 +334,9 @@ class SkewNormal(_FrozenScipy, Distribution):
 
     def __init__(self, loc: float, scale: float, shape: float, **meta: Any):
         super().__init__(**meta)
-        self.loc = _finite("loc", loc, self.unit)
-        self.scale = _positive("scale", scale, self.unit)
-        self.shape = _finite("shape", shape)
+        self.loc = check_number("loc", loc, self.unit, -math.inf, math.inf)
+        self.scale = check_number("scale", scale, self.unit, 0.0, math.inf, lo_open=True)
+        self.shape = check_number("shape", shape, "", -math.inf, math.inf)
         self.frozen = stats.skewnorm(self.shape, loc=self.loc, scale=self.scale)
 
     @classmethod
@@ -371,9 +350,9 @@ class SkewNormal(_FrozenScipy, Distribution):
         Raises:
             ValueError: if |skewness| >= 0.99527 (the skew normal's limit).
         """
-        mean = _finite("mean", mean, meta.get("unit", ""))
-        std = _positive("std", std, meta.get("unit", ""))
-        g = _finite("skewness", skewness)
+        mean = check_number("mean", mean, meta.get("unit", ""), -math.inf, math.inf)
+        std = check_number("std", std, meta.get("unit", ""), 0.0, math.inf, lo_open=True)
+        g = check_number("skewness", skewness, "", -math.inf, math.inf)
         gmax = math.sqrt(2.0) * (4.0 - math.pi) / (math.pi - 2.0) ** 1.5
         if abs(g) >= gmax:
             raise ValueError(
@@ -527,7 +506,8 @@ class KDE(Distribution):
             self.bandwidth = s * factor
             self.bandwidth_rule = bandwidth
         else:
-            self.bandwidth = _positive("bandwidth", bandwidth, self.unit)
+            self.bandwidth = check_number("bandwidth", bandwidth, self.unit, 0.0, math.inf,
+                                      lo_open=True)
             self.bandwidth_rule = "fixed"
         self.n_params = 1
 
@@ -581,7 +561,7 @@ class KDE(Distribution):
     def sample(self, n, rng=None):
         """Draw ``n`` samples exactly: a random data point plus kernel noise."""
         g = as_rng(rng)
-        n = _count(n)
+        n = check_count("n", n, lo=0)
         idx = g.integers(0, self.samples.size, size=n)
         return self.samples[idx] + self.bandwidth * g.standard_normal(n)
 
@@ -728,8 +708,8 @@ class BoundedKDE(Distribution):
                  weights: Any = None, **meta: Any):
         super().__init__(**meta)
         p = _samples_1d(points, "points", min_n=1)
-        self.lower = _finite("lower", lower, self.unit)
-        self.upper = _finite("upper", upper, self.unit)
+        self.lower = check_number("lower", lower, self.unit, -math.inf, math.inf)
+        self.upper = check_number("upper", upper, self.unit, -math.inf, math.inf)
         if not self.lower < self.upper:
             raise ValueError(f"lower={self.lower} {self.unit}, upper={self.upper} {self.unit}: "
                              "need lower < upper")
@@ -737,7 +717,8 @@ class BoundedKDE(Distribution):
             bad = p[(p < self.lower) | (p > self.upper)][0]
             raise ValueError(f"points: {bad} {self.unit} is outside the allowed range "
                              f"[{self.lower}, {self.upper}] {self.unit}")
-        self.bandwidth = _positive("bandwidth", bandwidth, self.unit)
+        self.bandwidth = check_number("bandwidth", bandwidth, self.unit, 0.0, math.inf,
+                                      lo_open=True)
         if weights is None:
             w = np.ones(p.size)
         else:
@@ -886,7 +867,8 @@ class Empirical(Distribution):
 
     def sample(self, n, rng=None):
         """Resample ``n`` values with replacement."""
-        return self.samples[as_rng(rng).integers(0, self.samples.size, size=_count(n))]
+        size = check_count("n", n, lo=0)
+        return self.samples[as_rng(rng).integers(0, self.samples.size, size=size)]
 
     def _moments(self):
         x = self.samples
@@ -947,7 +929,7 @@ class PointMass(Distribution):
 
     def __init__(self, value: float, **meta: Any):
         super().__init__(**meta)
-        self.value = _finite("value", value, self.unit)
+        self.value = check_number("value", value, self.unit, -math.inf, math.inf)
 
     @property
     def support(self):
@@ -969,7 +951,7 @@ class PointMass(Distribution):
 
     def sample(self, n, rng=None):
         """``n`` copies of the value (the generator is not advanced)."""
-        return np.full(_count(n), self.value)
+        return np.full(check_count("n", n, lo=0), self.value)
 
     def _moments(self):
         return (self.value, 0.0, 0.0)
@@ -1144,7 +1126,7 @@ class Joint:
 
     def sample(self, n: int, rng: np.random.Generator | int | None = None) -> np.ndarray:
         """``n`` independent samples, shape (n, d): ``ppf(rng.random((n, d)))``."""
-        return self.ppf(as_rng(rng).random((_count(n), self.dim)))
+        return self.ppf(as_rng(rng).random((check_count("n", n, lo=0), self.dim)))
 
     def mean(self) -> np.ndarray:
         """Marginal means, shape (d,)."""

@@ -41,6 +41,7 @@ from scipy.linalg import solve_triangular
 
 from busuq.uq.distributions import Joint, as_joint, as_rng
 from busuq.uq.sampling import uniform_points
+from busuq.validation import check_count
 
 __all__ = [
     "SampleResult",
@@ -89,12 +90,6 @@ def _evaluate(model: Model, x: np.ndarray) -> np.ndarray:
     return y
 
 
-def _check_n(n: Any, minimum: int = 2) -> int:
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < minimum:
-        raise ValueError(f"n={n!r} evaluations is outside the allowed range [{minimum}, inf)")
-    return int(n)
-
-
 @dataclass
 class SampleResult:
     """Outcome of :func:`monte_carlo` / :func:`quasi_monte_carlo`.
@@ -134,7 +129,7 @@ class SampleResult:
 
 def _sampled(model, dists, n, rng, sequence, method) -> SampleResult:
     j = as_joint(dists)
-    n = _check_n(n)
+    n = check_count("n", n, lo=2)
     x = j.ppf(uniform_points(n, j.dim, sequence, rng))
     y = _evaluate(model, x)
     return SampleResult(method, x, y, y.mean(axis=0), y.var(axis=0, ddof=1), j, sequence)
@@ -366,7 +361,7 @@ class PCEResult:
 
     def response_samples(self, n: int, rng: Any = None) -> np.ndarray:
         """``n`` output samples ``(n, ...)`` of the surrogate at random germ draws (``rng``)."""
-        n = _check_n(n, 1)
+        n = check_count("n", n, lo=1)
         u = as_rng(rng).random((n, self.joint.dim))
         return self.predict_germ(_germ_inv(self.germ, u))
 
@@ -469,7 +464,7 @@ def pce(
         if degree is None:
             if n is None:
                 raise ValueError("pce: give n (evaluations) or degree")
-            n = _check_n(n, 2 ** d)
+            n = check_count("n", n, lo=2 ** d)
             q = int(math.floor(n ** (1.0 / d) + 1e-9))
             degree = q - 1
         elif n is not None and not sparse and (degree + 1) ** d > n:
@@ -488,7 +483,7 @@ def pce(
     else:
         if n is None:
             raise ValueError("pce: fit='regression' needs n (the number of evaluations)")
-        n = _check_n(n, 2)
+        n = check_count("n", n, lo=2)
         if degree is None:
             degree = _auto_regression_degree(n, d, float(oversampling))
         elif n_terms(degree, d) >= n:

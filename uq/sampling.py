@@ -26,11 +26,11 @@ from busuq.uq.distributions import (
     Distribution,
     Joint,
     Normal,
-    _count,
     as_joint,
     as_rng,
     check_density_values,
 )
+from busuq.validation import check_count
 
 __all__ = [
     "RejectionResult",
@@ -130,7 +130,7 @@ def rejection_sample(
     Raises:
         ValueError: invalid density, interval or options.
     """
-    n = _count(n)
+    n = check_count("n", n, lo=0)
     g = as_rng(rng)
     if not (isinstance(safety, (int, float)) and safety >= 1.0):
         raise ValueError(f"safety={safety!r} is outside the allowed range [1, inf)")
@@ -260,7 +260,7 @@ def inverse_cdf_sample(
     Returns:
         shape ``(n,)`` for one Distribution, ``(n, d)`` for a Joint or a sequence.
     """
-    n = _count(n)
+    n = check_count("n", n, lo=0)
     if isinstance(dists, Distribution):
         return dists.ppf(as_rng(rng).random(n))
     return as_joint(dists).ppf(as_rng(rng).random((n, as_joint(dists).dim)))
@@ -286,9 +286,8 @@ def uniform_points(
     Points are clipped to [1e-12, 1 - 1e-12] so that an unscrambled point at 0 maps to a
     finite quantile.
     """
-    n = _count(n)
-    if isinstance(d, bool) or not isinstance(d, (int, np.integer)) or d < 1:
-        raise ValueError(f"d={d!r} dimensions is not a positive integer")
+    n = check_count("n", n, lo=0)
+    d = check_count("d", d, lo=1)
     g = as_rng(rng)
     if method == "random":
         u = g.random((n, int(d)))
