@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 
 from busuq import uq
 from busuq.envs.params import MASS_RANGE_KG, BusParams, with_overrides
+from busuq.validation import check_choice, check_count
 
 #: Responses of the study: name -> (simulator channel, corner index or None).
 RESPONSES: dict[str, tuple[str, int | None]] = {
@@ -234,14 +235,11 @@ def run_uq(dist_name: str, method: str, samples: int, *, seed: int, road: Any,
     Raises:
         ValueError: unknown distribution/method/sampler, a bad count, a PCE degree too high.
     """
-    if method not in ("mc", "qmc", "pce"):
-        raise ValueError(f"--method {method!r} is not one of mc, qmc, pce")
-    if sampler not in ("inverse", "rejection"):
-        raise ValueError(f"--sampler {sampler!r} is not one of inverse, rejection")
-    if not isinstance(samples, int) or samples < 1:
-        raise ValueError(f"--samples={samples!r} must be an integer >= 1")
+    check_choice("method", method, ("mc", "qmc", "pce"))
+    check_choice("sampler", sampler, ("inverse", "rejection"))
+    samples = check_count("samples", samples, lo=1)
     if method in ("mc", "qmc") and samples < 2:
-        raise ValueError(f"--samples={samples} must be >= 2 for {method} (a variance needs 2)")
+        raise ValueError(f"samples={samples} must be >= 2 for {method} (a variance needs 2)")
     params = params or BusParams()
     dist, cut, range_info = mass_input(dist_name, params, mass_range_kg)
     model = BusResponseModel(road, duration_s, params, nthread=nthread, progress=progress)
@@ -314,8 +312,7 @@ def run_sobol(dist_name: str, samples: int, *, seed: int, road: Any, duration_s:
     for name in names:
         if not (0 < cv[name] <= 0.3):
             raise ValueError(f"cv[{name!r}]={cv[name]!r} must be in (0, 0.3]")
-    if not isinstance(samples, int) or samples < 10:
-        raise ValueError(f"--samples={samples!r} must be an integer >= 10")
+    samples = check_count("samples", samples, lo=10)
     mass, cut, range_info = mass_input(dist_name, params, mass_range_kg)
     marginals = [mass] + [uq.Truncated(uq.Normal(nominal[n], cv[n] * nominal[n]),
                                        0.5 * nominal[n], 1.5 * nominal[n], name=n, unit="")
@@ -429,6 +426,3 @@ def table4(runs: dict[str, UQRun], reference: str = "real") -> dict[str, Any]:
         table[name] = row
     return table
 
-
-def sequence_of(values: Sequence[float]) -> list[float]:
-    return [float(v) for v in values]

@@ -29,7 +29,12 @@ import numbers
 from collections.abc import Collection, Sequence
 from typing import Any
 
-__all__ = ["check_choice", "check_count", "check_number", "check_pair"]
+__all__ = ["MASS_RANGE_KG", "check_choice", "check_count", "check_number", "check_pair"]
+
+#: Bus masses every busuq package accepts, kg: the range over which the bus model, the
+#: simulators and the estimators are valid (a city bus of any size, empty to overloaded).
+#: The bus's own physical range (empty to fully laden) is ``BusParams.mass_range_kg``.
+MASS_RANGE_KG: tuple[float, float] = (5_000.0, 40_000.0)
 
 
 def check_number(field: str, value: Any, unit: str, lo: float, hi: float, *,

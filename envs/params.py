@@ -25,10 +25,12 @@ from dataclasses import dataclass, field, fields, is_dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from busuq.validation import MASS_RANGE_KG as _MASS_RANGE_KG
 from busuq.validation import check_number
 
-#: Allowed sprung-mass range for the model, kg (the CLI and the env enforce it).
-MASS_RANGE_KG: tuple[float, float] = (5_000.0, 40_000.0)
+#: Allowed sprung-mass range for the model, kg (the CLI and the env enforce it): the one
+#: :data:`busuq.validation.MASS_RANGE_KG` every package shares.
+MASS_RANGE_KG: tuple[float, float] = _MASS_RANGE_KG
 
 
 @dataclass(frozen=True)

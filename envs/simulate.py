@@ -32,6 +32,7 @@ from busuq.envs.airspring import StaticState, check_mass, static_state
 from busuq.envs.model import BusModel, SimulationDiverged, check_diverged_userdata
 from busuq.envs.params import BusParams
 from busuq.envs.timers import timers_off
+from busuq.validation import check_count, check_number
 
 __all__ = ["CHANNELS", "Road", "SimResult", "simulate", "channel_values"]
 
@@ -247,9 +248,8 @@ def simulate(masses_kg: ArrayLike, road: Road | Sequence[Road], duration_s: floa
     m = np.atleast_1d(check_mass(masses_kg, "masses_kg")).astype(float)
     if m.ndim != 1 or m.size == 0:
         raise ValueError(f"masses_kg must be a scalar or a non-empty 1-D array, got {m.shape}")
-    if not (isinstance(duration_s, (int, float)) and math.isfinite(duration_s)
-            and duration_s > 0):
-        raise ValueError(f"duration_s={duration_s!r} s must be > 0 s")
+    duration_s = check_number("duration_s", duration_s, "s", 0.0, math.inf, lo_open=True,
+                              hi_open=True)
     names = list(CHANNELS) if channels is None else list(channels)
     for name in names:
         if name not in CHANNELS:
@@ -278,8 +278,8 @@ def simulate(masses_kg: ArrayLike, road: Road | Sequence[Road], duration_s: floa
     if np.any(~np.isfinite(c)) or np.any(c < 0):
         raise ValueError("damping_n_s_per_m must be finite and >= 0 N s/m")
 
-    nthread = (os.cpu_count() or 1) if nthread is None else int(nthread)
-    nthread = max(1, min(nthread, n))
+    nthread = (os.cpu_count() or 1) if nthread is None else check_count("nthread", nthread)
+    nthread = min(nthread, n)
     b = mjbatch.Batch(model, n, nthread)
     for name, value in bus.params_fields(sims).items():
         b.expand(name)[...] = value
@@ -305,7 +305,8 @@ def simulate(masses_kg: ArrayLike, road: Road | Sequence[Road], duration_s: floa
     # state at t_0 (qacc from the forward pass)
     state0 = [np.array(b.qpos)[:, None], np.array(b.qvel)[:, None], np.array(b.qacc)[:, None],
               np.array(b.act)[:, None]]
-    seg = segment_steps or max(1, min(nstep, _DEFAULT_SEGMENT_ELEMENTS // n))
+    seg = (check_count("segment_steps", segment_steps) if segment_steps is not None
+           else max(1, min(nstep, _DEFAULT_SEGMENT_ELEMENTS // n)))
     prev = state0
     k0 = 0  # steps done
     tyre = bus.index.tyre

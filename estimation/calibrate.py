@@ -48,7 +48,7 @@ def calibrate(
     """
     if len(logs) < MIN_CALIBRATION_LOGS:
         raise ValueError(
-            f"--logs: {len(logs)} labelled logs, at least {MIN_CALIBRATION_LOGS} "
+            f"logs: {len(logs)} labelled logs, at least {MIN_CALIBRATION_LOGS} "
             "required (the protocol uses about 15 loadings)"
         )
     for lg in logs:

@@ -45,12 +45,12 @@ from busuq.estimation.bus import (
     tractive_force_n,
 )
 from busuq.textio import read_text
+from busuq.validation import MASS_RANGE_KG
 
 HEADER = ("time_s", "speed_mps", "motor_torque_nm", "brake", "accel_mps2")
 MASS_COLUMN = "mass_kg"
 #: At least this many seconds of valid driving (moving, brake released) are required.
 MIN_VALID_DRIVING_S = 120.0
-MASS_RANGE_KG = (5_000.0, 40_000.0)
 
 
 @dataclass

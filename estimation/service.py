@@ -29,6 +29,7 @@ import numpy as np
 from busuq.estimation.bus import NOMINAL, BusSpec, BusVariation, TripConditions
 from busuq.estimation.logs import Log
 from busuq.estimation.simulate import simulate_batch
+from busuq.validation import MASS_RANGE_KG, check_count
 
 #: Passenger-load scenarios of :func:`passenger_schedules`.
 SCENARIOS = ("unimodal", "rush_hour", "terminal")
@@ -77,11 +78,11 @@ def passenger_schedules(
     """
     if scenario not in SCENARIOS:
         raise ValueError(f"scenario={scenario!r} is not one of {SCENARIOS}")
-    if not isinstance(n_trips, (int, np.integer)) or n_trips < 1:
-        raise ValueError(f"n_trips={n_trips!r} must be an integer >= 1")
-    if not (5_000.0 <= empty_kg < laden_kg <= 40_000.0) or passenger_kg <= 0:
+    check_count("n_trips", n_trips, lo=1)
+    lo, hi = MASS_RANGE_KG
+    if not (lo <= empty_kg < laden_kg <= hi) or passenger_kg <= 0:
         raise ValueError(f"empty_kg={empty_kg}, laden_kg={laden_kg}, passenger_kg="
-                         f"{passenger_kg}: need 5000 <= empty < laden <= 40000 kg and a "
+                         f"{passenger_kg}: need {lo:g} <= empty < laden <= {hi:g} kg and a "
                          "positive passenger mass")
     rng = np.random.default_rng(rng)
     cap = int((laden_kg - empty_kg) // passenger_kg)

@@ -39,6 +39,7 @@ from busuq.estimation.bus import (
     tractive_force_n,
 )
 from busuq.estimation.logs import Log
+from busuq.validation import MASS_RANGE_KG
 
 SIM_RATE_HZ = 50
 PASSENGER_KG = 68.0
@@ -104,8 +105,10 @@ def simulate_batch(
     m = np.array(masses_kg, dtype=float).copy()
     if m.ndim != 1 or m.size == 0:
         raise ValueError(f"masses_kg must be a non-empty 1-D array, got shape {m.shape}")
-    if np.any((m < 5000) | (m > 40000)):
-        raise ValueError(f"masses_kg={m.tolist()} kg outside the allowed range [5000, 40000] kg")
+    lo, hi = MASS_RANGE_KG
+    if np.any(~np.isfinite(m) | (m < lo) | (m > hi)):
+        raise ValueError(f"masses_kg={m.tolist()} kg outside the allowed range "
+                         f"[{lo:g}, {hi:g}] kg")
     if mode not in ("road", "telematics"):
         raise ValueError(f"mode={mode!r} is not one of 'road', 'telematics'")
     if not 10.0 <= duration_s <= 86400.0:
@@ -122,9 +125,9 @@ def simulate_batch(
             raise ValueError(f"stop_masses_kg must have {B} entries, got {len(stop_masses_kg)}")
         sched = [np.asarray(v, dtype=float).ravel() for v in stop_masses_kg]
         for b, v in enumerate(sched):
-            if v.size == 0 or np.any(~np.isfinite(v)) or np.any((v < 5000) | (v > 40000)):
+            if v.size == 0 or np.any(~np.isfinite(v) | (v < lo) | (v > hi)):
                 raise ValueError(f"stop_masses_kg[{b}] must be a non-empty list of masses in "
-                                 "the allowed range [5000, 40000] kg")
+                                 f"the allowed range [{lo:g}, {hi:g}] kg")
         n_stops = np.zeros(B, int)
     var = variations or [BusVariation() for _ in range(B)]
     cond = conditions or [TripConditions() for _ in range(B)]

@@ -45,6 +45,7 @@ from busuq.atomic import atomic_open
 from busuq.textio import read_json
 from busuq.uq.io import write_json_atomic
 from busuq.uq.sampling import sample_inputs
+from busuq.validation import check_count
 
 __all__ = [
     "CampaignResult",
@@ -217,11 +218,9 @@ def run_campaign(
         x = x[:, None]
     if x.ndim != 2 or x.shape[0] < 1:
         raise ValueError(f"inputs has shape {x.shape}; expected (n, d) with n >= 1")
-    if isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)) or \
-            chunk_size < 1:
-        raise ValueError(f"chunk_size={chunk_size!r} rows is outside the allowed range [1, inf)")
-    if workers is not None and (not isinstance(workers, int) or workers < 1):
-        raise ValueError(f"workers={workers!r} is outside the allowed range [1, inf)")
+    chunk_size = check_count("chunk_size", chunk_size, lo=1)
+    if workers is not None:
+        workers = check_count("workers", workers, lo=1)
     if scheduler is not None and not str(scheduler).startswith(("tcp://", "inproc://")):
         raise ValueError(f"scheduler={scheduler!r} is not an address like tcp://host:port")
     settings = {} if settings is None else settings

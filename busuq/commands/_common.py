@@ -109,10 +109,10 @@ def road_from_args(args: argparse.Namespace, params) -> Any:
 
 
 def positive(name: str, value: float, unit: str) -> float:
-    """Validate a strictly positive finite option value."""
-    if not (math.isfinite(value) and value > 0):
-        raise ValueError(f"{name}={value!r} {unit} must be > 0 {unit}")
-    return value
+    """Validate a strictly positive finite option value (:func:`busuq.validation.check_number`)."""
+    from busuq.validation import check_number
+
+    return check_number(name, value, unit, 0.0, math.inf, lo_open=True, hi_open=True)
 
 
 def json_object(option: str, text: str) -> dict[str, Any]:

@@ -19,6 +19,7 @@ from busuq.commands._common import (
     positive,
     road_from_args,
 )
+from busuq.validation import check_count
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -113,10 +114,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _validate_run(args: argparse.Namespace) -> None:
     positive("--duration-s", args.duration_s, "s")
-    if args.samples < 1:
-        raise ValueError(f"--samples={args.samples} must be >= 1")
-    if args.degree is not None and args.degree < 0:
-        raise ValueError(f"--degree={args.degree} must be >= 0")
+    check_count("--samples", args.samples, lo=1)
+    if args.degree is not None:
+        check_count("--degree", args.degree, lo=0)
     if args.validation_samples is not None and args.method != "pce":
         raise ValueError("--validation-samples is for --method pce")
     campaign = args.workers is not None or args.scheduler or args.campaign_dir
@@ -315,6 +315,7 @@ def sobol_cmd(args: argparse.Namespace) -> int:
     from busuq.uq_study import run_sobol
 
     positive("--duration-s", args.duration_s, "s")
+    check_count("--samples", args.samples, lo=10)
     uq.load_distribution(args.dist)
     params = params_from_args(args)
     road = road_from_args(args, params)

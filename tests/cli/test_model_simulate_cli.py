@@ -82,7 +82,8 @@ def test_simulate_other_roads(capsys, road_args) -> None:
 @pytest.mark.parametrize(("argv", "needle"), [
     (["--mass-kg", "4999"], "mass_kg=4999.0 kg is outside the allowed range"),
     (["--mass-kg", "40001"], "outside the allowed range [5000, 40000] kg"),
-    (["--mass-kg", "15000", "--duration-s", "0"], "--duration-s=0.0 s must be > 0 s"),
+    (["--mass-kg", "15000", "--duration-s", "0"],
+     "--duration-s=0.0 s is outside the allowed range (0, inf) s"),
     (["--mass-kg", "15000", "--road", "nowhere"], "invalid choice: 'nowhere'"),
     (["--mass-kg", "15000", "--amplitude-m", "-0.1"], "amplitude_m"),
     (["--mass-kg", "15000", "--road", "iso8608", "--iso-class", "Z"], "iso_class"),

@@ -102,7 +102,7 @@ def test_uq_run_reports_the_physical_range_and_truncates_on_request(capsys) -> N
     (["--dist", "nope"], "nope"),
     (["--method", "pce", "--samples", "4", "--degree", "9"], "degree"),
     (["--samples", "0"], "--samples=0"),
-    (["--duration-s", "-2"], "--duration-s=-2.0 s must be > 0 s"),
+    (["--duration-s", "-2"], "--duration-s=-2.0 s is outside the allowed range (0, inf) s"),
     (["--workers", "2"], "need --campaign-dir"),
     (["--method", "pce", "--campaign-dir", "x"], "without"),
 ])
