@@ -281,6 +281,101 @@ def run_uq(dist_name: str, method: str, samples: int, *, seed: int, road: Any,
                  outputs=y, mean=mean, variance=var, result=result)
 
 
+def run_campaign_study(dist_name: str, method: str, samples: int, *, seed: int, road: Any,
+                       duration_s: float, params: BusParams, campaign_dir: Any,
+                       chunk_size: int, workers: int | None = None,
+                       scheduler: str | None = None, resume: bool = False,
+                       record_every: int = 10, road_per_sample: bool = False,
+                       mass_range_kg: Sequence[float] | None = None,
+                       progress: bool = True) -> dict[str, Any]:
+    """MC/QMC over a chunked, resumable campaign (serial, local Dask or a scheduler): the
+    ``busuq uq run --campaign-dir`` study, returning its summary (the run's keys plus
+    ``campaign``).
+
+    The masses (:func:`busuq.uq.campaign_inputs`) and every simulated response are the same
+    bits as in the run without a campaign (the simulation does not depend on the chunking or
+    the thread count). What a campaign stores may differ: by default the responses every
+    ``record_every`` = 10 physics steps in float32, so 10^5-10^6 samples fit on disk; the
+    MVR / MMR of the summary are then maxima over that 10 ms grid of statistics of float32
+    values, which misses a peak between stored instants (a relative 5e-5 on the CG
+    acceleration's MVR for the 1 Hz sine) and rounds each value to 6e-8. With
+    ``--record-every 1`` the series are stored at every step in float64 and the summary's
+    statistics equal the run's bit for bit (tested). Per-sample peaks (``mean_of_max_abs``)
+    and W_k RMS are computed at the full rate in float64 either way.
+
+    Raises:
+        ValueError: unknown distribution or method, bad counts, or a campaign folder that
+            holds a different or unfinished campaign without ``resume``.
+    """
+    import json
+
+    from busuq.envs import roads
+    from busuq.envs.simulate import simulate
+
+    check_choice("method", method, ("mc", "qmc"))
+    samples = check_count("samples", samples, lo=2)
+    every = check_count("record_every", record_every, lo=1)
+    dist, cut, range_info = mass_input(dist_name, params, mass_range_kg)
+    x = uq.campaign_inputs([dist], samples, seed=seed,
+                           method="random" if method == "mc" else "sobol")
+    road_seeds = uq.sample_seeds(seed, samples) if road_per_sample else None
+    series_dtype = np.float64 if every == 1 else np.float32
+    duration = duration_s
+    road_desc = road.describe()
+
+    def fn(chunk: np.ndarray) -> dict:
+        masses = chunk[:, 0]
+        if road_seeds is not None:
+            # seeds are a pure function of the sample index (the chunk carries it)
+            idx = chunk[:, 1].astype(int)
+            spec = {k: v for k, v in road_desc.items() if k not in ("kind", "seed")}
+            rr = [roads.make_road(road_desc["kind"], **spec, seed=int(road_seeds[i]))
+                  for i in idx]
+        else:
+            rr = road
+        res = simulate(masses, rr, duration, params=params,
+                       channels=sorted({c for c, _ in RESPONSES.values()}), nthread=1)
+        full = np.stack([res[channel] if corner is None else res[channel][..., corner]
+                         for channel, corner in RESPONSES.values()], axis=-1)
+        return {"series": full[:, ::every].astype(series_dtype),  # every `every` steps
+                "max_abs": np.max(np.abs(full), axis=1),  # peaks at the full 1 ms rate
+                "wk_rms_mps2": res.wk_rms()}
+
+    inputs = np.column_stack([x, np.arange(samples, dtype=float)])
+    settings = {"dist": dist_name, "method": method, "duration_s": duration,
+                "record_every": every, "series_dtype": np.dtype(series_dtype).name,
+                "road": road_desc, "road_per_sample": bool(road_seeds is not None),
+                "params": params.to_dict()}
+    camp = uq.run_campaign(fn, inputs, campaign_dir, chunk_size=chunk_size,
+                           seed=seed, settings=json.loads(json.dumps(settings)),
+                           workers=workers, scheduler=scheduler, resume=resume,
+                           progress=progress)
+    series = camp.outputs["series"].astype(float)
+    dt = params.sim.timestep_s
+    t = np.arange(series.shape[1]) * dt * every
+    mean, var = series.mean(axis=0), series.var(axis=0, ddof=1)
+    summary = {
+        "dist": dist_name, "method": method, "samples": samples,
+        "n_evaluations": samples, "seed": seed,
+        "mass_kg": {"mean": float(dist.mean()), "std": float(dist.std()),
+                    "truncated_probability": cut, **range_info,
+                    "sample_mean": float(np.mean(x[:, 0])),
+                    "sample_min": float(np.min(x[:, 0])),
+                    "sample_max": float(np.max(x[:, 0]))},
+        "road": road_desc, "road_per_sample": road_seeds is not None,
+        "duration_s": duration, "corner": "fl",
+        "responses": response_summary(t, mean, var),
+        "campaign": {"dir": str(camp.out_dir), "chunks": camp.n_chunks,
+                     "computed": len(camp.computed), "skipped": len(camp.skipped),
+                     "record_every_steps": every,
+                     "record_dt_s": dt * every, "series_dtype": np.dtype(series_dtype).name},
+        "mean_of_max_abs": {name: float(np.mean(camp.outputs["max_abs"][:, j]))
+                            for j, name in enumerate(RESPONSES)},
+        "wk_rms_mean_mps2": float(np.mean(camp.outputs["wk_rms_mps2"])),
+    }
+    return summary
+
+
 def run_sobol(dist_name: str, samples: int, *, seed: int, road: Any, duration_s: float,
               params: BusParams | None = None, cv: dict[str, float] | None = None,
               degree: int | None = None, nthread: int | None = None,

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
@@ -150,7 +149,15 @@ def run_cmd(args: argparse.Namespace) -> int:
     if args.rrd:
         check_writable(args.rrd, "--rrd")
     if args.campaign_dir:
-        summary = _campaign(args, params, road)
+        from busuq.uq_study import run_campaign_study
+
+        summary = run_campaign_study(
+            args.dist, args.method, args.samples, seed=args.seed, road=road,
+            duration_s=args.duration_s, params=params, campaign_dir=args.campaign_dir,
+            chunk_size=args.chunk_size, workers=args.workers, scheduler=args.scheduler,
+            resume=args.resume, record_every=args.record_every,
+            road_per_sample=args.road_per_sample,
+            mass_range_kg=parse_mass_range(args.mass_range), progress=not args.no_progress)
     else:
         res = run_uq(args.dist, args.method, args.samples, seed=args.seed, road=road,
                      duration_s=args.duration_s, params=params, degree=args.degree,
@@ -227,87 +234,6 @@ def _record(res, args, params, road) -> str:
     sim = simulate(res.masses_kg[idx], road, args.duration_s, params=params)
     record_runs(sim, args.rrd, params=params)
     return str(args.rrd)
-
-
-def _campaign(args: argparse.Namespace, params, road) -> dict:
-    """MC/QMC over a chunked, resumable campaign (serial, local Dask or a scheduler).
-
-    The masses (:func:`busuq.uq.campaign_inputs`) and every simulated response are the same
-    bits as in the run without a campaign (the simulation does not depend on the chunking or
-    the thread count). What a campaign stores may differ: by default the responses every
-    ``--record-every`` = 10 physics steps in float32, so 10^5-10^6 samples fit on disk; the
-    MVR / MMR of the summary are then maxima over that 10 ms grid of statistics of float32
-    values, which misses a peak between stored instants (a relative 5e-5 on the CG
-    acceleration's MVR for the 1 Hz sine) and rounds each value to 6e-8. With
-    ``--record-every 1`` the series are stored at every step in float64 and the summary's
-    statistics equal the run's bit for bit (tested). Per-sample peaks (``mean_of_max_abs``)
-    and W_k RMS are computed at the full rate in float64 either way.
-    """
-    from busuq import uq
-    from busuq.envs import roads
-    from busuq.envs.simulate import simulate
-    from busuq.uq_study import RESPONSES, mass_input, response_summary
-
-    dist, cut, range_info = mass_input(args.dist, params, parse_mass_range(args.mass_range))
-    method = "random" if args.method == "mc" else "sobol"
-    x = uq.campaign_inputs([dist], args.samples, seed=args.seed, method=method)
-    road_seeds = uq.sample_seeds(args.seed, args.samples) if args.road_per_sample else None
-    every = args.record_every
-    series_dtype = np.float64 if every == 1 else np.float32
-    duration = args.duration_s
-    road_desc = road.describe()
-
-    def fn(chunk: np.ndarray) -> dict:
-        masses = chunk[:, 0]
-        if road_seeds is not None:
-            # seeds are a pure function of the sample index (the chunk carries it)
-            idx = chunk[:, 1].astype(int)
-            spec = {k: v for k, v in road_desc.items() if k not in ("kind", "seed")}
-            rr = [roads.make_road(road_desc["kind"], **spec, seed=int(road_seeds[i]))
-                  for i in idx]
-        else:
-            rr = road
-        res = simulate(masses, rr, duration, params=params,
-                       channels=sorted({c for c, _ in RESPONSES.values()}), nthread=1)
-        full = np.stack([res[channel] if corner is None else res[channel][..., corner]
-                         for channel, corner in RESPONSES.values()], axis=-1)
-        return {"series": full[:, ::every].astype(series_dtype),  # every `every` steps
-                "max_abs": np.max(np.abs(full), axis=1),  # peaks at the full 1 ms rate
-                "wk_rms_mps2": res.wk_rms()}
-
-    inputs = np.column_stack([x, np.arange(args.samples, dtype=float)])
-    settings = {"dist": args.dist, "method": args.method, "duration_s": duration,
-                "record_every": every, "series_dtype": np.dtype(series_dtype).name,
-                "road": road_desc, "road_per_sample": bool(road_seeds is not None),
-                "params": params.to_dict()}
-    camp = uq.run_campaign(fn, inputs, args.campaign_dir, chunk_size=args.chunk_size,
-                           seed=args.seed, settings=json.loads(json.dumps(settings)),
-                           workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                           progress=not args.no_progress)
-    series = camp.outputs["series"].astype(float)
-    dt = params.sim.timestep_s
-    t = np.arange(series.shape[1]) * dt * every
-    mean, var = series.mean(axis=0), series.var(axis=0, ddof=1)
-    summary = {
-        "dist": args.dist, "method": args.method, "samples": args.samples,
-        "n_evaluations": args.samples, "seed": args.seed,
-        "mass_kg": {"mean": float(dist.mean()), "std": float(dist.std()),
-                    "truncated_probability": cut, **range_info,
-                    "sample_mean": float(np.mean(x[:, 0])),
-                    "sample_min": float(np.min(x[:, 0])),
-                    "sample_max": float(np.max(x[:, 0]))},
-        "road": road_desc, "road_per_sample": road_seeds is not None,
-        "duration_s": duration, "corner": "fl",
-        "responses": response_summary(t, mean, var),
-        "campaign": {"dir": str(camp.out_dir), "chunks": camp.n_chunks,
-                     "computed": len(camp.computed), "skipped": len(camp.skipped),
-                     "record_every_steps": every,
-                     "record_dt_s": dt * every, "series_dtype": np.dtype(series_dtype).name},
-        "mean_of_max_abs": {name: float(np.mean(camp.outputs["max_abs"][:, j]))
-                            for j, name in enumerate(RESPONSES)},
-        "wk_rms_mean_mps2": float(np.mean(camp.outputs["wk_rms_mps2"])),
-    }
-    return summary
 
 
 def sobol_cmd(args: argparse.Namespace) -> int:
