@@ -137,7 +137,9 @@ def main(argv=None) -> int:
     results["seconds"] = time.time() - t0
     print(f"\ntotal {results['seconds']:.0f} s (2-core machine shared with other jobs)")
     if args.json:
-        with open(args.json, "w") as fh:
+        from busuq.atomic import atomic_open
+
+        with atomic_open(args.json) as fh:
             json.dump(results, fh, indent=1, default=float)
     return 0
 

@@ -240,9 +240,9 @@ class Limits:
 
     static_height_min_m: float = 0.20
     static_height_max_m: float = 0.32
-    bump_stop_m: float = 0.12
+    bump_stop_m: float = AirSpringParams.bump_stop_height_m  # the spring's own, 0.12 m
     dlc_max: float = 0.15
-    gauge_pressure_max_pa: float = 1.2e6
+    gauge_pressure_max_pa: float = AirSpringParams.max_gauge_pressure_pa  # 1.2 MPa
 
     def __post_init__(self) -> None:
         check_number("static_height_min_m", self.static_height_min_m, "m", 0.0, 5.0,

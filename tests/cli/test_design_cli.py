@@ -153,3 +153,19 @@ def test_pareto_json_contract(capsys, tmp_path) -> None:
         assert {"design", "objective", "dlc_worst"} <= set(f)
     assert set(out["marks"]) == {"baseline", "single-objective optimum"}
     assert {"pareto.json", "report.md", "pareto.png"} <= set(os.listdir(tmp_path / "p"))
+
+
+def test_cli_defaults_are_the_problem_defaults() -> None:
+    """The parser's literals (kept literal so that building it imports nothing heavy) are the
+    library's defaults: one source, checked."""
+    from busuq.cli import build_parser
+    from busuq.design.problem import Limits
+    from busuq.design.spectral import RoadSpectrum
+
+    args = build_parser().parse_args(["design", "run"])
+    lim, road = Limits(), RoadSpectrum()
+    assert (args.height_min_m, args.height_max_m, args.bump_stop_m, args.dlc_max,
+            args.pressure_max_pa) == (lim.static_height_min_m, lim.static_height_max_m,
+                                      lim.bump_stop_m, lim.dlc_max, lim.gauge_pressure_max_pa)
+    assert (args.iso_class, args.speed_mps) == (road.iso_class, road.speed_mps)
+    assert args.band_hz == ":".join(f"{x:g}" for x in road.band_hz)
