@@ -33,7 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 from busuq.design.quadrature import MASS_RULES, MassRule, discretised_measure, mass_rule
 from busuq.design.spectral import Responses, RoadSpectrum, responses
 from busuq.envs.params import AirSpringParams, BusParams, with_overrides
-from busuq.uq.distributions import Distribution, Truncated
+from busuq.uq.distributions import Distribution, restrict
 from busuq.validation import check_choice, check_count, check_number
 
 __all__ = [
@@ -265,27 +265,20 @@ class Limits:
 
 def truncate_distribution(dist: Distribution, mass_range_kg: tuple[float, float]
                           ) -> tuple[Distribution, float]:
-    """``dist`` truncated to ``mass_range_kg``; also the probability cut off.
+    """``dist`` truncated to ``mass_range_kg``; also the probability cut off
+    (:func:`busuq.uq.restrict`: a point mass at a bound, such as a fleet file's empty bus,
+    stays in and is not counted as cut).
 
     A distribution already inside the range is returned as it is.
 
     Raises:
-        ValueError: a range that is inverted, or that holds no probability of ``dist``.
+        ValueError: a range that is not finite or inverted, or that holds no probability of
+            ``dist``.
     """
     lo, hi = (float(v) for v in mass_range_kg)
     if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
         raise ValueError(f"mass_range_kg={mass_range_kg!r} kg must be finite with lo < hi")
-    s_lo, s_hi = dist.support
-    if s_lo >= lo and s_hi <= hi:
-        return dist, 0.0
-    cut = float(dist.cdf(lo) + (1.0 - dist.cdf(hi)))
-    if cut >= 1.0:
-        raise ValueError(f"mass_range_kg [{lo:g}, {hi:g}] kg holds no probability of the "
-                         f"distribution {dist.name or dist!r}")
-    t = Truncated(dist, max(lo, s_lo), min(hi, s_hi), name=dist.name, unit=dist.unit,
-                  provenance=f"{dist.name or 'distribution'} truncated to the bus's mass "
-                             f"range [{lo:g}, {hi:g}] kg")
-    return t, cut
+    return restrict(dist, lo, hi, f"the distribution {dist.name or dist!r}")
 
 
 @dataclass(frozen=True)
