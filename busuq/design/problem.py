@@ -181,28 +181,34 @@ class Variable:
 
 
 def _make_variable(params: BusParams, path: str, lower: float, upper: float,
-                   spring: str = "closed") -> Variable:
+                   spring: str = "closed", *, validate: bool = True) -> Variable:
     lo = check_number(f"{path} lower bound", lower, "", -math.inf, math.inf)
     hi = check_number(f"{path} upper bound", upper, "", -math.inf, math.inf)
     if not lo < hi:
         raise ValueError(f"design variable {path}: bounds {lo:g}:{hi:g} are inverted or empty "
                          "(need lower < upper)")
-    targets = expand_path(params, path)
+    var = Variable(path=path, lower=lo, upper=hi, targets=expand_path(params, path))
+    if validate:
+        _check_bounds(params, var, spring)
+    return var
+
+
+def _check_bounds(params: BusParams, var: Variable, spring: str) -> None:
+    """ValueError unless both bounds of ``var`` are valid values of its parameters."""
     context = spring_overrides(spring)
-    if spring == "levelled" and not any(t.endswith("ride_height_m") for t in targets):
+    if spring == "levelled" and not any(t.endswith("ride_height_m") for t in var.targets):
         context.update({"front.air_spring.ride_height_m": 0.3,
                         "rear.air_spring.ride_height_m": 0.3})
-    for bound in (lo, hi):
+    for bound in (var.lower, var.upper):
         try:
-            with_overrides(params, {**context, **{t: bound for t in targets}})
+            with_overrides(params, {**context, **{t: bound for t in var.targets}})
         except ValueError as exc:
-            raise ValueError(f"design variable {path}: bound {bound:g} is outside the "
+            raise ValueError(f"design variable {var.path}: bound {bound:g} is outside the "
                              f"parameter's valid range ({exc})") from None
-    return Variable(path=path, lower=lo, upper=hi, targets=targets)
 
 
 def default_variables(params: BusParams, spring: str = "closed", *,
-                      per_axle: bool = False) -> list[Variable]:
+                      per_axle: bool = False, validate: bool = True) -> list[Variable]:
     """The default design variables of the issue's reference problem.
 
     ``closed``: free pressure [4e5, 1.5e6] Pa, effective area [0.025, 0.07] m^2, free height
@@ -223,7 +229,7 @@ def default_variables(params: BusParams, spring: str = "closed", *,
     for name in names:
         lo, hi = _DEFAULT_BOUNDS[name]
         paths = [f"front.{name}", f"rear.{name}"] if per_axle else [name]
-        out += [_make_variable(params, p, lo, hi, spring) for p in paths]
+        out += [_make_variable(params, p, lo, hi, spring, validate=validate) for p in paths]
     return out
 
 
@@ -494,7 +500,11 @@ def make_problem(params: BusParams | None = None, dist: Distribution | None = No
     dist = dist if dist is not None else load_distribution("real")
     rng_kg = mass_range_kg if mass_range_kg is not None else params.mass_range_kg
     tdist, cut = truncate_distribution(dist, rng_kg)
-    var_list = default_variables(params, spring, per_axle=per_axle)
+    # the defaults' bounds are checked once the user's --var/--fix have replaced some (a
+    # default bound may be invalid for this baseline, e.g. no auxiliary volume behind an
+    # orifice, while the user's own bounds are fine)
+    var_list = default_variables(params, spring, per_axle=per_axle, validate=False)
+    defaults = list(var_list)
     fixed = dict(fixed or {})
     fixed_by: dict[str, str] = {}
     for path, value in fixed.items():
@@ -523,6 +533,9 @@ def make_problem(params: BusParams | None = None, dist: Distribution | None = No
                              f"part of the design variable {v.path!r}; fix all of "
                              f"{list(v.targets)} or use --per-axle")
     var_list = [v for v in var_list if v not in removed]
+    for v in var_list:
+        if v in defaults:
+            _check_bounds(params, v, spring)
     return Problem(baseline=params, variables=tuple(var_list), distribution=tdist,
                    spring=spring, fixed=fixed, cut_probability=cut,
                    mass_range_kg=(float(rng_kg[0]), float(rng_kg[1])), **options)

@@ -44,7 +44,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from busuq.envs import mjcf
-from busuq.envs.airspring import static_state
+from busuq.envs.airspring import dynamic_stiffness, static_state
 from busuq.envs.iso2631 import wk_response
 from busuq.envs.linear import system_matrices
 from busuq.envs.params import BusParams
@@ -305,17 +305,14 @@ def responses(params: BusParams, mass_kg: ArrayLike, road: RoadSpectrum | None =
     Returns:
         :class:`Responses`.
 
+    An orifice-connected reservoir enters through its complex dynamic stiffness ``K_i(w)``
+    per corner (:func:`busuq.envs.airspring.dynamic_stiffness`), added to the impedance in
+    place of its static stiffness, exactly as :func:`busuq.envs.linear.frf` does.
+
     Raises:
-        ValueError: an orifice-connected reservoir (frequency-dependent stiffness, not
-            modelled here), or a mass the static state refuses.
+        ValueError: a mass the static state refuses.
     """
     road = road or RoadSpectrum()
-    for axle in ("front", "rear"):
-        if getattr(getattr(params, axle).air_spring, "has_reservoir", False):
-            raise ValueError(f"{axle}.air_spring.orifice_conductance_m3_per_s_pa is set: an "
-                             "orifice-connected reservoir makes the stiffness depend on "
-                             "frequency, which the design's spectral model does not include; "
-                             "use a rigid auxiliary volume (leave the conductance unset)")
     m = np.atleast_1d(np.asarray(mass_kg, dtype=float))
     state = static_state(params, m)
     M, C, K, B = system_matrices(params, m)
@@ -330,6 +327,17 @@ def responses(params: BusParams, mass_kg: ArrayLike, road: RoadSpectrum | None =
     Z.imag[...] = w[:, :, None, None] * C[:, None]
     diag = np.arange(7)
     Z.real[:, :, diag, diag] -= (w**2)[:, :, None] * np.diagonal(M, axis1=1, axis2=2)[:, None]
+    if np.any(state.has_reservoir):  # frequency-dependent springs: K_i(w) - k_i per corner
+        g = np.where(state.has_reservoir, state.conductance_m3_per_s_pa, np.inf)[:, None]
+        kd = dynamic_stiffness(f[:, :, None], state.area_m2[:, None], state.pressure_pa[:, None],
+                               state.height_m[:, None], state.polytropic_index[:, None],
+                               state.auxiliary_volume_m3[:, None], g)  # (n, nf, 4)
+        jac = np.zeros((4, 7))
+        xs0, ys0 = mjcf.corner_geometry(params)
+        jac[:, 0], jac[:, 1], jac[:, 2] = 1.0, ys0, xs0
+        jac[np.arange(4), 3 + np.arange(4)] = -1.0
+        Z += np.einsum("nfi,ijk->nfjk", kd - state.stiffness_n_per_m[:, None, :],
+                       jac[:, :, None] * jac[:, None, :])
     tau = params.wheelbase_m / road.speed_mps
     delay = np.exp(-1j * w * tau)  # (n, nf)
     # road heights under FL, FR, RL, RR for a unit left / right track: (n, nf, 4, tracks)

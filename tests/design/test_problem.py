@@ -16,7 +16,7 @@ from busuq.design.problem import (
 )
 from busuq.design.spectral import RoadSpectrum, responses
 from busuq.envs.airspring import corner_loads, static_state
-from busuq.envs.params import BusParams
+from busuq.envs.params import BusParams, with_overrides
 from busuq.uq import Truncated, load_distribution
 
 
@@ -154,3 +154,20 @@ def test_bad_problems_are_clear_errors(kwargs, match) -> None:
 def test_fixing_half_of_a_shared_variable_is_refused() -> None:
     with pytest.raises(ValueError, match="part of the design variable"):
         make_problem(fixed={"front.damper.damping_n_s_per_m": 9000.0})
+
+
+def test_a_user_bound_replaces_a_default_that_the_baseline_refuses() -> None:
+    """Behind an orifice the auxiliary volume cannot be 0: the default bound [0, 0.04] m^3 is
+    refused by name, a --var that replaces it is accepted (and evaluates)."""
+    from busuq.envs.params import load_preset
+
+    base = with_overrides(load_preset("levelled"), {
+        f"{ax}.air_spring.{k}": v for ax in ("front", "rear")
+        for k, v in (("auxiliary_volume_m3", 0.02), ("orifice_conductance_m3_per_s_pa", 1e-7))})
+    with pytest.raises(ValueError, match=r"auxiliary_volume_m3: bound 0 is outside"):
+        make_problem(base, spring="levelled")
+    p = make_problem(base, spring="levelled",
+                     variables={"air_spring.auxiliary_volume_m3": (0.005, 0.04)})
+    var = {v.path: (v.lower, v.upper) for v in p.variables}
+    assert var["air_spring.auxiliary_volume_m3"] == (0.005, 0.04)
+    assert evaluate(p, p.baseline_design()).objective > 0

@@ -209,8 +209,43 @@ def test_rms_equals_a_time_domain_simulation_of_the_linear_system() -> None:
     np.testing.assert_allclose(sim, pred, rtol=0.015)
 
 
-def test_an_orifice_reservoir_is_refused_by_name() -> None:
-    p = _both(BusParams(), air_spring__auxiliary_volume_m3=0.02,
-              air_spring__orifice_conductance_m3_per_s_pa=1e-6)
-    with pytest.raises(ValueError, match="orifice_conductance_m3_per_s_pa"):
-        responses(p, [15_000.0])
+def test_an_orifice_reservoir_matches_linear_frf_and_its_limits() -> None:
+    """An orifice reservoir's K(w) in the impedance: identical tracks against the dense
+    integral of busuq.envs.linear.frf (which builds K(w) on its own path); a huge
+    conductance equals the rigid volume, zero conductance the chamber alone."""
+    lev = _both(with_overrides(BusParams(), {"front.air_spring.levelling": True,
+                                             "front.air_spring.ride_height_m": 0.28,
+                                             "rear.air_spring.levelling": True,
+                                             "rear.air_spring.ride_height_m": 0.28}),
+                air_spring__auxiliary_volume_m3=0.02, damper__damping_n_s_per_m=3000.0)
+    orifice = _both(lev, air_spring__orifice_conductance_m3_per_s_pa=1e-7)
+    tau = orifice.wheelbase_m / SPEED
+    f = np.geomspace(0.1, 40.0, 20001)
+    h = frf(orifice, 15_000.0, f, rear_delay_s=tau)
+    s = road_psd(f, SPEED, GD_C)
+    wk2 = np.abs(wk_response(f)) ** 2
+
+    def rms(g):
+        return np.sqrt(integrate.simpson(g, x=f))
+
+    expect = [rms(np.abs(h["cg_accel_mps2"][0]) ** 2 * s * wk2),
+              rms(np.abs(h["cg_accel_mps2"][0]) ** 2 * s)]
+    expect += [rms(np.abs(h["deflection_m"][0, :, c]) ** 2 * s) for c in range(4)]
+    expect += [rms(np.abs(h["wheel_load_n"][0, :, c]) ** 2 * s) for c in range(4)]
+    got = _ours(orifice, [15_000.0], tracks="identical")[0]
+    np.testing.assert_allclose(got, expect, rtol=2e-5)
+    # the limits
+    rigid = _ours(lev, [15_000.0])[0]
+    np.testing.assert_allclose(
+        _ours(_both(lev, air_spring__orifice_conductance_m3_per_s_pa=1e3), [15_000.0])[0],
+        rigid, rtol=1e-6)
+    # same ride height, no volume; the closed-off model's nodes sit at the rigid spring's
+    # poles, so the default rule is within 1e-5 there (the module's figure): compare on the
+    # finer rule, where both integrals are converged
+    alone = _both(lev, air_spring__auxiliary_volume_m3=0.0)
+    np.testing.assert_allclose(
+        _ours(_both(lev, air_spring__orifice_conductance_m3_per_s_pa=0.0), [15_000.0],
+              refine=2)[0], _ours(alone, [15_000.0], refine=2)[0], rtol=1e-6)
+    # and in between it is neither
+    mid = _ours(orifice, [15_000.0])[0]
+    assert abs(mid[0] / rigid[0] - 1) > 0.01
