@@ -258,13 +258,11 @@ def dynamic_stiffness(frequency_hz: ArrayLike, area_m2: ArrayLike, pm0_pa: Array
     rigid = ~np.isfinite(g) | (v == 0.0)
     a = np.asarray(area_m2, float)
     hm0 = np.asarray(hm0_m, float)
-    kc = np.asarray(lam) * np.asarray(pm0_pa) * a / hm0
+    kc = linear_stiffness(a, pm0_pa, hm0, lam)  # the chamber alone
     nu = v / (a * hm0)
     beta = reservoir_rate(a, pm0_pa, hm0, lam, np.where(rigid, 1.0, v), np.where(rigid, 0.0, g))
-    jw = 2j * np.pi * f
-    den = jw + beta * (1.0 + nu)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        k = kc * (1.0 - np.where(beta > 0, nu * beta / np.where(beta > 0, den, 1.0), 0.0))
+    den = 2j * np.pi * f + beta * (1.0 + nu)  # non-zero wherever beta > 0
+    k = kc * (1.0 - np.where(beta > 0, nu * beta / np.where(beta > 0, den, 1.0), 0.0))
     return np.where(rigid, k_static + 0j, k)
 
 
