@@ -1,0 +1,420 @@
+"""Distil a privileged controller into a sensor policy (DAgger) on the native vector env.
+
+:func:`distill` trains a :class:`~busuq.learned.LearnedPolicy` (the student: the sensors,
+their history, its own past actions, the road preview where its env has one) to act as a
+*teacher* that sees what no bus has: a model-based controller of
+:data:`busuq.controllers.CONTROLLERS` with the full state, the road under the wheels and,
+with ``design_mass="true"``, the exact mass. DAgger (Ross, Gordon & Bagnell 2011, *A
+reduction of imitation learning and structured prediction to no-regret online learning*,
+AISTATS): in iteration ``i`` each of the ``n_envs`` buses drives one episode, a fraction
+``beta_i = beta_decay^i`` of them (all in iteration 0) with the teacher's actions and the
+others with the student's; every visited step is labelled with the teacher's action, the
+labelled steps are added to a dataset (the newest ``buffer_samples`` kept), and the student
+is fitted to it by mean squared error (Adam, mini-batches). The student learns the
+teacher's actions on the states its own actions lead to.
+
+One env serves both: it is built with the teacher's privileged entries
+(``observe_full_state``, the exact mass), and the student is handed the entries its own env
+has (:meth:`Distiller.student_obs`: the sensors, the preview, and with
+``observe_mass`` a mass estimate with the student's own noise), so the policy observes at
+training exactly what it observes when deployed.
+
+Reset seeds: episode ``j`` of iteration ``i`` is reset with ``100,000 seed + 1,000 i + j``
+(below :data:`busuq.training.TRAIN_SEED_LIMIT`); the held-out episodes that measure the
+imitation loss use ``HELDOUT_SEED_BASE + j``, also below it and disjoint from both.
+
+Outputs in ``out``: ``config.json`` + ``policy.pt`` (the policy, :mod:`busuq.learned`),
+``progress.csv`` (per iteration: wall time, fit loss, held-out loss, the W_k RMS of the
+student's and the teacher's episodes), and ``checkpoints/`` (the state after the last
+iteration: weights, optimiser, dataset, log) from which ``resume=True`` continues; a
+resumed run gives the same weights as one without the interruption.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from busuq.atomic import atomic_open, atomic_path
+from busuq.learned import (
+    FeatureSpec,
+    LearnedPolicy,
+    policy_env_kwargs,
+    save_learned_policy,
+    spec_dict,
+)
+from busuq.validation import check_count, check_number
+
+__all__ = ["HELDOUT_SEED_BASE", "Distiller", "distill", "reset_seeds"]
+
+#: First reset seed of the held-out episodes (below ``2**31``, above every
+#: ``100,000 seed + 1,000 i + j`` of a training seed below 20,000).
+HELDOUT_SEED_BASE = 2_000_000_000
+#: Training seeds allowed: ``100,000 seed + 1,000 i + j`` stays below HELDOUT_SEED_BASE.
+MAX_SEED = 19_999
+_LOG_COLUMNS = ("iteration", "wall_s", "beta", "samples", "fit_loss", "heldout_loss",
+                "student_wk_rms_mps2", "teacher_wk_rms_mps2", "student_terminated")
+
+
+def reset_seeds(seed: int, iteration: int, n_envs: int) -> list[int]:
+    """Reset seeds of iteration ``iteration``'s episodes: ``100,000 seed + 1,000 i + j``."""
+    check_count("seed", seed, 0, MAX_SEED)
+    check_count("iteration", iteration, 0, 99)
+    check_count("n_envs", n_envs, 1, 1000)
+    return [100_000 * seed + 1000 * iteration + j for j in range(n_envs)]
+
+
+def _teacher_requirements(teacher: str, options: dict[str, Any]) -> dict[str, Any]:
+    from busuq.controllers import CONTROLLERS
+
+    if teacher not in CONTROLLERS:
+        raise ValueError(f"teacher={teacher!r} is not one of the controllers "
+                         f"{sorted(CONTROLLERS)}")
+    cls = CONTROLLERS[teacher]
+    return dict(cls.env_requirements(**options))
+
+
+class Distiller:
+    """The env, the teacher and the student of a distillation run.
+
+    Args:
+        teacher: a controller name of :data:`busuq.controllers.CONTROLLERS`.
+        teacher_options: its options (``design_mass``, ``preview``, ...).
+        env_kwargs: the student's env keywords (its action mode, preview, mass estimate;
+            :func:`~busuq.learned.policy_env_kwargs`) and the training episodes' settings
+            (``mass_dist``, ``episode_duration_s``, ...).
+        features: the student's :class:`~busuq.learned.FeatureSpec`.
+        hidden: the MLP's widths.
+        n_envs: buses per iteration (one episode each).
+        init_seed: torch seed of the student's initial weights.
+    """
+
+    def __init__(self, *, teacher: str, teacher_options: dict[str, Any] | None,
+                 env_kwargs: dict[str, Any], features: FeatureSpec,
+                 hidden: tuple[int, ...], n_envs: int, init_seed: int = 0) -> None:
+        from busuq.controllers import make_controller
+        from busuq.envs.vector_env import BusAirSuspensionVectorEnv
+
+        self.teacher_name = teacher
+        self.teacher_options = dict(teacher_options or {})
+        req = _teacher_requirements(teacher, self.teacher_options)
+        student_kw = dict(env_kwargs)
+        self.student_env = policy_env_kwargs(student_kw)  # refuses privileged settings
+        self.mass_noise_std_kg = 0.0
+        priv = {**student_kw, **req}
+        if student_kw.get("observe_mass"):
+            # the teacher may need the exact mass; the student gets its own noisy estimate
+            self.mass_noise_std_kg = float(student_kw["mass_noise_std_kg"])
+            priv["mass_noise_std_kg"] = req.get("mass_noise_std_kg", 0.0)
+        for key in ("action_mode", "preview", "preview_distance_m", "preview_points"):
+            if key in req and key in student_kw and req[key] != student_kw[key]:
+                raise ValueError(f"teacher={teacher!r} needs {key}={req[key]!r}; the student's "
+                                 f"env has {key}={student_kw[key]!r}")
+        self.env_kwargs = priv
+        self.n_envs = check_count("n_envs", n_envs, 1, 1000)
+        self.venv = BusAirSuspensionVectorEnv(self.n_envs, **priv)
+        self.teacher = make_controller(teacher, self.venv, **self.teacher_options)
+        u = self.venv
+        geometry = {"wheelbase_m": float(u.settings.bus_params().wheelbase_m),
+                    "min_speed_mps": float(u.settings.speed_range_mps[0]),
+                    "preview_distances_m": [float(x) for x in
+                                            getattr(u.core, "preview_distances_m", [])]}
+        self.config = {"env_kwargs": self.student_env, "features": spec_dict(features),
+                       "hidden": list(hidden), "init_seed": int(init_seed),
+                       "geometry": geometry}
+        self.student = LearnedPolicy(self.config)
+        # where the student's entries lie in the privileged observation
+        priv_layout = u.obs_slices
+        idx = np.zeros(self.student.obs_dim, dtype=np.int64)
+        for name, sl in self.student.layout.items():
+            src = priv_layout[name]
+            idx[sl] = np.arange(src.start, src.stop)
+        self._gather = idx
+        self._mass_col = (self.student.layout["mass_estimate_kg"].start
+                          if "mass_estimate_kg" in self.student.layout else None)
+        self.horizon = u.settings.horizon
+        self._extra: dict[int, Any] = {}
+
+    def student_obs(self, obs: NDArray, mass_noise_kg: NDArray | None) -> NDArray:
+        """The student's observation ``(n, d)`` from the privileged one ``(n, D)``."""
+        o = obs[:, self._gather]
+        if self._mass_col is not None and mass_noise_kg is not None:
+            o = o.copy()
+            o[:, self._mass_col] += mass_noise_kg
+        return o
+
+    def env(self, n: int) -> Any:
+        """A vector env of ``n`` buses with the run's settings (``n_envs``: the run's own)."""
+        from busuq.envs.vector_env import BusAirSuspensionVectorEnv
+
+        if n == self.n_envs:
+            return self.venv
+        if n not in self._extra:
+            self._extra[n] = BusAirSuspensionVectorEnv(n, **self.env_kwargs)
+        return self._extra[n]
+
+    def close(self) -> None:
+        for v in (self.venv, *self._extra.values()):
+            v.close()
+
+    def rollout(self, seeds: list[int], teacher_rows: NDArray[np.bool_], *,
+                stride: int = 1, rng: np.random.Generator | None = None
+                ) -> dict[str, Any]:
+        """One episode per bus; the rows ``teacher_rows`` driven by the teacher.
+
+        Returns the student's features and the teacher's actions of every ``stride``-th
+        step (``"x"``, ``"y"``), the per-episode W_k RMS (``"wk_rms"``), which rows
+        terminated (``"terminated"``) and the loss of the student's own actions on the
+        steps it drove (``"student_loss"``).
+        """
+        n = len(seeds)
+        venv, student, teacher = self.env(n), self.student, self.teacher
+        noise = None
+        if self._mass_col is not None:
+            g = rng if rng is not None else np.random.default_rng(seeds[0])
+            noise = self.mass_noise_std_kg * g.standard_normal(n)
+        obs, _ = venv.reset(seed=list(seeds))
+        start = np.ones(n, dtype=bool)
+        alive = np.ones(n, dtype=bool)
+        wk2 = np.zeros(n)
+        steps = np.zeros(n)
+        term_any = np.zeros(n, dtype=bool)
+        xs, ys = [], []
+        s_err, s_cnt = 0.0, 0
+        for k in range(self.horizon):
+            feats = student.features(self.student_obs(obs, noise), start)
+            a_s = student.forward(feats)
+            a_t, _ = teacher.predict(obs, episode_start=start, deterministic=True)
+            a_t = np.asarray(a_t, np.float32)
+            act = np.where(teacher_rows[:, None], a_t, a_s)
+            student.remember_actions(act)
+            if k % stride == 0:
+                xs.append(feats[alive])
+                ys.append(a_t[alive])
+            drv = alive & ~teacher_rows
+            if drv.any():
+                s_err += float(np.sum((a_s[drv] - a_t[drv]) ** 2))
+                s_cnt += int(drv.sum()) * 4
+            obs, _, term, trunc, info = venv.step(act)
+            wk2 += alive * info["wk_accel_mps2"] ** 2
+            steps += alive
+            term_any |= alive & term
+            alive &= ~(term | trunc)
+            start = np.zeros(n, dtype=bool)
+            if not alive.any():
+                break
+        return {"x": np.concatenate(xs), "y": np.concatenate(ys),
+                "wk_rms": np.sqrt(wk2 / np.maximum(steps, 1)), "terminated": term_any,
+                "student_loss": s_err / s_cnt if s_cnt else float("nan")}
+
+
+def _fit(net: Any, opt: Any, x: NDArray, y: NDArray, steps: int, batch: int,
+         gen: Any) -> float:
+    """``steps`` Adam steps of the MSE on random mini-batches; mean loss of the last 10 %."""
+    import torch
+
+    X = torch.from_numpy(x)
+    Y = torch.from_numpy(y)
+    m = X.shape[0]
+    net.train()
+    tail: list[float] = []
+    for s in range(steps):
+        idx = torch.randint(0, m, (min(batch, m),), generator=gen)
+        loss = torch.mean((net(X[idx]) - Y[idx]) ** 2)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        if s >= steps - max(1, steps // 10):
+            tail.append(float(loss.detach()))
+    net.eval()
+    return float(np.mean(tail))
+
+
+def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
+            env_kwargs: dict[str, Any], out: str | Path, features: FeatureSpec | None = None,
+            hidden: tuple[int, ...] = (256, 256), seed: int = 0, n_envs: int = 64,
+            iterations: int = 12, beta_decay: float = 0.5, stride: int = 2,
+            fit_steps: int = 1500, batch_size: int = 2048, learning_rate: float = 1e-3,
+            final_learning_rate: float = 1e-4, buffer_samples: int = 1_000_000,
+            heldout_episodes: int = 16, resume: bool = False,
+            log: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Train a sensor policy by DAgger from a privileged teacher (module docstring).
+
+    Args:
+        teacher: the teacher's controller name; ``teacher_options`` its options.
+        env_kwargs: the student's env keywords and the training episodes' settings.
+        out: output folder.
+        features: the student's features (default :class:`~busuq.learned.FeatureSpec`).
+        hidden: the MLP's widths.
+        seed: training seed in [0, 19,999] (reset seeds, torch).
+        n_envs: buses (episodes) per iteration.
+        iterations: DAgger iterations (the first driven by the teacher alone).
+        beta_decay: the teacher drives a fraction ``beta_decay^i`` of iteration ``i``'s
+            buses, in [0, 1].
+        stride: keep every ``stride``-th step of an episode.
+        fit_steps: Adam steps per iteration; ``batch_size`` samples each.
+        learning_rate, final_learning_rate: the step size of the first and the last
+            iteration (geometric in between).
+        buffer_samples: the dataset keeps the newest this many samples.
+        heldout_episodes: episodes (student acting, teacher labelling) for the held-out
+            imitation loss after each iteration; 0: none.
+        resume: continue the run in ``out`` from ``out/checkpoints``.
+        log: callback for messages.
+
+    Returns:
+        The saved policy's config (also ``out/config.json``), with ``"training"``: the
+        arguments, the per-iteration log and the wall time.
+    """
+    import torch
+
+    check_count("seed", seed, 0, MAX_SEED)
+    check_count("iterations", iterations, 1, 99)
+    check_number("beta_decay", beta_decay, "", 0.0, 1.0)
+    check_count("stride", stride, 1, 100)
+    check_count("fit_steps", fit_steps, 1)
+    check_count("batch_size", batch_size, 1)
+    check_number("learning_rate", learning_rate, "", 0.0, 1.0, lo_open=True)
+    check_number("final_learning_rate", final_learning_rate, "", 0.0, 1.0, lo_open=True)
+    check_count("buffer_samples", buffer_samples, 1)
+    check_count("heldout_episodes", heldout_episodes, 0, 1000)
+    say = log or (lambda _m: None)
+    out = Path(out)
+    ckpt_dir = out / "checkpoints"
+    spec = features or FeatureSpec()
+    args = {"teacher": teacher, "teacher_options": dict(teacher_options or {}),
+            "env_kwargs": dict(env_kwargs), "features": spec_dict(spec),
+            "hidden": list(hidden), "seed": seed, "n_envs": n_envs,
+            "iterations": iterations, "beta_decay": beta_decay, "stride": stride,
+            "fit_steps": fit_steps, "batch_size": batch_size,
+            "learning_rate": learning_rate, "final_learning_rate": final_learning_rate,
+            "buffer_samples": buffer_samples, "heldout_episodes": heldout_episodes}
+    args = json.loads(json.dumps(args))  # JSON-able and as it is saved
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # the env's batch runs on the cores
+    try:
+        d = Distiller(teacher=teacher, teacher_options=teacher_options,
+                      env_kwargs=env_kwargs, features=spec, hidden=tuple(hidden),
+                      n_envs=n_envs, init_seed=seed)
+        net = d.student.net
+        opt = torch.optim.Adam(net.parameters(), lr=learning_rate)
+        gen = torch.Generator().manual_seed(seed)
+        rows: list[dict[str, Any]] = []
+        data_x = np.zeros((0, d.student.n_features), np.float32)
+        data_y = np.zeros((0, 4), np.float32)
+        first = 0
+        wall_before = 0.0
+        if resume:
+            state_path = ckpt_dir / "state.pt"
+            if not state_path.is_file():
+                raise FileNotFoundError(f"resume: no checkpoint {state_path}")
+            st = torch.load(state_path, map_location="cpu", weights_only=False)
+            if st["args"] != args:
+                diff = sorted(k for k in args if st["args"].get(k) != args[k])
+                raise ValueError(f"resume: the run in {out} has other arguments {diff}")
+            net.load_state_dict(st["net"])
+            opt.load_state_dict(st["opt"])
+            gen.set_state(st["gen"])
+            rows = st["rows"]
+            first = st["iteration"] + 1
+            wall_before = float(st["wall_s"])
+            buf = np.load(ckpt_dir / "buffer.npz")
+            data_x, data_y = buf["x"], buf["y"]
+            say(f"resuming after iteration {first - 1} ({data_x.shape[0]} samples)")
+        heldout = [HELDOUT_SEED_BASE + j for j in range(heldout_episodes)]
+        t0 = time.perf_counter()
+        teacher_wk = None
+        for it in range(first, iterations):
+            beta = beta_decay ** it
+            n_t = int(round(beta * n_envs))
+            rng = np.random.default_rng([seed, it])
+            teacher_rows = np.zeros(n_envs, dtype=bool)
+            teacher_rows[rng.permutation(n_envs)[:n_t]] = True
+            ro = d.rollout(reset_seeds(seed, it, n_envs), teacher_rows, stride=stride,
+                           rng=rng)
+            if it == 0 and not resume:  # the standardisation of the features, once
+                x0 = torch.from_numpy(ro["x"])
+                net.feature_mean.copy_(x0.mean(0))
+                net.feature_std.copy_(x0.std(0).clamp_min(1e-6))
+            data_x = np.concatenate([data_x, ro["x"]])[-buffer_samples:]
+            data_y = np.concatenate([data_y, ro["y"]])[-buffer_samples:]
+            frac = it / max(iterations - 1, 1)
+            lr = learning_rate * (final_learning_rate / learning_rate) ** frac
+            for g in opt.param_groups:
+                g["lr"] = lr
+            fit_loss = _fit(net, opt, data_x, data_y, fit_steps, batch_size, gen)
+            st_rows = ~teacher_rows
+            row = {"iteration": it, "beta": beta, "samples": int(data_x.shape[0]),
+                   "fit_loss": fit_loss,
+                   "student_wk_rms_mps2": (float(ro["wk_rms"][st_rows].mean())
+                                           if st_rows.any() else float("nan")),
+                   "teacher_wk_rms_mps2": (float(ro["wk_rms"][teacher_rows].mean())
+                                           if teacher_rows.any() else float("nan")),
+                   "student_terminated": int(ro["terminated"][st_rows].sum())}
+            if heldout_episodes:
+                hs = heldout
+                hd = _heldout(d, hs, seed)
+                row["heldout_loss"] = hd["student_loss"]
+                if teacher_wk is None:
+                    teacher_wk = _heldout(d, hs, seed, teacher=True)["wk_rms"].mean()
+                row["heldout_student_wk_rms_mps2"] = float(hd["wk_rms"].mean())
+                row["heldout_teacher_wk_rms_mps2"] = float(teacher_wk)
+            else:
+                row["heldout_loss"] = float("nan")
+            row["wall_s"] = round(wall_before + time.perf_counter() - t0, 1)
+            rows.append(row)
+            say(f"iteration {it}: beta {beta:.3f}, {row['samples']} samples, fit loss "
+                f"{fit_loss:.5f}, held-out loss {row['heldout_loss']:.5f}, student W_k "
+                f"{row['student_wk_rms_mps2']:.4f} (teacher "
+                f"{row['teacher_wk_rms_mps2']:.4f}), {row['wall_s']:.0f} s")
+            _write_progress(out / "progress.csv", rows)
+            _checkpoint(ckpt_dir, net, opt, gen, rows, it, args, row["wall_s"], data_x,
+                        data_y)
+        wall = rows[-1]["wall_s"] if rows else 0.0
+        training = {"recipe": "dagger", **args, "log": rows, "wall_s": wall,
+                    "torch_version": torch.__version__,
+                    "teacher_env_kwargs": {k: v for k, v in d.env_kwargs.items()
+                                           if k != "params"}}
+        config = {**d.config, "training": json.loads(json.dumps(training, default=str))}
+        d.student.config = config
+        save_learned_policy(d.student, out)
+        d.close()
+        return config
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _heldout(d: Distiller, seeds: list[int], seed: int, teacher: bool = False
+             ) -> dict[str, Any]:
+    """The held-out episodes (seeds fixed by the run) on as many buses as given."""
+    rng = np.random.default_rng([seed, 10_000])
+    rows = np.full(len(seeds), teacher)
+    ro = d.rollout(seeds, rows, stride=1, rng=rng)
+    return ro
+
+
+def _write_progress(path: Path, rows: list[dict[str, Any]]) -> None:
+    cols = list(_LOG_COLUMNS) + sorted({k for r in rows for k in r} - set(_LOG_COLUMNS))
+    with atomic_open(path, newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(cols)
+        for r in rows:
+            w.writerow([r.get(c, "") for c in cols])
+
+
+def _checkpoint(ckpt_dir: Path, net: Any, opt: Any, gen: Any, rows: list, it: int,
+                args: dict, wall_s: float, x: NDArray, y: NDArray) -> None:
+    import torch
+
+    ckpt_dir.mkdir(parents=True, exist_ok=True)
+    with atomic_path(ckpt_dir / "buffer.npz", suffix=".npz") as tmp:
+        np.savez(tmp, x=x, y=y)
+    with atomic_path(ckpt_dir / "state.pt", suffix=".pt") as tmp:
+        torch.save({"net": net.state_dict(), "opt": opt.state_dict(), "gen": gen.get_state(),
+                    "rows": rows, "iteration": it, "args": args, "wall_s": wall_s}, tmp)

@@ -1,0 +1,459 @@
+"""Learned suspension policies: a small torch network on the sensors a bus has.
+
+A :class:`LearnedPolicy` maps the observation of an env *without* privileged entries (the
+20 sensors, and where its env has a road preview the speed and the preview; never the full
+state, the road under the wheels or the exact mass) to normalised actions. It keeps a
+state per bus (row) between calls, reset where ``predict`` gets ``episode_start`` True and
+where the 20 sensors are all exactly 0 (the observation of a reset: the bus at rest in its
+equilibrium, which no step of a moving bus gives):
+
+- the last ``sensor_history`` frames of the 20 sensors (the current one included) and the
+  last ``action_history`` actions it applied (the accelerations respond to the actuator's
+  force; the history lets the network infer what a frame alone does not show);
+- with a road preview, the road it has seen ahead (:class:`RoadMemory`), resampled on a
+  time grid per wheel: ``r_w(t_k + n dt_r)``, ``n = 0 .. road_points - 1``, for FL, FR, RL,
+  RR. The front wheels of a track meet the preview position ``x`` at ``t_k + x / v``, the
+  rear wheels at ``t_k + (x + L) / v`` (``L`` the wheelbase), so a wheel's road at time
+  ``t_k + s`` is the track's profile at ``x = v s`` (front) or ``x = v s - L`` (rear)
+  relative to the front axle: the preview itself where ``x`` lies within its points, the
+  memory of the nearest point's past values where it lies behind (the road the front wheel
+  has crossed), the farthest point's value beyond it (nothing is known there).
+
+Features (``(n, F)``: current sensors, older sensor frames, past actions, the road grid,
+the speed) are standardised with the mean and std of the first training data
+(stored with the weights) and fed to an MLP with a linear skip connection,
+``a = clip(W x + b + MLP(x), -1, 1)``.
+
+A saved policy is a folder with ``config.json`` (format ``busuq.learned``: the env keywords
+of its observation and action, the feature definition, the network's sizes, the training
+record) and ``policy.pt`` (a torch ``state_dict``: tensors only, loaded with
+``weights_only=True``). :func:`load_learned_policy` reads it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from busuq.textio import read_json
+from busuq.validation import check_count, check_number
+
+__all__ = ["FORMAT", "PRIVILEGED_ENTRIES", "SENSOR_ENTRIES", "FeatureSpec", "LearnedPolicy",
+           "RoadMemory", "is_learned_policy", "load_learned_policy", "policy_env_kwargs",
+           "save_learned_policy"]
+
+#: ``config.json``'s ``format`` of a learned policy.
+FORMAT = "busuq.learned"
+#: The sensor entries of the observation (the first 20 values).
+SENSOR_ENTRIES = ("corner_accel_mps2", "deflection_m", "deflection_rate_mps",
+                  "wheel_accel_mps2", "corner_velocity_mps")
+#: Observation entries no deployable policy may see: the full state and the road under the
+#: wheels (``observe_full_state``). The exact mass (``observe_mass`` with
+#: ``mass_noise_std_kg = 0``) is refused by :func:`policy_env_kwargs` as well.
+PRIVILEGED_ENTRIES = ("body_qpos", "wheel_qpos_m", "body_qvel", "wheel_qvel_mps", "road_m")
+#: Env keywords that define what a policy observes and how it acts (kept in its config).
+_POLICY_ENV_KEYS = ("action_mode", "control_period_s", "timestep_s",
+                    "damping_range_n_s_per_m", "max_active_force_n", "stroke_limit_m",
+                    "preview", "preview_distance_m", "preview_points", "preview_noise_std_m",
+                    "observe_mass", "mass_noise_std_kg")
+
+
+def policy_env_kwargs(env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The env keywords of a deployable policy: what it observes and how it acts.
+
+    Keeps the action mode, the control timing and limits, the preview settings and the mass
+    estimate (``observe_mass`` with its noise); drops the mass distribution, the episode
+    and the reward settings (the training env's business).
+
+    Raises:
+        ValueError: ``observe_full_state`` is set (the full state and the road under the
+            wheels are privileged), or ``observe_mass`` without noise (the exact mass).
+    """
+    kw = dict(env_kwargs)
+    if kw.get("observe_full_state"):
+        raise ValueError("observe_full_state=True: a deployable policy may not observe the "
+                         "full state or the road under the wheels")
+    if kw.get("observe_mass") and not kw.get("mass_noise_std_kg"):
+        raise ValueError("observe_mass=True with mass_noise_std_kg=0: a deployable policy "
+                         "may not observe the exact mass (give the estimator's error, e.g. "
+                         "190 kg)")
+    out = {k: kw[k] for k in _POLICY_ENV_KEYS if k in kw}
+    for k, v in out.items():
+        if isinstance(v, tuple):
+            out[k] = list(v)
+    return out
+
+
+@dataclass(frozen=True)
+class FeatureSpec:
+    """What a learned policy feeds its network (see the module docstring).
+
+    Attributes:
+        sensor_history: frames of the 20 sensors, the current one included, >= 1.
+        action_history: past applied actions, >= 0.
+        road_points: time-grid points per wheel of the remembered road (preview envs only;
+            0: none), >= 0.
+        road_step_s: time step of that grid, s.
+        mass_estimate: feed the observed mass estimate (envs with ``observe_mass``).
+    """
+
+    sensor_history: int = 4
+    action_history: int = 2
+    road_points: int = 0
+    road_step_s: float = 0.02
+    mass_estimate: bool = False
+
+    def __post_init__(self) -> None:
+        check_count("sensor_history", self.sensor_history, 1, 100)
+        check_count("action_history", self.action_history, 0, 100)
+        check_count("road_points", self.road_points, 0, 200)
+        check_number("road_step_s", self.road_step_s, "s", 0.0, 1.0, lo_open=True)
+
+
+class RoadMemory:
+    """The road a preview has shown, per row and track, resampled for each wheel.
+
+    Keeps a tape of the value at the nearest preview point ``x_1`` over the last
+    ``tape_steps`` control steps (the tape entry ``m`` steps old lies at ``x_1 - m v dt``
+    relative to the front axle now); 0 before the episode (the road is 0 before it starts,
+    where the rear wheels stand at ``t = 0``).
+
+    Args:
+        distances_m: ``(P,)`` increasing preview positions relative to the front axle, m,
+            uniformly spaced (the env's ``preview_distances_m``).
+        wheelbase_m: ``L``, m.
+        dt_s: control period, s.
+        min_speed_mps: the slowest speed the tape must cover ``L + x_1`` at, m/s.
+    """
+
+    def __init__(self, distances_m: NDArray, wheelbase_m: float, dt_s: float,
+                 min_speed_mps: float) -> None:
+        x = np.asarray(distances_m, float)
+        if x.ndim != 1 or x.size < 1:
+            raise ValueError(f"distances_m has shape {x.shape}; expected (P,) with P >= 1")
+        self.x = x
+        self.x1 = float(x[0])
+        self.h = float(x[1] - x[0]) if x.size > 1 else 1.0
+        if x.size > 2 and not np.allclose(np.diff(x), self.h, rtol=1e-9, atol=1e-12):
+            raise ValueError("distances_m must be uniformly spaced")
+        self.L = float(wheelbase_m)
+        self.dt = float(dt_s)
+        back = max(self.L + self.x1, 0.0)
+        self.tape_steps = int(math.ceil(back / (min_speed_mps * self.dt))) + 2
+        self.tape = np.zeros((0, 2, self.tape_steps))
+        self.head = np.zeros(0, dtype=np.int64)  # entries written per row (episode steps)
+
+    def resize(self, n: int) -> None:
+        self.tape = np.zeros((n, 2, self.tape_steps))
+        self.head = np.zeros(n, dtype=np.int64)
+
+    def reset_rows(self, rows: NDArray[np.bool_]) -> None:
+        self.tape[rows] = 0.0
+        self.head[rows] = 0
+
+    def push(self, preview: NDArray) -> None:
+        """Record the step's preview ``(n, 2, P)`` (left, right track)."""
+        slot = self.head % self.tape_steps
+        self.tape[np.arange(self.tape.shape[0]), :, slot] = preview[:, :, 0]
+        self.head += 1
+
+    def heights(self, preview: NDArray, speed: NDArray, x_rel: NDArray) -> NDArray:
+        """Track heights at positions ``x_rel`` ``(n, 2, Q)`` relative to the front axle.
+
+        ``preview`` ``(n, 2, P)`` is this step's (already pushed), ``speed`` ``(n,)``.
+        """
+        n, _, q = x_rel.shape
+        p = self.x.size
+        # ahead of x_1: the preview, linear between its points, held beyond the last
+        u = np.clip((x_rel - self.x1) / self.h, 0.0, p - 1.0)
+        j0 = np.minimum(np.floor(u).astype(np.int64), max(p - 2, 0))
+        f = u - j0
+        j1 = np.minimum(j0 + 1, p - 1)
+        ahead = (np.take_along_axis(preview, j0, axis=2) * (1.0 - f)
+                 + np.take_along_axis(preview, j1, axis=2) * f)
+        # behind x_1: the tape, m = (x_1 - x) / (v dt) steps old
+        vdt = np.maximum(speed, 1e-6)[:, None, None] * self.dt
+        m = np.clip((self.x1 - x_rel) / vdt, 0.0, self.tape_steps - 1.0)
+        m0 = np.minimum(np.floor(m).astype(np.int64), self.tape_steps - 2)
+        g = m - m0
+        newest = (self.head - 1)[:, None, None]
+
+        def old(k: NDArray) -> NDArray:
+            # entry k steps old: 0 where older than the episode (the road before its start)
+            slot = (newest - k) % self.tape_steps
+            v = np.take_along_axis(self.tape, slot, axis=2)
+            return np.where(k <= newest, v, 0.0)
+
+        behind = old(m0) * (1.0 - g) + old(m0 + 1) * g
+        return np.where(x_rel >= self.x1, ahead, behind)
+
+
+def _build_network(n_in: int, hidden: tuple[int, ...], n_out: int) -> Any:
+    import torch
+    from torch import nn
+
+    class Net(nn.Module):
+        """``y = W x + b + MLP(x)`` on standardised features (buffers: their mean, std)."""
+
+        def __init__(self) -> None:
+            super().__init__()
+            self.register_buffer("feature_mean", torch.zeros(n_in))
+            self.register_buffer("feature_std", torch.ones(n_in))
+            self.linear = nn.Linear(n_in, n_out)
+            layers: list[nn.Module] = []
+            k = n_in
+            for h in hidden:
+                layers += [nn.Linear(k, h), nn.Tanh()]
+                k = h
+            layers.append(nn.Linear(k, n_out))
+            self.mlp = nn.Sequential(*layers)
+            with torch.no_grad():  # start near the linear part
+                self.mlp[-1].weight.mul_(0.1)
+                self.mlp[-1].bias.zero_()
+
+        def forward(self, x: torch.Tensor) -> torch.Tensor:
+            z = (x - self.feature_mean) / self.feature_std
+            return self.linear(z) + self.mlp(z)
+
+    return Net()
+
+
+class LearnedPolicy:
+    """A learned policy: features with a per-row state, then the network (module docstring).
+
+    Args:
+        config: the policy's configuration (``env_kwargs``: :func:`policy_env_kwargs`;
+            ``features``: a :class:`FeatureSpec` as a dict; ``hidden``: the MLP's widths;
+            ``geometry``: ``wheelbase_m``, ``min_speed_mps``, ``preview_distances_m``).
+        state_dict: the network's weights (``None``: freshly initialised, for training).
+    """
+
+    def __init__(self, config: dict[str, Any], state_dict: dict[str, Any] | None = None) -> None:
+        import torch
+
+        from busuq.envs.episode_reference import observation_layout
+
+        self.config = config
+        kw = policy_env_kwargs(config["env_kwargs"])
+        self.spec = FeatureSpec(**config["features"])
+        self.action_mode = kw.get("action_mode", "semi_active")
+        preview = kw.get("preview", "none")
+        layout_kw: dict[str, Any] = {}
+        if preview != "none":
+            layout_kw = {"preview": preview, "preview_points": int(kw.get("preview_points", 10))}
+        try:
+            self.layout = observation_layout(False, bool(kw.get("observe_mass")), **layout_kw)
+        except TypeError:  # an env without road preview
+            if layout_kw:
+                raise ValueError(f"preview={preview!r}: this busuq's env has no road "
+                                 "preview") from None
+            self.layout = observation_layout(False, bool(kw.get("observe_mass")))
+        bad = sorted(set(self.layout) & set(PRIVILEGED_ENTRIES))
+        if bad:  # pragma: no cover - policy_env_kwargs refuses the settings first
+            raise ValueError(f"a learned policy may not observe {bad}")
+        self.obs_dim = max(s.stop for s in self.layout.values())
+        self._sensors = np.r_[tuple(np.arange(self.layout[k].start, self.layout[k].stop)
+                                    for k in SENSOR_ENTRIES)]
+        geo = config.get("geometry", {})
+        self.memory: RoadMemory | None = None
+        if preview != "none" and self.spec.road_points:
+            self.memory = RoadMemory(np.asarray(geo["preview_distances_m"], float),
+                                     float(geo["wheelbase_m"]),
+                                     float(kw.get("control_period_s", 0.01)),
+                                     float(geo["min_speed_mps"]))
+            n_pts = self.spec.road_points
+            s = np.arange(n_pts) * self.spec.road_step_s
+            self._road_t = s
+        self.n_features = self._feature_count()
+        self.hidden = tuple(int(h) for h in config.get("hidden", (256, 256)))
+        torch.manual_seed(int(config.get("init_seed", 0)))
+        self.net = _build_network(self.n_features, self.hidden, 4)
+        if state_dict is not None:
+            self.net.load_state_dict(state_dict)
+        self.net.eval()
+        self._n = -1
+
+    # ----------------------------------------------------------------- structure
+    def _feature_count(self) -> int:
+        sp = self.spec
+        n = 20 * sp.sensor_history + 4 * sp.action_history
+        if self.memory is not None:
+            n += 4 * sp.road_points + 1
+        if sp.mass_estimate:
+            if "mass_estimate_kg" not in self.layout:
+                raise ValueError("features.mass_estimate needs an env with observe_mass=True")
+            n += 1
+        return n
+
+    @property
+    def env_kwargs(self) -> dict[str, Any]:
+        """The env keywords of the policy's observation and action (no privileged entry)."""
+        return policy_env_kwargs(self.config["env_kwargs"])
+
+    @property
+    def observation_space(self) -> Any:
+        """The ``Box`` of the observations it takes (the env of :attr:`env_kwargs`)."""
+        from gymnasium import spaces
+
+        from busuq.envs.settings import EnvSettings
+
+        kw = self.env_kwargs
+        s = EnvSettings.from_kwargs(**{k: tuple(v) if isinstance(v, list) else v
+                                       for k, v in kw.items()})
+        from busuq.envs.episode import EpisodeCore, make_bus
+
+        core = EpisodeCore(s, make_bus(s, visual=False), 1)
+        high = core.obs_high.astype(np.float32)
+        return spaces.Box(-high, high, dtype=np.float32)
+
+    # ----------------------------------------------------------------- state
+    def _resize(self, n: int) -> None:
+        sp = self.spec
+        self._frames = np.zeros((n, sp.sensor_history, 20), np.float32)
+        self._actions = np.zeros((n, max(sp.action_history, 1), 4), np.float32)
+        if self.memory is not None:
+            self.memory.resize(n)
+        self._n = n
+
+    def reset_rows(self, rows: NDArray[np.bool_]) -> None:
+        """Forget the history of ``rows`` ``(n,)`` (a new episode)."""
+        self._frames[rows] = 0.0
+        self._actions[rows] = 0.0
+        if self.memory is not None:
+            self.memory.reset_rows(rows)
+
+    def remember_actions(self, actions: NDArray) -> None:
+        """Record the actions ``(n, 4)`` applied at this step (training: the executed ones)."""
+        if self.spec.action_history:
+            self._actions = np.roll(self._actions, 1, axis=1)
+            self._actions[:, 0] = actions
+
+    def features(self, obs: NDArray, episode_start: NDArray | None = None) -> NDArray:
+        """Advance the history with ``obs`` ``(n, obs_dim)`` and return the ``(n, F)`` features.
+
+        Call once per env step, before :meth:`remember_actions`.
+        """
+        o = np.asarray(obs, np.float64)
+        if o.ndim != 2 or o.shape[1] != self.obs_dim:
+            raise ValueError(f"observation has shape {o.shape}; this policy takes "
+                             f"(n, {self.obs_dim}) (entries {list(self.layout)})")
+        n = o.shape[0]
+        starts = np.all(o[:, self._sensors] == 0.0, axis=1)
+        if episode_start is not None:
+            starts = starts | np.asarray(episode_start, bool).reshape(n)
+        if n != self._n:
+            self._resize(n)
+            starts[:] = True
+        if starts.any():
+            self.reset_rows(starts)
+        sp = self.spec
+        self._frames = np.roll(self._frames, 1, axis=1)
+        self._frames[:, 0] = o[:, self._sensors]
+        parts = [self._frames.reshape(n, -1)]
+        if sp.action_history:
+            parts.append(self._actions[:, :sp.action_history].reshape(n, -1))
+        if self.memory is not None:
+            parts += list(self._road_features(o))
+        if sp.mass_estimate:
+            parts.append(o[:, self.layout["mass_estimate_kg"]])
+        return np.concatenate(parts, axis=1).astype(np.float32)
+
+    def _road_features(self, o: NDArray) -> tuple[NDArray, NDArray]:
+        mem = self.memory
+        assert mem is not None
+        p = mem.x.size
+        pv = np.stack([o[:, self.layout["preview_left_m"]],
+                       o[:, self.layout["preview_right_m"]]], axis=1)  # (n, 2, P)
+        assert pv.shape[2] == p
+        v = o[:, self.layout["speed_mps"]][:, 0]
+        mem.push(pv)
+        xs = v[:, None] * self._road_t[None, :]  # (n, Q) distance covered by then
+        x_rel = np.stack([xs, xs], axis=1)  # front wheels of the left, right track
+        front = mem.heights(pv, v, x_rel)
+        rear = mem.heights(pv, v, x_rel - mem.L)
+        # FL, FR, RL, RR
+        grid = np.stack([front[:, 0], front[:, 1], rear[:, 0], rear[:, 1]], axis=1)
+        return grid.reshape(o.shape[0], -1), v[:, None]
+
+    # ----------------------------------------------------------------- acting
+    def forward(self, feats: NDArray) -> NDArray[np.float32]:
+        """Actions ``(n, 4)`` in [-1, 1] for features ``(n, F)`` (no state change)."""
+        import torch
+
+        with torch.no_grad():
+            y = self.net(torch.as_tensor(feats, dtype=torch.float32))
+        return np.clip(y.numpy(), -1.0, 1.0).astype(np.float32)
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[NDArray[np.float32], None]:
+        """SB3's signature: actions for one observation ``(dim,)`` or a batch ``(n, dim)``.
+
+        The history is kept inside the policy (``state`` is not used and None is
+        returned); call once per env step, with ``episode_start`` where episodes begin.
+        """
+        o = np.asarray(observation, np.float32)
+        single = o.ndim == 1
+        if single:
+            o = o[None]
+            if episode_start is not None:
+                episode_start = np.asarray(episode_start, bool).reshape(1)
+        a = self.forward(self.features(o, episode_start))
+        self.remember_actions(a)
+        return (a[0] if single else a), None
+
+
+def save_learned_policy(policy: LearnedPolicy, out: str | Path,
+                        extra: dict[str, Any] | None = None) -> Path:
+    """Write ``out/config.json`` and ``out/policy.pt`` (atomically); returns ``out``."""
+    import torch
+
+    from busuq.atomic import atomic_open, atomic_path
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    config = {**policy.config, **(extra or {})}
+    config["format"] = FORMAT
+    config["n_features"] = policy.n_features
+    with atomic_path(out / "policy.pt", suffix=".pt") as tmp:
+        torch.save({k: v.detach().clone() for k, v in policy.net.state_dict().items()}, tmp)
+    with atomic_open(out / "config.json") as fh:
+        json.dump(config, fh, indent=2)
+    return out
+
+
+def is_learned_policy(path: str | Path) -> bool:
+    """True if ``path`` is a folder holding a learned policy (``config.json`` + ``policy.pt``)."""
+    p = Path(path)
+    return p.is_dir() and (p / "policy.pt").is_file() and (p / "config.json").is_file()
+
+
+def load_learned_policy(path: str | Path) -> LearnedPolicy:
+    """Load a learned policy folder (``config.json`` + ``policy.pt``).
+
+    Raises:
+        FileNotFoundError: either file is missing.
+        ValueError: the config is not a ``busuq.learned`` policy.
+    """
+    import torch
+
+    p = Path(path)
+    for name in ("config.json", "policy.pt"):
+        if not (p / name).is_file():
+            raise FileNotFoundError(f"no {name} in {p} (a learned policy folder)")
+    config = read_json(p / "config.json")
+    if config.get("format") != FORMAT:
+        raise ValueError(f"{p / 'config.json'}: format={config.get('format')!r} is not "
+                         f"{FORMAT!r}")
+    state = torch.load(p / "policy.pt", map_location="cpu", weights_only=True)
+    return LearnedPolicy(config, state)
+
+
+def spec_dict(spec: FeatureSpec) -> dict[str, Any]:
+    """A :class:`FeatureSpec` as the JSON-able dict of a config."""
+    return asdict(spec)
