@@ -46,6 +46,8 @@ from busuq.atomic import atomic_open, atomic_path
 from busuq.learned import (
     FeatureSpec,
     LearnedPolicy,
+    feature_scaling,
+    policy_config,
     policy_env_kwargs,
     save_learned_policy,
     spec_dict,
@@ -122,13 +124,7 @@ class Distiller:
         self.venv = BusAirSuspensionVectorEnv(self.n_envs, **priv)
         self.teacher = make_controller(teacher, self.venv, **self.teacher_options)
         u = self.venv
-        geometry = {"wheelbase_m": float(u.settings.bus_params().wheelbase_m),
-                    "min_speed_mps": float(u.settings.speed_range_mps[0]),
-                    "preview_distances_m": [float(x) for x in
-                                            getattr(u.core, "preview_distances_m", [])]}
-        self.config = {"env_kwargs": self.student_env, "features": spec_dict(features),
-                       "hidden": list(hidden), "init_seed": int(init_seed),
-                       "geometry": geometry}
+        self.config = policy_config(student_kw, features, hidden, init_seed)
         self.student = LearnedPolicy(self.config)
         # where the student's entries lie in the privileged observation
         priv_layout = u.obs_slices
@@ -244,7 +240,8 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
             fit_steps: int = 1500, batch_size: int = 2048, learning_rate: float = 1e-3,
             final_learning_rate: float = 1e-4, buffer_samples: int = 1_000_000,
             heldout_episodes: int = 16, resume: bool = False,
-            log: Callable[[str], None] | None = None) -> dict[str, Any]:
+            max_wall_s: float | None = None, log: Callable[[str], None] | None = None,
+            tags: dict[str, Any] | None = None) -> dict[str, Any]:
     """Train a sensor policy by DAgger from a privileged teacher (module docstring).
 
     Args:
@@ -265,8 +262,12 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
         buffer_samples: the dataset keeps the newest this many samples.
         heldout_episodes: episodes (student acting, teacher labelling) for the held-out
             imitation loss after each iteration; 0: none.
-        resume: continue the run in ``out`` from ``out/checkpoints``.
+        resume: continue the run in ``out`` from ``out/checkpoints`` (the same arguments;
+            ``max_wall_s`` may differ).
+        max_wall_s: stop after the iteration that passes this wall time, s, from this call's
+            start (the policy and the checkpoint are saved; ``resume`` continues it).
         log: callback for messages.
+        tags: JSON-able labels saved with the training record (e.g. the recipe's name).
 
     Returns:
         The saved policy's config (also ``out/config.json``), with ``"training"``: the
@@ -284,6 +285,8 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
     check_number("final_learning_rate", final_learning_rate, "", 0.0, 1.0, lo_open=True)
     check_count("buffer_samples", buffer_samples, 1)
     check_count("heldout_episodes", heldout_episodes, 0, 1000)
+    if max_wall_s is not None:
+        check_number("max_wall_s", max_wall_s, "s", 0.0, float("inf"))
     say = log or (lambda _m: None)
     out = Path(out)
     ckpt_dir = out / "checkpoints"
@@ -330,7 +333,16 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
         heldout = [HELDOUT_SEED_BASE + j for j in range(heldout_episodes)]
         t0 = time.perf_counter()
         teacher_wk = None
+        if first == 0 and heldout_episodes:  # the untrained student, for the record
+            initial_loss = _heldout(d, heldout, seed)["student_loss"]
+        elif rows:
+            initial_loss = rows[0].get("heldout_loss_initial", float("nan"))
+        else:
+            initial_loss = float("nan")
         for it in range(first, iterations):
+            if max_wall_s is not None and it > first and time.perf_counter() - t0 > max_wall_s:
+                say(f"stopping after iteration {it - 1}: {max_wall_s:g} s wall time passed")
+                break
             beta = beta_decay ** it
             n_t = int(round(beta * n_envs))
             rng = np.random.default_rng([seed, it])
@@ -339,9 +351,9 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
             ro = d.rollout(reset_seeds(seed, it, n_envs), teacher_rows, stride=stride,
                            rng=rng)
             if it == 0 and not resume:  # the standardisation of the features, once
-                x0 = torch.from_numpy(ro["x"])
-                net.feature_mean.copy_(x0.mean(0))
-                net.feature_std.copy_(x0.std(0).clamp_min(1e-6))
+                mean, std = feature_scaling(ro["x"])
+                net.feature_mean.copy_(torch.from_numpy(mean))
+                net.feature_std.copy_(torch.from_numpy(std))
             data_x = np.concatenate([data_x, ro["x"]])[-buffer_samples:]
             data_y = np.concatenate([data_y, ro["y"]])[-buffer_samples:]
             frac = it / max(iterations - 1, 1)
@@ -367,6 +379,8 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
                 row["heldout_teacher_wk_rms_mps2"] = float(teacher_wk)
             else:
                 row["heldout_loss"] = float("nan")
+            if it == 0:
+                row["heldout_loss_initial"] = initial_loss
             row["wall_s"] = round(wall_before + time.perf_counter() - t0, 1)
             rows.append(row)
             say(f"iteration {it}: beta {beta:.3f}, {row['samples']} samples, fit loss "
@@ -377,7 +391,9 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
             _checkpoint(ckpt_dir, net, opt, gen, rows, it, args, row["wall_s"], data_x,
                         data_y)
         wall = rows[-1]["wall_s"] if rows else 0.0
-        training = {"recipe": "dagger", **args, "log": rows, "wall_s": wall,
+        done = rows[-1]["iteration"] + 1 if rows else 0
+        training = {"method": "dagger", **(tags or {}), **args, "log": rows, "wall_s": wall,
+                    "iterations_done": done, "complete": done == iterations,
                     "torch_version": torch.__version__,
                     "teacher_env_kwargs": {k: v for k, v in d.env_kwargs.items()
                                            if k != "params"}}

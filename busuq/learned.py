@@ -20,9 +20,10 @@ equilibrium, which no step of a moving bus gives):
   has crossed), the farthest point's value beyond it (nothing is known there).
 
 Features (``(n, F)``: current sensors, older sensor frames, past actions, the road grid,
-the speed) are standardised with the mean and std of the first training data
-(stored with the weights) and fed to an MLP with a linear skip connection,
-``a = clip(W x + b + MLP(x), -1, 1)``.
+the speed, the observer's estimates) are standardised with the mean and std of the first
+training data (stored with the weights; a std is at least 5 % of the feature's RMS, so a
+feature nearly constant in that data is not blown up), clamped to ``+-Z_LIMIT`` and fed to
+an MLP with a linear skip connection, ``a = clip(W z + b + MLP(z), -1, 1)``.
 
 A saved policy is a folder with ``config.json`` (format ``busuq.learned``: the env keywords
 of its observation and action, the feature definition, the network's sizes, the training
@@ -44,12 +45,18 @@ from numpy.typing import NDArray
 from busuq.textio import read_json
 from busuq.validation import check_count, check_number
 
-__all__ = ["FORMAT", "PRIVILEGED_ENTRIES", "SENSOR_ENTRIES", "FeatureSpec", "LearnedPolicy",
-           "RoadMemory", "is_learned_policy", "load_learned_policy", "policy_env_kwargs",
-           "save_learned_policy"]
+__all__ = ["FORMAT", "PRIVILEGED_ENTRIES", "SENSOR_ENTRIES", "Z_LIMIT", "FeatureSpec",
+           "HeaveObserver", "LearnedPolicy", "RoadMemory", "feature_scaling",
+           "is_learned_policy", "load_learned_policy", "policy_config", "policy_env_kwargs",
+           "save_learned_policy", "spec_dict"]
 
 #: ``config.json``'s ``format`` of a learned policy.
 FORMAT = "busuq.learned"
+#: Standardised features are clamped to +-Z_LIMIT (a state far outside the training data
+#: gives a bounded output).
+Z_LIMIT = 8.0
+#: The mass the policy's heave observer normalises by, kg (the measured fleet's mean).
+NOMINAL_MASS_KG = 15_742.0
 #: The sensor entries of the observation (the first 20 values).
 SENSOR_ENTRIES = ("corner_accel_mps2", "deflection_m", "deflection_rate_mps",
                   "wheel_accel_mps2", "corner_velocity_mps")
@@ -101,6 +108,9 @@ class FeatureSpec:
             0: none), >= 0.
         road_step_s: time step of that grid, s.
         mass_estimate: feed the observed mass estimate (envs with ``observe_mass``).
+        mass_observer: feed the policy's own online estimate of the body's heave dynamics
+            (:class:`HeaveObserver`: ``m_nominal / m`` and the spring terms, from the
+            sensors and its own actions).
     """
 
     sensor_history: int = 4
@@ -108,6 +118,7 @@ class FeatureSpec:
     road_points: int = 0
     road_step_s: float = 0.02
     mass_estimate: bool = False
+    mass_observer: bool = False
 
     def __post_init__(self) -> None:
         check_count("sensor_history", self.sensor_history, 1, 100)
@@ -194,6 +205,83 @@ class RoadMemory:
         return np.where(x_rel >= self.x1, ahead, behind)
 
 
+class HeaveObserver:
+    """Recursive least squares on the body's heave equation, per row (an online mass cue).
+
+    The heave acceleration obeys ``m z'' = sum_i (spring_i + damper_i + actuator_i)``;
+    with the air springs' stiffness roughly proportional to the load (their static
+    pressure carries it), ``z'' = th_f dbar_f + th_r dbar_r + th_u U / m_nom`` with
+    ``dbar`` the mean front and rear deflections, ``U`` the sum of the forces the policy
+    knows (its actuators' ``a F_max`` and the passive dampers ``-c d'`` in active mode, its
+    dampers ``-c(a) d'`` in semi-active mode) and ``th_u = m_nom / m``. Each step fits
+    ``th`` by exponentially weighted RLS (forgetting factor ``lam``) on the period just
+    ended: the heave part of the mean mount accelerations (least squares through the mount
+    geometry), the means of the deflections and rates at its two ends, the action held
+    over it. Started at ``th = (0, 0, 1)`` with covariance ``p0 I`` at each episode.
+
+    Args:
+        corner_x_m, corner_y_m: ``(4,)`` mount positions from the CG, m.
+        action_mode: ``"semi_active"`` or ``"active"``.
+        damping_range_n_s_per_m: the damper's range (semi-active).
+        passive_damping_n_s_per_m: ``(4,)`` the bus's dampers (active mode).
+        max_active_force_n: ``F_max``.
+        nominal_mass_kg: ``m_nom``.
+        lam: forgetting factor in (0, 1].
+        p0: initial covariance.
+    """
+
+    def __init__(self, corner_x_m: NDArray, corner_y_m: NDArray, action_mode: str,
+                 damping_range_n_s_per_m: tuple[float, float],
+                 passive_damping_n_s_per_m: NDArray, max_active_force_n: float,
+                 nominal_mass_kg: float, lam: float = 0.9995, p0: float = 10.0) -> None:
+        jac = np.stack([np.ones(4), np.asarray(corner_y_m, float),
+                        np.asarray(corner_x_m, float)], axis=1)
+        self.heave = np.linalg.pinv(jac)[0]  # (4,) mount accelerations -> heave
+        self.active = action_mode == "active"
+        self.c0, self.c1 = (float(v) for v in damping_range_n_s_per_m)
+        self.c_pass = np.asarray(passive_damping_n_s_per_m, float)
+        self.fmax = float(max_active_force_n)
+        self.m_nom = float(nominal_mass_kg)
+        self.lam = float(lam)
+        self.p0 = float(p0)
+        self.theta = np.zeros((0, 3))
+        self.P = np.zeros((0, 3, 3))
+
+    def resize(self, n: int) -> None:
+        self.theta = np.tile([0.0, 0.0, 1.0], (n, 1))
+        self.P = np.tile(self.p0 * np.eye(3), (n, 1, 1))
+
+    def reset_rows(self, rows: NDArray[np.bool_]) -> None:
+        self.theta[rows] = (0.0, 0.0, 1.0)
+        self.P[rows] = self.p0 * np.eye(3)
+
+    def update(self, accel: NDArray, defl: NDArray, rate: NDArray, defl_prev: NDArray,
+               rate_prev: NDArray, action: NDArray, fresh: NDArray[np.bool_]) -> NDArray:
+        """One RLS step per row (rows with ``fresh`` True skip it: no period has ended);
+        returns the ``(n, 3)`` features ``th``."""
+        d = 0.5 * (defl + defl_prev)
+        v = 0.5 * (rate + rate_prev)
+        if self.active:
+            u = action * self.fmax - self.c_pass * v
+        else:
+            c = self.c0 + 0.5 * (action + 1.0) * (self.c1 - self.c0)
+            u = -c * v
+        phi = np.stack([d[:, :2].mean(1) / 0.01, d[:, 2:].mean(1) / 0.01,
+                        u.sum(1) / self.m_nom], axis=1)
+        y = accel @ self.heave
+        P, th = self.P, self.theta
+        Pphi = np.einsum("nij,nj->ni", P, phi)
+        den = self.lam + np.einsum("ni,ni->n", phi, Pphi)
+        gain = Pphi / den[:, None]
+        err = y - np.einsum("ni,ni->n", phi, th)
+        ok = ~fresh
+        th_new = th + gain * err[:, None]
+        P_new = (P - np.einsum("ni,nj->nij", gain, Pphi)) / self.lam
+        self.theta = np.where(ok[:, None], th_new, th)
+        self.P = np.where(ok[:, None, None], P_new, P)
+        return self.theta
+
+
 def _build_network(n_in: int, hidden: tuple[int, ...], n_out: int) -> Any:
     import torch
     from torch import nn
@@ -218,7 +306,8 @@ def _build_network(n_in: int, hidden: tuple[int, ...], n_out: int) -> Any:
                 self.mlp[-1].bias.zero_()
 
         def forward(self, x: torch.Tensor) -> torch.Tensor:
-            z = (x - self.feature_mean) / self.feature_std
+            # standardised, and bounded where a state lies far outside the training data
+            z = torch.clamp((x - self.feature_mean) / self.feature_std, -Z_LIMIT, Z_LIMIT)
             return self.linear(z) + self.mlp(z)
 
     return Net()
@@ -270,6 +359,13 @@ class LearnedPolicy:
             n_pts = self.spec.road_points
             s = np.arange(n_pts) * self.spec.road_step_s
             self._road_t = s
+        self.observer: HeaveObserver | None = None
+        if self.spec.mass_observer:
+            self.observer = HeaveObserver(
+                np.asarray(geo["corner_x_m"], float), np.asarray(geo["corner_y_m"], float),
+                self.action_mode, tuple(kw.get("damping_range_n_s_per_m", (1_000.0, 30_000.0))),
+                np.asarray(geo["passive_damping_n_s_per_m"], float),
+                float(kw.get("max_active_force_n", 5_000.0)), float(geo["nominal_mass_kg"]))
         self.n_features = self._feature_count()
         self.hidden = tuple(int(h) for h in config.get("hidden", (256, 256)))
         torch.manual_seed(int(config.get("init_seed", 0)))
@@ -285,6 +381,8 @@ class LearnedPolicy:
         n = 20 * sp.sensor_history + 4 * sp.action_history
         if self.memory is not None:
             n += 4 * sp.road_points + 1
+        if sp.mass_observer:
+            n += 3
         if sp.mass_estimate:
             if "mass_estimate_kg" not in self.layout:
                 raise ValueError("features.mass_estimate needs an env with observe_mass=True")
@@ -319,6 +417,8 @@ class LearnedPolicy:
         self._actions = np.zeros((n, max(sp.action_history, 1), 4), np.float32)
         if self.memory is not None:
             self.memory.resize(n)
+        if self.observer is not None:
+            self.observer.resize(n)
         self._n = n
 
     def reset_rows(self, rows: NDArray[np.bool_]) -> None:
@@ -327,12 +427,13 @@ class LearnedPolicy:
         self._actions[rows] = 0.0
         if self.memory is not None:
             self.memory.reset_rows(rows)
+        if self.observer is not None:
+            self.observer.reset_rows(rows)
 
     def remember_actions(self, actions: NDArray) -> None:
         """Record the actions ``(n, 4)`` applied at this step (training: the executed ones)."""
-        if self.spec.action_history:
-            self._actions = np.roll(self._actions, 1, axis=1)
-            self._actions[:, 0] = actions
+        self._actions = np.roll(self._actions, 1, axis=1)
+        self._actions[:, 0] = actions
 
     def features(self, obs: NDArray, episode_start: NDArray | None = None) -> NDArray:
         """Advance the history with ``obs`` ``(n, obs_dim)`` and return the ``(n, F)`` features.
@@ -360,6 +461,10 @@ class LearnedPolicy:
             parts.append(self._actions[:, :sp.action_history].reshape(n, -1))
         if self.memory is not None:
             parts += list(self._road_features(o))
+        if self.observer is not None:
+            f0, f1 = self._frames[:, 0], self._frames[:, 1]
+            parts.append(self.observer.update(f0[:, 0:4], f0[:, 4:8], f0[:, 8:12], f1[:, 4:8],
+                                              f1[:, 8:12], self._actions[:, 0], starts))
         if sp.mass_estimate:
             parts.append(o[:, self.layout["mass_estimate_kg"]])
         return np.concatenate(parts, axis=1).astype(np.float32)
@@ -406,6 +511,51 @@ class LearnedPolicy:
         a = self.forward(self.features(o, episode_start))
         self.remember_actions(a)
         return (a[0] if single else a), None
+
+
+def feature_scaling(x: NDArray) -> tuple[NDArray, NDArray]:
+    """``(mean, std)`` of features ``(m, F)``: the std at least 5 % of the RMS (and 1e-9)."""
+    x = np.asarray(x, np.float64)
+    mean = x.mean(0)
+    std = x.std(0)
+    rms = np.sqrt(np.mean(x * x, axis=0))
+    return mean.astype(np.float32), np.maximum(std, np.maximum(0.05 * rms, 1e-9)).astype(
+        np.float32)
+
+
+def policy_config(env_kwargs: dict[str, Any], features: FeatureSpec,
+                  hidden: tuple[int, ...] = (128, 128), init_seed: int = 0) -> dict[str, Any]:
+    """The config of a new (untrained) learned policy for an env's keywords.
+
+    ``env_kwargs`` are reduced to the policy's own (:func:`policy_env_kwargs`, which refuses
+    privileged settings); the geometry its features need (wheelbase, mounts, the bus's
+    dampers, the preview positions) comes from the env's bus parameters.
+    """
+    from busuq.envs.mjcf import corner_geometry
+    from busuq.envs.settings import EnvSettings
+
+    kw = policy_env_kwargs(env_kwargs)
+    s = EnvSettings.from_kwargs(**{k: tuple(v) if isinstance(v, list) else v
+                                   for k, v in env_kwargs.items()})
+    params = s.bus_params()
+    cx, cy = corner_geometry(params)
+    try:
+        from busuq.envs.settings import preview_distances_m
+
+        dist = [float(x) for x in preview_distances_m(s)]
+    except ImportError:  # an env without road preview
+        dist = []
+    geometry = {
+        "wheelbase_m": float(params.wheelbase_m), "corner_x_m": cx.tolist(),
+        "corner_y_m": cy.tolist(),
+        "passive_damping_n_s_per_m": [float(params.front.damper.damping_n_s_per_m)] * 2
+        + [float(params.rear.damper.damping_n_s_per_m)] * 2,
+        "nominal_mass_kg": NOMINAL_MASS_KG, "min_speed_mps": float(s.speed_range_mps[0]),
+        "preview_distances_m": dist,
+    }
+    return {"env_kwargs": kw, "features": spec_dict(features),
+            "hidden": [int(h) for h in hidden], "init_seed": int(init_seed),
+            "geometry": geometry}
 
 
 def save_learned_policy(policy: LearnedPolicy, out: str | Path,

@@ -1,4 +1,9 @@
-"""``busuq train``: train a suspension controller with SB3 on the native vector env."""
+"""``busuq train``: train a suspension controller on the native vector env.
+
+``--recipe NAME`` trains a shipped learned policy's recipe (:data:`busuq.recipes.RECIPES`:
+DAgger distillation of a privileged controller into a sensor policy); otherwise SB3
+(``--algo sac|ppo|td3``).
+"""
 
 from __future__ import annotations
 
@@ -9,8 +14,18 @@ from busuq.validation import check_count
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("train", help="train a controller (SAC/PPO/TD3) on BusAirSuspension-v0",
-                       description=__doc__)
+    from busuq.recipes import MASS_VARIANTS, RECIPES
+
+    p = sub.add_parser("train", help="train a controller (a shipped recipe, or SAC/PPO/TD3) "
+                       "on BusAirSuspension-v0", description=__doc__)
+    p.add_argument("--recipe", choices=sorted(RECIPES), default=None,
+                   help="train a shipped learned policy's recipe (DAgger distillation); "
+                        "uses --out, --seed, --mass-variant, --iterations, --resume, --json")
+    p.add_argument("--mass-variant", choices=sorted(MASS_VARIANTS), default="real",
+                   help="--recipe: the training load assumption (default real: the measured "
+                        "fleet; nominal, ass1, estimate: with the mass estimate observed)")
+    p.add_argument("--iterations", type=int, default=None,
+                   help="--recipe: DAgger iterations (default: the recipe's)")
     p.add_argument("--algo", choices=("sac", "ppo", "td3"), default="sac",
                    help="SB3 algorithm (default sac)")
     p.add_argument("--action-mode", choices=("semi_active", "active"), default="semi_active",
@@ -55,6 +70,8 @@ def _mass_dist(text: str) -> str | float:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.recipe is not None:
+        return _run_recipe(args)
     from busuq.training import DEFAULT_TRAIN_ENV_KWARGS, train
 
     check_count("--timesteps", args.timesteps)
@@ -92,4 +109,23 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(f"saved {args.out}/model.zip ({config['timesteps_done']} steps, "
               f"{config['wall_s']:.0f} s)")
+    return 0
+
+
+def _run_recipe(args: argparse.Namespace) -> int:
+    from busuq.distillation import MAX_SEED
+    from busuq.recipes import train_recipe
+
+    check_count("--seed", args.seed, 0, MAX_SEED)
+    over = {}
+    if args.iterations is not None:
+        over["iterations"] = check_count("--iterations", args.iterations, 1, 99)
+    quiet = args.json
+    config = train_recipe(args.recipe, out=args.out, seed=args.seed,
+                          mass_variant=args.mass_variant, resume=args.resume,
+                          log=None if quiet else print, **over)
+    if args.json:
+        emit_json(config)
+    else:
+        print(f"saved {args.out}/policy.pt ({config['training']['wall_s']:.0f} s)")
     return 0

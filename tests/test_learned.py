@@ -1,0 +1,235 @@
+"""busuq.learned and busuq.distillation: the sensor policies and their DAgger training."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from busuq.distillation import Distiller, distill, reset_seeds
+from busuq.envs.bus_env import BusAirSuspensionEnv
+from busuq.envs.vector_env import BusAirSuspensionVectorEnv
+from busuq.learned import (
+    PRIVILEGED_ENTRIES,
+    FeatureSpec,
+    HeaveObserver,
+    LearnedPolicy,
+    RoadMemory,
+    load_learned_policy,
+    policy_config,
+    policy_env_kwargs,
+    save_learned_policy,
+)
+
+SHORT = {"episode_duration_s": 0.3, "mass_dist": "real"}
+
+
+def _policy(mode: str = "active", **spec) -> LearnedPolicy:
+    cfg = policy_config({"action_mode": mode, **SHORT}, FeatureSpec(**spec), (16, 16),
+                        init_seed=3)
+    pol = LearnedPolicy(cfg)
+    with torch.no_grad():  # a policy that reacts to its inputs (not near zero everywhere)
+        for p in pol.net.parameters():
+            p.normal_(0.0, 0.3)
+    return pol
+
+
+def test_policy_env_kwargs_refuse_privileged_settings():
+    with pytest.raises(ValueError, match="observe_full_state"):
+        policy_env_kwargs({"observe_full_state": True})
+    with pytest.raises(ValueError, match="exact mass"):
+        policy_env_kwargs({"observe_mass": True, "mass_noise_std_kg": 0.0})
+    kw = policy_env_kwargs({"observe_mass": True, "mass_noise_std_kg": 190.0,
+                            "mass_dist": "ass1", "comfort_weight": 3.0,
+                            "action_mode": "active"})
+    assert kw == {"observe_mass": True, "mass_noise_std_kg": 190.0, "action_mode": "active"}
+
+
+@pytest.mark.parametrize("mode", ["semi_active", "active"])
+def test_observation_space_is_the_sensor_env_s(mode):
+    pol = _policy(mode, mass_observer=True)
+    assert not set(pol.layout) & set(PRIVILEGED_ENTRIES)
+    env = BusAirSuspensionEnv(**pol.env_kwargs)
+    assert pol.observation_space == env.observation_space
+    assert pol.observation_space.shape == (20,)
+    # the distiller's env has the teacher's privileged entries; the student gets its own
+    d = Distiller(teacher="lqr", teacher_options={}, env_kwargs={"action_mode": "active",
+                                                                  **SHORT},
+                  features=FeatureSpec(), hidden=(8,), n_envs=2)
+    assert "road_m" in d.venv.obs_slices and d.venv.observation_space.shape[1] > 20
+    obs, _ = d.venv.reset(seed=5)
+    np.testing.assert_array_equal(d.student_obs(obs, None), obs[:, :20])
+    single, _ = BusAirSuspensionEnv(**d.student.env_kwargs, **SHORT).reset(seed=5)
+    np.testing.assert_array_equal(d.student_obs(obs, None)[0], single)
+
+
+def test_policy_acts_alike_in_single_and_vector_env():
+    pol = _policy("active", sensor_history=3, action_history=2, mass_observer=True)
+    kw = {**pol.env_kwargs, **SHORT}
+    n = 3
+    venv = BusAirSuspensionVectorEnv(n, **kw)
+    obs, _ = venv.reset(seed=40)
+    start = np.ones(n, dtype=bool)
+    acts, seen = [], []
+    for _ in range(venv.settings.horizon):
+        a, state = pol.predict(obs, episode_start=start)
+        assert state is None and a.shape == (n, 4) and a.dtype == np.float32
+        assert np.all(np.abs(a) <= 1.0)
+        acts.append(a)
+        seen.append(obs)
+        obs, *_ = venv.step(a)
+        start[:] = False
+    acts, seen = np.stack(acts, axis=1), np.stack(seen, axis=1)
+    assert np.std(acts) > 0.01  # it reacts to the road
+    for i in range(n):  # each row's history is its own: one row alone gives its actions
+        alone = LearnedPolicy(pol.config, pol.net.state_dict())
+        for k in range(acts.shape[1]):
+            a, _ = alone.predict(seen[i, k], episode_start=k == 0)
+            assert a.shape == (4,)
+            np.testing.assert_allclose(a, acts[i, k], atol=1e-5)  # float32 batches
+    # and it drives the single env (wrapped by gym.make)
+    import gymnasium as gym
+
+    env = gym.make("busuq.envs:BusAirSuspension-v0", **kw)
+    o, _ = env.reset(seed=40)
+    np.testing.assert_array_equal(o, seen[0, 0])
+    a, _ = pol.predict(o, episode_start=True)
+    np.testing.assert_allclose(a, acts[0, 0], atol=1e-5)
+    env.step(a)
+
+
+def test_history_resets_at_an_episode_start():
+    pol = _policy("semi_active", sensor_history=4, action_history=2)
+    env = BusAirSuspensionEnv(**pol.env_kwargs, **SHORT)
+    obs, _ = env.reset(seed=2)
+    for _ in range(10):
+        a, _ = pol.predict(obs)
+        obs, *_ = env.step(a)
+    moving = obs.copy()
+    fresh = _policy("semi_active", sensor_history=4, action_history=2)
+    a_reset, _ = pol.predict(moving, episode_start=True)
+    a_fresh, _ = fresh.predict(moving, episode_start=True)
+    np.testing.assert_array_equal(a_reset, a_fresh)
+    a_cont, _ = pol.predict(moving)  # continuing: the history differs from a fresh start
+    assert not np.array_equal(a_cont, a_fresh)
+
+
+def test_save_load_round_trip(tmp_path):
+    pol = _policy("active", mass_observer=True)
+    save_learned_policy(pol, tmp_path / "p", extra={"note": "x"})
+    back = load_learned_policy(tmp_path / "p")
+    assert back.config["note"] == "x"
+    obs = np.random.default_rng(0).normal(size=(5, 20)).astype(np.float32)
+    np.testing.assert_array_equal(pol.predict(obs, episode_start=np.ones(5, bool))[0],
+                                  back.predict(obs, episode_start=np.ones(5, bool))[0])
+    with pytest.raises(FileNotFoundError, match="config.json"):
+        load_learned_policy(tmp_path)
+    with pytest.raises(ValueError, match="takes"):
+        back.predict(np.zeros((2, 21), np.float32))
+
+
+def test_heave_observer_recovers_the_heave_equation():
+    """Data that obeys z'' = th . phi exactly: RLS (no forgetting) is the ridge solution
+    ``(P0^-1 + F^T F)^-1 (P0^-1 th0 + F^T y)`` of its prior, close to th."""
+    rng = np.random.default_rng(1)
+    x = np.array([2.0, 2.0, -6.0, -6.0])
+    y = np.array([1.0, -1.0, 1.0, -1.0])
+    obs = HeaveObserver(x, y, "active", (1e3, 3e4), np.full(4, 1e4), 5e3, 15_742.0, lam=1.0,
+                        p0=1e3)
+    n = 3
+    obs.resize(n)
+    truth = np.array([[-0.3, -0.4, 1.25], [-0.2, -0.35, 1.0], [-0.4, -0.3, 0.8]])
+    d_prev = rng.normal(0, 0.01, (n, 4))
+    v_prev = rng.normal(0, 0.1, (n, 4))
+    phis, ys = [], []
+    for _ in range(200):
+        d = rng.normal(0, 0.01, (n, 4))
+        v = rng.normal(0, 0.1, (n, 4))
+        a = rng.uniform(-1, 1, (n, 4))
+        dm, vm = 0.5 * (d + d_prev), 0.5 * (v + v_prev)
+        u = a * 5e3 - 1e4 * vm
+        phi = np.stack([dm[:, :2].mean(1) / 0.01, dm[:, 2:].mean(1) / 0.01,
+                        u.sum(1) / 15_742.0], axis=1)
+        heave = np.sum(phi * truth, axis=1)
+        accel = np.repeat(heave[:, None], 4, axis=1)  # a pure heave
+        th = obs.update(accel, d, v, d_prev, v_prev, a, np.zeros(n, bool))
+        d_prev, v_prev = d, v
+        phis.append(phi)
+        ys.append(heave)
+    F, Y = np.stack(phis, axis=1), np.stack(ys, axis=1)  # (n, steps, 3), (n, steps)
+    th0 = np.array([0.0, 0.0, 1.0])
+    for i in range(n):
+        ridge = np.linalg.solve(np.eye(3) / 1e3 + F[i].T @ F[i], th0 / 1e3 + F[i].T @ Y[i])
+        np.testing.assert_allclose(th[i], ridge, rtol=1e-8)
+    np.testing.assert_allclose(th, truth, rtol=1e-4)
+    fresh = np.array([True, False, False])
+    before = th.copy()
+    th2 = obs.update(accel, d, v, d_prev, v_prev, a, fresh)
+    np.testing.assert_array_equal(th2[0], before[0])  # a fresh row is not updated
+
+
+def test_road_memory_gives_each_wheel_its_road():
+    """A preview of a known profile: the memory returns the profile where it has seen it."""
+    L, dt, v = 8.0, 0.01, 10.0
+    xj = np.arange(1, 11) * 0.6  # look-ahead points, m
+
+    def h(x):
+        return np.where(x >= 0, 0.01 * np.sin(0.7 * x) + 0.004 * np.cos(2.1 * x), 0.0)
+
+    bound = (0.01 * 0.7**2 + 0.004 * 2.1**2) * 0.6**2 / 8
+    mem = RoadMemory(xj, L, dt, min_speed_mps=8.0)
+    mem.resize(1)
+    speed = np.array([v])
+    q = np.linspace(-L, 6.0, 57)
+    for k in range(200):
+        s = v * dt * k  # front axle's distance along the road
+        pv = np.stack([h(s + xj), 2 * h(s + xj)])[None]  # (1, 2, P)
+        mem.push(pv)
+        got = mem.heights(pv, speed, np.broadcast_to(q, (1, 2, q.size)))
+        want = np.stack([h(s + q), 2 * h(s + q)])[None]
+        # seen by the preview (from its first point on), or before the road (0)
+        known = ((s + q >= xj[0]) | (s + q < 0)) & (q <= xj[-1])
+        # linear interpolation between samples at most 0.6 m apart (the preview's; the
+        # tape's are v dt = 0.1 m): error <= max|h''| 0.6^2 / 8, twice on the right track
+        err = np.abs(got - want)[0]
+        assert np.all(err[:, known] <= np.array([[1.0], [2.0]]) * bound + 1e-12)
+        if k == 0:
+            np.testing.assert_array_equal(got[..., q < 0], 0.0)  # behind the start
+    np.testing.assert_allclose(mem.heights(pv, speed, np.full((1, 2, 1), 9.0))[0, :, 0],
+                               pv[0, :, -1])  # beyond the preview: held
+
+
+def test_distillation_lowers_the_heldout_loss_and_resumes_exactly(tmp_path):
+    kw = dict(teacher="lqr", env_kwargs={"action_mode": "active", "episode_duration_s": 2.0},
+              features=FeatureSpec(sensor_history=2, action_history=1, mass_observer=True),
+              hidden=(32,), n_envs=8, iterations=3, fit_steps=200, batch_size=256, stride=1,
+              heldout_episodes=4, seed=7)
+    cfg = distill(out=tmp_path / "a", **kw)
+    log = cfg["training"]["log"]
+    assert cfg["training"]["complete"] and len(log) == 3
+    # the untrained student's loss is ~1 (actions at random); trained, a small fraction
+    assert log[-1]["heldout_loss"] < 0.1 * log[0]["heldout_loss_initial"]
+    # interrupted after its first iteration, then resumed: the same weights
+    part = distill(out=tmp_path / "b", max_wall_s=0.0, **kw)
+    assert part["training"]["iterations_done"] == 1 and not part["training"]["complete"]
+    full = distill(out=tmp_path / "b", resume=True, **kw)
+    assert full["training"]["complete"]
+    a = torch.load(tmp_path / "a" / "policy.pt", weights_only=True)
+    b = torch.load(tmp_path / "b" / "policy.pt", weights_only=True)
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=0)
+    with pytest.raises(ValueError, match="other arguments"):
+        distill(out=tmp_path / "b", resume=True, **{**kw, "fit_steps": 201})
+    with pytest.raises(FileNotFoundError, match="no checkpoint"):
+        distill(out=tmp_path / "c", resume=True, **kw)
+
+
+def test_reset_seeds_stay_in_the_training_range():
+    from busuq.evaluation import EVAL_SEED_BASE
+    from busuq.training import TRAIN_SEED_LIMIT
+
+    s = reset_seeds(19_999, 99, 1000)
+    assert max(s) < TRAIN_SEED_LIMIT < EVAL_SEED_BASE
+    assert len(set(reset_seeds(1, 0, 64)) & set(reset_seeds(0, 1, 64))) == 0
+    with pytest.raises(ValueError, match="seed"):
+        reset_seeds(20_000, 0, 1)
