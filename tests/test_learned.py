@@ -233,3 +233,44 @@ def test_reset_seeds_stay_in_the_training_range():
     assert len(set(reset_seeds(1, 0, 64)) & set(reset_seeds(0, 1, 64))) == 0
     with pytest.raises(ValueError, match="seed"):
         reset_seeds(20_000, 0, 1)
+
+
+@pytest.mark.parametrize("preview", ["lookahead", "wheelbase"])
+def test_road_features_are_the_road_each_wheel_meets(preview):
+    """The policy's road grid against the road under each wheel (the env's own profile)."""
+    q, step = 12, 0.03
+    kw = {"action_mode": "semi_active", "preview": preview, "preview_points": 60,
+          "preview_distance_m": 6.0, "episode_duration_s": 2.0, "road_classes": ("C",)}
+    pol = LearnedPolicy(policy_config(kw, FeatureSpec(sensor_history=1, action_history=0,
+                                                      road_points=q, road_step_s=step)))
+    assert not set(pol.layout) & set(PRIVILEGED_ENTRIES)
+    assert pol.n_features == 20 + 4 * q + 1
+    venv = BusAirSuspensionVectorEnv(2, **kw)
+    obs, info = venv.reset(seed=11)
+    v = info["speed_mps"]
+    wb = venv.settings.bus_params().wheelbase_m
+    x_far = venv.unwrapped.preview_distances_m[-1]
+    x_near = venv.unwrapped.preview_distances_m[0]
+    err, ref = [], []
+    for k in range(venv.settings.horizon):
+        f = pol.features(obs, np.full(2, k == 0))
+        grid = f[:, 20:20 + 4 * q].reshape(2, 4, q)
+        np.testing.assert_array_equal(f[:, -1], v.astype(np.float32))
+        for i in range(2):
+            t = k * venv.dt + np.arange(q) * step
+            want = venv.core.road_heights(i, t)  # (q, 4): FL, FR, RL, RR
+            # a wheel's road is known where the preview has shown it: from the nearest
+            # point on (x relative to the front axle now: front x = v s, rear v s - L)
+            xs = v[i] * (t - k * venv.dt)
+            for w, x in enumerate((xs, xs, xs - wb, xs - wb)):
+                absolute = v[i] * k * venv.dt + x
+                known = (absolute >= x_near) & (x <= x_far)
+                err.append(grid[i, w, known] - want[known, w])
+                ref.append(want[known, w])
+                if k == 0 and w >= 2:  # the rear wheels' road before it starts: 0
+                    np.testing.assert_array_equal(grid[i, w, absolute < 0], 0.0)
+        obs, *_ = venv.step(np.zeros((2, 4), np.float32))
+    err, ref = np.concatenate(err), np.concatenate(ref)
+    assert ref.size > 1000
+    # linear interpolation of 0.1 m preview spacing and v dt tape spacing on a class-C road
+    assert np.sqrt(np.mean(err**2)) < 0.04 * np.sqrt(np.mean(ref**2))
