@@ -137,6 +137,9 @@ class Distiller:
                           if "mass_estimate_kg" in self.student.layout else None)
         self.horizon = u.settings.horizon
         self._extra: dict[int, Any] = {}
+        #: seconds spent, summed over rollouts: the env's reset and steps, the teacher's and
+        #: the student's predictions (features and network); ``bus_steps`` the steps made
+        self.timing = {"env_s": 0.0, "teacher_s": 0.0, "student_s": 0.0, "bus_steps": 0}
 
     def student_obs(self, obs: NDArray, mass_noise_kg: NDArray | None) -> NDArray:
         """The student's observation ``(n, d)`` from the privileged one ``(n, D)``."""
@@ -176,7 +179,11 @@ class Distiller:
         if self._mass_col is not None:
             g = rng if rng is not None else np.random.default_rng(seeds[0])
             noise = self.mass_noise_std_kg * g.standard_normal(n)
+        clock = time.perf_counter
+        tm = self.timing
+        t0 = clock()
         obs, _ = venv.reset(seed=list(seeds))
+        tm["env_s"] += clock() - t0
         start = np.ones(n, dtype=bool)
         alive = np.ones(n, dtype=bool)
         wk2 = np.zeros(n)
@@ -185,10 +192,15 @@ class Distiller:
         xs, ys = [], []
         s_err, s_cnt = 0.0, 0
         for k in range(self.horizon):
+            t0 = clock()
             feats = student.features(self.student_obs(obs, noise), start)
             a_s = student.forward(feats)
+            t1 = clock()
             a_t, _ = teacher.predict(obs, episode_start=start, deterministic=True)
             a_t = np.asarray(a_t, np.float32)
+            t2 = clock()
+            tm["student_s"] += t1 - t0
+            tm["teacher_s"] += t2 - t1
             act = np.where(teacher_rows[:, None], a_t, a_s)
             student.remember_actions(act)
             if k % stride == 0:
@@ -198,7 +210,10 @@ class Distiller:
             if drv.any():
                 s_err += float(np.sum((a_s[drv] - a_t[drv]) ** 2))
                 s_cnt += int(drv.sum()) * 4
+            t0 = clock()
             obs, _, term, trunc, info = venv.step(act)
+            tm["env_s"] += clock() - t0
+            tm["bus_steps"] += n
             wk2 += alive * info["wk_accel_mps2"] ** 2
             steps += alive
             term_any |= alive & term
@@ -348,8 +363,11 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
             rng = np.random.default_rng([seed, it])
             teacher_rows = np.zeros(n_envs, dtype=bool)
             teacher_rows[rng.permutation(n_envs)[:n_t]] = True
+            t_it = time.perf_counter()
+            before = dict(d.timing)
             ro = d.rollout(reset_seeds(seed, it, n_envs), teacher_rows, stride=stride,
                            rng=rng)
+            t_roll = time.perf_counter() - t_it
             if it == 0 and not resume:  # the standardisation of the features, once
                 mean, std = feature_scaling(ro["x"])
                 net.feature_mean.copy_(torch.from_numpy(mean))
@@ -360,7 +378,9 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
             lr = learning_rate * (final_learning_rate / learning_rate) ** frac
             for g in opt.param_groups:
                 g["lr"] = lr
+            t_fit = time.perf_counter()
             fit_loss = _fit(net, opt, data_x, data_y, fit_steps, batch_size, gen)
+            t_fit = time.perf_counter() - t_fit
             st_rows = ~teacher_rows
             row = {"iteration": it, "beta": beta, "samples": int(data_x.shape[0]),
                    "fit_loss": fit_loss,
@@ -381,6 +401,13 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
                 row["heldout_loss"] = float("nan")
             if it == 0:
                 row["heldout_loss_initial"] = initial_loss
+            spent = {k: d.timing[k] - before[k] for k in before}
+            row.update({"rollout_s": round(t_roll, 3), "fit_s": round(t_fit, 3),
+                        "iteration_s": round(time.perf_counter() - t_it, 3),
+                        "env_s": round(spent["env_s"], 3),
+                        "teacher_s": round(spent["teacher_s"], 3),
+                        "student_s": round(spent["student_s"], 3),
+                        "bus_steps": int(spent["bus_steps"])})
             row["wall_s"] = round(wall_before + time.perf_counter() - t0, 1)
             rows.append(row)
             say(f"iteration {it}: beta {beta:.3f}, {row['samples']} samples, fit loss "
