@@ -61,6 +61,9 @@ __all__ = ["HELDOUT_SEED_BASE", "Distiller", "distill", "reset_seeds"]
 HELDOUT_SEED_BASE = 2_000_000_000
 #: Training seeds allowed: ``100,000 seed + 1,000 i + j`` stays below HELDOUT_SEED_BASE.
 MAX_SEED = 19_999
+#: Added to the normalised sample weights of the fit (a coefficient still counts a little
+#: where the deflection rate, and with it the damper force, is near 0).
+WEIGHT_FLOOR = 0.05
 _LOG_COLUMNS = ("iteration", "wall_s", "beta", "samples", "fit_loss", "heldout_loss",
                 "student_wk_rms_mps2", "teacher_wk_rms_mps2", "student_terminated")
 
@@ -136,6 +139,7 @@ class Distiller:
         self._mass_col = (self.student.layout["mass_estimate_kg"].start
                           if "mass_estimate_kg" in self.student.layout else None)
         self.horizon = u.settings.horizon
+        self.semi = u.settings.action_mode == "semi_active"
         self._extra: dict[int, Any] = {}
         #: seconds spent, summed over rollouts: the env's reset and steps, the teacher's and
         #: the student's predictions (features and network); ``bus_steps`` the steps made
@@ -171,7 +175,7 @@ class Distiller:
         Returns the student's features and the teacher's actions of every ``stride``-th
         step (``"x"``, ``"y"``), the per-episode W_k RMS (``"wk_rms"``), which rows
         terminated (``"terminated"``) and the loss of the student's own actions on the
-        steps it drove (``"student_loss"``).
+        steps it drove (``"student_loss"``, weighted as in the fit).
         """
         n = len(seeds)
         venv, student, teacher = self.env(n), self.student, self.teacher
@@ -189,8 +193,9 @@ class Distiller:
         wk2 = np.zeros(n)
         steps = np.zeros(n)
         term_any = np.zeros(n, dtype=bool)
-        xs, ys = [], []
-        s_err, s_cnt = 0.0, 0
+        xs, ys, ws = [], [], []
+        errs, errw = [], []
+        rate = self.venv.obs_slices["deflection_rate_mps"]
         for k in range(self.horizon):
             t0 = clock()
             feats = student.features(self.student_obs(obs, noise), start)
@@ -206,10 +211,12 @@ class Distiller:
             if k % stride == 0:
                 xs.append(feats[alive])
                 ys.append(a_t[alive])
+                ws.append(obs[alive][:, rate] ** 2 if self.semi else
+                          np.ones((int(alive.sum()), 4), np.float32))
             drv = alive & ~teacher_rows
             if drv.any():
-                s_err += float(np.sum((a_s[drv] - a_t[drv]) ** 2))
-                s_cnt += int(drv.sum()) * 4
+                errs.append((a_s[drv] - a_t[drv]) ** 2)
+                errw.append(obs[drv][:, rate] ** 2 if self.semi else np.ones_like(errs[-1]))
             t0 = clock()
             obs, _, term, trunc, info = venv.step(act)
             tm["env_s"] += clock() - t0
@@ -222,23 +229,42 @@ class Distiller:
             if not alive.any():
                 break
         return {"x": np.concatenate(xs), "y": np.concatenate(ys),
+                "w": np.concatenate(ws).astype(np.float32),
                 "wk_rms": np.sqrt(wk2 / np.maximum(steps, 1)), "terminated": term_any,
-                "student_loss": s_err / s_cnt if s_cnt else float("nan")}
+                "student_loss": _weighted_loss(errs, errw)}
 
 
-def _fit(net: Any, opt: Any, x: NDArray, y: NDArray, steps: int, batch: int,
+def _weighted_loss(errs: list[NDArray], weights: list[NDArray]) -> float:
+    """The fit's loss (:func:`_fit`) of squared errors with their raw weights; nan if none."""
+    if not errs:
+        return float("nan")
+    e, w = np.concatenate(errs), np.concatenate(weights).astype(np.float64)
+    w = w / max(float(np.mean(w)), 1e-30) + WEIGHT_FLOOR
+    return float(np.sum(w * e) / np.sum(w))
+
+
+def _fit(net: Any, opt: Any, x: NDArray, y: NDArray, w: NDArray, steps: int, batch: int,
          gen: Any) -> float:
-    """``steps`` Adam steps of the MSE on random mini-batches; mean loss of the last 10 %."""
+    """``steps`` Adam steps of the weighted MSE on random mini-batches; the mean loss of the
+    last 10 % of the steps.
+
+    The loss is ``sum w (a - a_teacher)^2 / sum w`` with ``w = w_raw / mean(w_raw) +
+    WEIGHT_FLOOR`` per sample and corner (``w_raw``: the squared deflection rate in
+    semi-active mode, so that the fit matches the damper *force* ``c d'``, 1 in active
+    mode, where the action is the force).
+    """
     import torch
 
     X = torch.from_numpy(x)
     Y = torch.from_numpy(y)
+    W = torch.from_numpy(w / max(float(np.mean(w)), 1e-30) + WEIGHT_FLOOR)
     m = X.shape[0]
     net.train()
     tail: list[float] = []
     for s in range(steps):
         idx = torch.randint(0, m, (min(batch, m),), generator=gen)
-        loss = torch.mean((net(X[idx]) - Y[idx]) ** 2)
+        wb = W[idx]
+        loss = torch.sum(wb * (net(X[idx]) - Y[idx]) ** 2) / torch.sum(wb)
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -326,6 +352,7 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
         rows: list[dict[str, Any]] = []
         data_x = np.zeros((0, d.student.n_features), np.float32)
         data_y = np.zeros((0, 4), np.float32)
+        data_w = np.zeros((0, 4), np.float32)
         first = 0
         wall_before = 0.0
         if resume:
@@ -343,7 +370,7 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
             first = st["iteration"] + 1
             wall_before = float(st["wall_s"])
             buf = np.load(ckpt_dir / "buffer.npz")
-            data_x, data_y = buf["x"], buf["y"]
+            data_x, data_y, data_w = buf["x"], buf["y"], buf["w"]
             say(f"resuming after iteration {first - 1} ({data_x.shape[0]} samples)")
         heldout = [HELDOUT_SEED_BASE + j for j in range(heldout_episodes)]
         t0 = time.perf_counter()
@@ -374,12 +401,13 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
                 net.feature_std.copy_(torch.from_numpy(std))
             data_x = np.concatenate([data_x, ro["x"]])[-buffer_samples:]
             data_y = np.concatenate([data_y, ro["y"]])[-buffer_samples:]
+            data_w = np.concatenate([data_w, ro["w"]])[-buffer_samples:]
             frac = it / max(iterations - 1, 1)
             lr = learning_rate * (final_learning_rate / learning_rate) ** frac
             for g in opt.param_groups:
                 g["lr"] = lr
             t_fit = time.perf_counter()
-            fit_loss = _fit(net, opt, data_x, data_y, fit_steps, batch_size, gen)
+            fit_loss = _fit(net, opt, data_x, data_y, data_w, fit_steps, batch_size, gen)
             t_fit = time.perf_counter() - t_fit
             st_rows = ~teacher_rows
             row = {"iteration": it, "beta": beta, "samples": int(data_x.shape[0]),
@@ -416,7 +444,7 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
                 f"{row['teacher_wk_rms_mps2']:.4f}), {row['wall_s']:.0f} s")
             _write_progress(out / "progress.csv", rows)
             _checkpoint(ckpt_dir, net, opt, gen, rows, it, args, row["wall_s"], data_x,
-                        data_y)
+                        data_y, data_w)
         wall = rows[-1]["wall_s"] if rows else 0.0
         done = rows[-1]["iteration"] + 1 if rows else 0
         training = {"method": "dagger", **(tags or {}), **args, "log": rows, "wall_s": wall,
@@ -452,12 +480,12 @@ def _write_progress(path: Path, rows: list[dict[str, Any]]) -> None:
 
 
 def _checkpoint(ckpt_dir: Path, net: Any, opt: Any, gen: Any, rows: list, it: int,
-                args: dict, wall_s: float, x: NDArray, y: NDArray) -> None:
+                args: dict, wall_s: float, x: NDArray, y: NDArray, w: NDArray) -> None:
     import torch
 
     ckpt_dir.mkdir(parents=True, exist_ok=True)
     with atomic_path(ckpt_dir / "buffer.npz", suffix=".npz") as tmp:
-        np.savez(tmp, x=x, y=y)
+        np.savez(tmp, x=x, y=y, w=w)
     with atomic_path(ckpt_dir / "state.pt", suffix=".pt") as tmp:
         torch.save({"net": net.state_dict(), "opt": opt.state_dict(), "gen": gen.get_state(),
                     "rows": rows, "iteration": it, "args": args, "wall_s": wall_s}, tmp)
