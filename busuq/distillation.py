@@ -76,14 +76,61 @@ def reset_seeds(seed: int, iteration: int, n_envs: int) -> list[int]:
     return [100_000 * seed + 1000 * iteration + j for j in range(n_envs)]
 
 
-def _teacher_requirements(teacher: str, options: dict[str, Any]) -> dict[str, Any]:
+#: Teacher options of the distillation itself (not of the controller).
+TEACHER_OPTIONS = ("q_tyre_mass_exponent",)
+
+
+def _teacher_class(teacher: str, options: dict[str, Any]) -> tuple[type, dict[str, Any]]:
+    """The teacher's controller class and its own options (:data:`TEACHER_OPTIONS` applied).
+
+    ``q_tyre_mass_exponent`` ``p`` schedules the tyre-load weight of a model-based
+    controller's design on its design mass, ``q_tyre(m) = q_tyre (m / m_nom)^p``: the cost
+    weighs the dynamic wheel load relative to the static tyre load ``F_t0(m)``, which
+    weighs a light bus's wheel loads more per newton; ``p > 0`` shifts the design towards
+    comfort on light buses and towards road holding on heavy ones.
+    """
     from busuq.controllers import CONTROLLERS
 
     if teacher not in CONTROLLERS:
         raise ValueError(f"teacher={teacher!r} is not one of the controllers "
                          f"{sorted(CONTROLLERS)}")
     cls = CONTROLLERS[teacher]
-    return dict(cls.env_requirements(**options))
+    opts = dict(options)
+    exponent = opts.pop("q_tyre_mass_exponent", None)
+    if exponent is not None:
+        p = check_number("q_tyre_mass_exponent", exponent, "", -10.0, 10.0)
+        if not hasattr(cls, "_build"):
+            raise ValueError(f"q_tyre_mass_exponent: teacher={teacher!r} is not a "
+                             "model-based controller with a design mass")
+        cls = _tyre_scheduled(cls, p)
+    return cls, opts
+
+
+def _tyre_scheduled(cls: type, exponent: float) -> type:
+    import dataclasses
+
+    from busuq.recipes import NOMINAL_MASS_KG
+
+    class TyreScheduled(cls):  # type: ignore[misc, valid-type]
+        __doc__ = (f"{cls.__name__} with q_tyre scaled by (m / {NOMINAL_MASS_KG:g} kg)^"
+                   f"{exponent:g} in each design.")
+
+        def _build(self, mass_kg: float) -> Any:
+            weights = self.weights
+            self.weights = dataclasses.replace(
+                weights, q_tyre=weights.q_tyre * (mass_kg / NOMINAL_MASS_KG) ** exponent)
+            try:
+                return super()._build(mass_kg)
+            finally:
+                self.weights = weights
+
+    TyreScheduled.__name__ = f"{cls.__name__}TyreScheduled"
+    return TyreScheduled
+
+
+def _teacher_requirements(teacher: str, options: dict[str, Any]) -> dict[str, Any]:
+    cls, opts = _teacher_class(teacher, options)
+    return dict(cls.env_requirements(**opts))
 
 
 class Distiller:
@@ -104,7 +151,6 @@ class Distiller:
     def __init__(self, *, teacher: str, teacher_options: dict[str, Any] | None,
                  env_kwargs: dict[str, Any], features: FeatureSpec,
                  hidden: tuple[int, ...], n_envs: int, init_seed: int = 0) -> None:
-        from busuq.controllers import make_controller
         from busuq.envs.vector_env import BusAirSuspensionVectorEnv
 
         self.teacher_name = teacher
@@ -125,7 +171,8 @@ class Distiller:
         self.env_kwargs = priv
         self.n_envs = check_count("n_envs", n_envs, 1, 1000)
         self.venv = BusAirSuspensionVectorEnv(self.n_envs, **priv)
-        self.teacher = make_controller(teacher, self.venv, **self.teacher_options)
+        cls, opts = _teacher_class(teacher, self.teacher_options)
+        self.teacher = cls(self.venv, **opts)
         u = self.venv
         self.config = policy_config(student_kw, features, hidden, init_seed)
         self.student = LearnedPolicy(self.config)

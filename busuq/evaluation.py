@@ -68,16 +68,18 @@ def resolve_policy(name: str) -> tuple[Any, dict[str, Any]]:
     if name in CONTROLLERS:
         cls = CONTROLLERS[name]
         return cls, cls.env_requirements()
+    from busuq.learned import is_learned_policy, load_learned_policy
+
     if name == "default":
         from busuq.assets import path as asset_path
 
-        pol = SB3Policy.load(asset_path(*DEFAULT_POLICY))
+        p = Path(asset_path(*DEFAULT_POLICY))
     else:
         p = Path(name)
         if not p.exists():
             raise FileNotFoundError(f"policy={name!r} is neither a controller "
                                     f"{sorted(CONTROLLERS)}, 'default', nor an existing path")
-        pol = SB3Policy.load(p)
+    pol = load_learned_policy(p) if is_learned_policy(p) else SB3Policy.load(p)
     kw = pol.env_kwargs
     for key in ("mass_dist", *_REWARD_KEYS):
         kw.pop(key, None)
