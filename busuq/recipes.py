@@ -30,20 +30,46 @@ NOMINAL_MASS_KG = 15_742.0
 #: Std of the mass estimate's error, kg (the DNN estimator's stop-segment error).
 ESTIMATE_NOISE_STD_KG = 190.0
 
-_DAGGER = {"n_envs": 64, "iterations": 10, "beta_decay": 0.5, "stride": 2,
-           "fit_steps": 400, "batch_size": 1024, "learning_rate": 1e-3,
+_DAGGER = {"n_envs": 64, "iterations": 12, "beta_decay": 0.6, "stride": 2,
+           "fit_steps": 800, "batch_size": 1024, "learning_rate": 1e-3,
            "final_learning_rate": 1e-4, "buffer_samples": 1_000_000, "heldout_episodes": 16,
-           "hidden": (128, 128)}
+           "hidden": (256, 256)}
 _TRAIN_ENV = {"episode_duration_s": 4.0, "mass_dist": "real"}
-_PREVIEW = {"preview": "lookahead", "preview_distance_m": 6.0, "preview_points": 10}
+#: The road preview of the preview policies: a 6 m look-ahead, 10 points per track.
+PREVIEW = {"preview": "lookahead", "preview_distance_m": 6.0, "preview_points": 10}
+_SENSORS = FeatureSpec(sensor_history=4, action_history=2, mass_observer=True)
+_ROAD = FeatureSpec(sensor_history=4, action_history=2, mass_observer=True, road_points=21,
+                    road_step_s=0.02)
 
 #: name -> the arguments of :func:`busuq.distillation.distill` (without ``out`` / ``seed``).
+#: The teachers are the best privileged controllers of each mode, designed at the
+#: episode's exact mass (``design_mass="true"``).
 RECIPES: dict[str, dict[str, Any]] = {
+    "semi_active": {
+        "teacher": "mpc_semi_active",
+        "teacher_options": {"preview": "none", "design_mass": "true"},
+        "env_kwargs": {"action_mode": "semi_active", **_TRAIN_ENV},
+        "features": _SENSORS, **_DAGGER, "iterations": 16, "fit_steps": 1000,
+    },
+    "semi_active_preview": {
+        "teacher": "mpc_semi_active",
+        "teacher_options": {"preview": "lookahead", "design_mass": "true"},
+        "env_kwargs": {"action_mode": "semi_active", **PREVIEW, **_TRAIN_ENV},
+        "features": _ROAD, **_DAGGER, "iterations": 16, "fit_steps": 1000,
+    },
     "active": {
-        "teacher": "lqr", "teacher_options": {},
+        "teacher": "mpc_active",
+        "teacher_options": {"preview": "none", "design_mass": "true", "q_tyre": 1.2,
+                            "q_tyre_mass_exponent": 3.0},
         "env_kwargs": {"action_mode": "active", **_TRAIN_ENV},
-        "features": FeatureSpec(sensor_history=4, action_history=2, mass_observer=True),
-        **_DAGGER,
+        "features": _SENSORS, **_DAGGER,
+    },
+    "active_preview": {
+        "teacher": "mpc_active",
+        "teacher_options": {"preview": "lookahead", "design_mass": "true",
+                            "q_tyre_mass_exponent": 3.0},
+        "env_kwargs": {"action_mode": "active", **PREVIEW, **_TRAIN_ENV},
+        "features": _ROAD, **_DAGGER,
     },
 }
 

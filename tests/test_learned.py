@@ -274,3 +274,30 @@ def test_road_features_are_the_road_each_wheel_meets(preview):
     assert ref.size > 1000
     # linear interpolation of 0.1 m preview spacing and v dt tape spacing on a class-C road
     assert np.sqrt(np.mean(err**2)) < 0.04 * np.sqrt(np.mean(ref**2))
+
+
+def test_teacher_with_a_mass_scheduled_tyre_weight():
+    """q_tyre_mass_exponent p: the design at mass m is the LQR with q_tyre (m / m_nom)^p."""
+    import dataclasses
+
+    from busuq.controllers import LQR
+    from busuq.controllers.linear import LQDesign, discrete_model
+    from busuq.distillation import _teacher_class, _teacher_requirements
+
+    opts = {"design_mass": "true", "q_tyre_mass_exponent": 3.0}
+    cls, own = _teacher_class("lqr", opts)
+    assert issubclass(cls, LQR) and "q_tyre_mass_exponent" not in own
+    assert _teacher_requirements("lqr", opts) == LQR.env_requirements(design_mass="true")
+    venv = BusAirSuspensionVectorEnv(1, **LQR.env_requirements(design_mass="true"), **SHORT)
+    teacher = cls(venv, **own)
+    m = 12_600.0
+    got = teacher.schedule.design(m).K
+    w = dataclasses.replace(teacher.weights, q_tyre=teacher.weights.q_tyre
+                            * (m / 15_742.0) ** 3)
+    model = discrete_model(teacher.params, m, teacher.dt, None)
+    want = LQDesign(model, w, venv.settings.stroke_limit_m, teacher.fmax).K
+    np.testing.assert_allclose(got, want, rtol=1e-10)
+    plain = LQR(venv, design_mass="true").schedule.design(m).K
+    assert not np.allclose(got, plain, rtol=1e-3)  # the schedule changed the design
+    with pytest.raises(ValueError, match="model-based"):
+        _teacher_class("sh_add", {"q_tyre_mass_exponent": 1.0})
