@@ -34,7 +34,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--samples", type=int, default=1000,
                    help="MC/QMC samples, or PCE model evaluations (default 1000)")
     r.add_argument("--degree", type=int, default=None,
-                   help="PCE total degree (default: from --samples)")
+                   help="PCE total degree (default: quadrature from --samples; regression "
+                        "the degree of least corrected leave-one-out error)")
     r.add_argument("--fit", choices=("quadrature", "regression"), default="quadrature",
                    help="PCE coefficients by Gauss quadrature or least squares on Sobol points")
     r.add_argument("--validation-samples", type=int, default=None,
@@ -70,7 +71,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="a random road (iso8608, paper-noise) of its own for every sample")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument("--json", action="store_true", help="print one JSON object")
-    r.set_defaults(func=run_cmd)
+    r.set_defaults(func=run_run)
 
     sb = uqsub.add_parser("sobol", help="Sobol indices: mass, damping, tyre stiffness, "
                                         "air-spring pressure")
@@ -79,7 +80,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     sb.add_argument("--samples", type=int, default=200,
                     help="model evaluations of the regression PCE (default 200)")
     sb.add_argument("--degree", type=int, default=None,
-                    help="PCE total degree (default: from --samples)")
+                    help="PCE total degree (default: the degree of least corrected "
+                         "leave-one-out error)")
     sb.add_argument("--cv-damping", type=float, default=0.10,
                     help="coefficient of variation of the damper coefficient (default 0.10)")
     sb.add_argument("--cv-tyre", type=float, default=0.05,
@@ -94,7 +96,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_mass_range_argument(sb, "truncate the mass distribution to it; default: as given")
     sb.add_argument("--no-progress", action="store_true", help="no progress bar")
     sb.add_argument("--json", action="store_true", help="print one JSON object")
-    sb.set_defaults(func=sobol_cmd)
+    sb.set_defaults(func=run_sobol)
 
     pp = uqsub.add_parser("paper", help="the paper's whole study: Real vs Ass1 vs Ass2")
     pp.add_argument("--out", required=True, help="output folder (figures, JSON, report.md)")
@@ -108,7 +110,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                                 "as the paper did")
     pp.add_argument("--no-progress", action="store_true", help="no progress bar")
     pp.add_argument("--json", action="store_true", help="print the summary JSON")
-    pp.set_defaults(func=paper_cmd)
+    pp.set_defaults(func=run_paper)
 
 
 def _validate_run(args: argparse.Namespace) -> None:
@@ -135,7 +137,7 @@ def _validate_run(args: argparse.Namespace) -> None:
         raise ValueError("--road-per-sample needs a random road (--road iso8608 or paper-noise)")
 
 
-def run_cmd(args: argparse.Namespace) -> int:
+def run_run(args: argparse.Namespace) -> int:
     from busuq import uq
     from busuq.uq_study import run_uq
 
@@ -202,8 +204,7 @@ def _print_summary(summary: dict) -> None:
 
 def write_run_outputs(res, out_dir: Path) -> dict[str, str]:
     """Statistics (.npz), summary (.json) and an envelope plot of a :func:`run_uq` result."""
-    from busuq.atomic import atomic_open
-    from busuq.uq import write_json_atomic
+    from busuq.atomic import atomic_open, write_json
     from busuq.uq_study import RESPONSES
 
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -214,7 +215,7 @@ def write_run_outputs(res, out_dir: Path) -> dict[str, str]:
         arrays["quantiles_05_50_95"] = q
     with atomic_open(out_dir / "statistics.npz", "wb") as fh:
         np.savez_compressed(fh, **arrays)
-    write_json_atomic(res.summary, out_dir / "summary.json")
+    write_json(out_dir / "summary.json", res.summary)
     from busuq.paper_study import plot_envelopes
 
     plot_envelopes({res.summary["dist"]: res}, out_dir / "envelopes.png")
@@ -236,7 +237,7 @@ def _record(res, args, params, road) -> str:
     return str(args.rrd)
 
 
-def sobol_cmd(args: argparse.Namespace) -> int:
+def run_sobol(args: argparse.Namespace) -> int:
     from busuq import uq
     from busuq.uq_study import run_sobol
 
@@ -266,7 +267,7 @@ def sobol_cmd(args: argparse.Namespace) -> int:
     return 0
 
 
-def paper_cmd(args: argparse.Namespace) -> int:
+def run_paper(args: argparse.Namespace) -> int:
     from busuq.paper_study import run_paper_study
 
     if args.samples < 2:
