@@ -196,9 +196,10 @@ def resolve_policy(name: str, **options: Any) -> tuple[Any, dict[str, Any]]:
         class, or the class with the options bound) and the env keywords it needs
         (:meth:`~busuq.controllers.Controller.env_requirements`); for a
         trained policy the loaded :class:`~busuq.learned.LearnedPolicy` or
-        :class:`~busuq.controllers.SB3Policy` and its training env's keywords without the mass distribution and the reward weights (evaluation
-        uses the real distribution and the env's default weights, so returns compare
-        across policies; what the policy's inputs and outputs depend on is kept).
+        :class:`~busuq.controllers.SB3Policy` and its training env's keywords without the
+        mass distribution and the reward weights (evaluation uses the real distribution
+        and the env's default weights, so returns compare across policies; what the
+        policy's inputs and outputs depend on is kept).
 
     Raises:
         FileNotFoundError: ``name`` is neither a controller, a shipped policy, nor a path.

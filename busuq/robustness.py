@@ -35,7 +35,10 @@ def decile_masses(dist: Any, per_decile: int, rng: np.random.Generator) -> NDArr
     return np.asarray(dist.ppf(u.ravel()), float).reshape(10, per_decile)
 
 
-DEFAULT_STUDY_POLICIES = ("passive", "skyhook", "groundhook", "hybrid", "sh_add", "default")
+#: The study's default rows (``ppo_semi_active``: the PPO policy trained on Real, beside the
+#: one trained on Ass1; ``default``: the learned semi-active policy).
+DEFAULT_STUDY_POLICIES = ("passive", "skyhook", "groundhook", "hybrid", "sh_add",
+                          "ppo_semi_active", "default")
 
 
 def robustness_study(out_dir: str | Path, *, policies: Sequence[str] | None = None,

@@ -258,14 +258,14 @@ CONTROLLER_KEYS = {"label", "policy", "options", "kind", "action_mode", "env_kwa
 @pytest.fixture(scope="module")
 def small_study(tmp_path_factory):
     """A small benchmark: three controllers, the shipped policy, and a policy folder of
-    two training runs (the shipped default and Ass1-trained models as its two seeds)."""
+    two training runs (the shipped PPO and Ass1-trained PPO models as its two seeds)."""
     tmp = tmp_path_factory.mktemp("bench")
     seeds_dir = tmp / "two_seeds"
     shipped = shipped_policies()
-    for k, name in enumerate(("default", "ppo_semi_active_ass1")):
+    for k, name in enumerate(("ppo_semi_active", "ppo_semi_active_ass1")):
         shutil.copytree(shipped[name], seeds_dir / f"seed_{k}")
     out = tmp / "out"
-    res = run_benchmark(out, policies=["skyhook", "lqr", "default", "ppo_semi_active_ass1",
+    res = run_benchmark(out, policies=["skyhook", "lqr", "ppo_semi_active", "ppo_semi_active_ass1",
                                        str(seeds_dir)],
                         episodes=20, seed=3, duration_s=0.5, n_resamples=300)
     return out, res
@@ -285,7 +285,7 @@ def test_benchmark_files_and_json_keys(small_study) -> None:
     assert res["settings"]["episodes"] == 20 and res["settings"]["seed"] == 3
     assert res["settings"]["eval_seeds"] == [eval_seeds(3, 20)[0], eval_seeds(3, 20)[-1]]
     labels = [c["label"] for c in res["controllers"]]
-    assert sorted(labels) == sorted(["passive", "skyhook", "lqr", "default",
+    assert sorted(labels) == sorted(["passive", "skyhook", "lqr", "ppo_semi_active",
                                      "ppo_semi_active_ass1", "two_seeds"])
     for c in res["controllers"]:
         assert set(c) >= CONTROLLER_KEYS, c["label"]
@@ -337,7 +337,8 @@ def test_a_policy_of_several_training_runs(small_study) -> None:
     two = by_label["two_seeds"]
     assert two["training_runs"] == 2 and "two-stage" in two["interval"]
     per_run = [r["wk_change_vs_passive"] for r in two["per_run"]]
-    assert per_run == pytest.approx([by_label["default"]["wk_change_vs_passive"]["value"],
+    assert per_run == pytest.approx([by_label["ppo_semi_active"]["wk_change_vs_passive"]
+                                     ["value"],
                                      by_label["ppo_semi_active_ass1"]["wk_change_vs_passive"]
                                      ["value"]], abs=1e-14)
     assert two["wk_change_vs_passive"]["value"] == pytest.approx(np.mean(per_run), abs=1e-14)
@@ -345,7 +346,7 @@ def test_a_policy_of_several_training_runs(small_study) -> None:
 
 def test_benchmark_resumes_from_its_runs(small_study) -> None:
     out, res = small_study
-    again = run_benchmark(out, policies=["skyhook", "lqr", "default",
+    again = run_benchmark(out, policies=["skyhook", "lqr", "ppo_semi_active",
                                          "ppo_semi_active_ass1", str(out.parent / "two_seeds")],
                           episodes=20, seed=3, duration_s=0.5, n_resamples=300)
     assert all(c["cached"] for c in again["controllers"])

@@ -21,9 +21,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--policy", default=None,
                    help="a controller (passive, skyhook, groundhook, hybrid, sh_add, lqr, "
                         "... every name of busuq.controllers.CONTROLLERS), a shipped policy "
-                        "(default: the shipped semi-active policy; or another folder name "
-                        "of busuq.assets/policies), or a trained policy folder/zip "
-                        "(default: default)")
+                        "(default: the learned semi-active policy semi_active; "
+                        "semi_active_preview, active, active_preview, ppo_semi_active, ...: "
+                        "a folder name of busuq.assets/policies; a policy of several "
+                        "training runs evaluates its first, seed_0), or a trained policy "
+                        "folder/zip (default: default)")
     p.add_argument("--preview", default=None,
                    help="road preview of the controllers that take it: none, lookahead or "
                         "wheelbase (benchmark: a comma list, one row each; default: the "
@@ -45,8 +47,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="fix the sprung mass, kg (default: drawn from --mass-dist)")
     p.add_argument("--mass-dist", default=None,
                    help="mass distribution: real (default), ass1, ass2 or a file")
-    p.add_argument("--study", choices=("benchmark", "robustness"), default=None,
-                   help="run a study instead (needs --out)")
+    p.add_argument("--study", choices=("benchmark", "robustness", "mass"), default=None,
+                   help="run a study instead (needs --out): the control benchmark, the "
+                        "robustness study, or the learned policies' mass study")
+    p.add_argument("--runs", default=None,
+                   help="mass study: folder of the policies trained per load assumption, "
+                        "RUNS/<variant>/<recipe> (variants nominal, ass1, estimate; real "
+                        "defaults to the shipped policy)")
     p.add_argument("--per-decile", type=int, default=None,
                    help="robustness study: episodes per mass decile (default 8)")
     p.add_argument("--episodes-per-dist", type=int, default=None,
@@ -54,8 +61,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--policies", default=None,
                    help="study: comma-separated policies (benchmark default: every "
                         "controller and shipped policy; robustness default: passive, "
-                        "skyhook, sh_add, groundhook, hybrid, default and the shipped "
-                        "Ass1-trained policy)")
+                        "skyhook, sh_add, groundhook, hybrid, ppo_semi_active, default and "
+                        "the shipped Ass1-trained PPO policy)")
     p.add_argument("--resamples", type=int, default=None,
                    help="benchmark: bootstrap resamples per interval (default 10000)")
     p.add_argument("--no-resume", action="store_true",
@@ -104,10 +111,14 @@ def run(args: argparse.Namespace) -> int:
     if args.duration_s is not None:
         positive("--duration-s", args.duration_s, "s")
         overrides["episode_duration_s"] = args.duration_s
+    if args.study != "mass":
+        _refuse(args, {"--runs": args.runs}, "--policy or --study benchmark / robustness")
     if args.study == "benchmark":
         return _run_benchmark(args)
     if args.study == "robustness":
         return _run_robustness(args, overrides)
+    if args.study == "mass":
+        return _run_mass(args)
     _refuse(args, {"--per-decile": args.per_decile,
                    "--episodes-per-dist": args.episodes_per_dist,
                    "--policies": args.policies, "--resamples": args.resamples,
@@ -170,6 +181,30 @@ def _run_policy(args: argparse.Namespace, overrides: dict[str, Any]) -> int:
     for k, v in metrics.items():
         vs = f"  ({100 * rel[k]:+.1f} % vs passive)" if k in rel else ""
         print(f"  {k:<20} {v:.5g}{vs}")
+    return 0
+
+
+def _run_mass(args: argparse.Namespace) -> int:
+    if not args.out:
+        raise ValueError("--study mass needs --out DIR")
+    _refuse(args, {**{f: getattr(args, n) for f, n in _OPTION_FLAGS.items()},
+                   "--no-resume": args.no_resume, "--mass-kg": args.mass_kg,
+                   "--mass-dist": args.mass_dist, "--rrd": args.rrd, "--policy": args.policy,
+                   "--per-decile": args.per_decile, "--policies": args.policies,
+                   "--episodes-per-dist": args.episodes_per_dist,
+                   "--duration-s": args.duration_s}, "--study mass")
+    from busuq.mass_study import mass_study
+
+    episodes = check_count("--episodes", 512 if args.episodes is None else args.episodes, 20)
+    seed = check_count("--seed", 1 if args.seed is None else args.seed, 0)
+    resamples = check_count("--resamples", 10_000 if args.resamples is None else
+                            args.resamples, 100)
+    res = mass_study(args.out, runs_dir=args.runs, episodes=episodes, seed=seed,
+                     n_resamples=resamples, log=None if args.json else print)
+    if args.json:
+        emit_json({"study": "mass", "out": args.out, **res})
+    else:
+        print(f"wrote {args.out}/mass_study.md and mass_study.json ({res['wall_s']:.0f} s)")
     return 0
 
 
