@@ -301,3 +301,48 @@ def test_teacher_with_a_mass_scheduled_tyre_weight():
     assert not np.allclose(got, plain, rtol=1e-3)  # the schedule changed the design
     with pytest.raises(ValueError, match="model-based"):
         _teacher_class("sh_add", {"q_tyre_mass_exponent": 1.0})
+
+
+SHIPPED = ("semi_active", "semi_active_preview", "active", "active_preview")
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_shipped_policies_load_and_act_on_sensors_only(name):
+    """Every run of a shipped policy: its observation space is its sensor env's (no
+    privileged entry), and it acts in the single and the vector env of its settings."""
+    from busuq.evaluation import policy_runs, resolve_policy, shipped_policies
+
+    shipped = shipped_policies()
+    runs = policy_runs(shipped[name])
+    assert len(runs) >= 1 and all(r.name.startswith("seed_") for r in runs)
+    pol, kw = resolve_policy(name)
+    assert isinstance(pol, LearnedPolicy)
+    for run in runs:
+        p = load_learned_policy(run)
+        assert not set(p.layout) & set(PRIVILEGED_ENTRIES)
+        assert not p.env_kwargs.get("observe_full_state")
+        assert p.env_kwargs.get("preview", "none") == ("lookahead" if "preview" in name
+                                                        else "none")
+        assert p.action_mode == ("active" if name.startswith("active") else "semi_active")
+        env = BusAirSuspensionEnv(**kw, episode_duration_s=0.05)
+        assert p.observation_space == env.observation_space
+        obs, _ = env.reset(seed=1)
+        first = True
+        for _ in range(5):
+            a, _ = p.predict(obs, episode_start=first)
+            assert a.shape == (4,) and np.all(np.abs(a) <= 1.0)
+            obs, *_ = env.step(a)
+            first = False
+    venv = BusAirSuspensionVectorEnv(3, **kw, episode_duration_s=0.05)
+    obs, _ = venv.reset(seed=1)
+    for _ in range(5):
+        a, _ = pol.predict(obs, episode_start=np.zeros(3, bool))
+        assert a.shape == (3, 4) and np.all(np.abs(a) <= 1.0)
+        obs, *_ = venv.step(a)
+
+
+def test_default_is_the_learned_semi_active_policy():
+    from busuq.evaluation import shipped_policies
+
+    shipped = shipped_policies()
+    assert shipped["default"] == shipped["semi_active"]
