@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from busuq.validation import check_choice, check_count
+from busuq.validation import check_choice, check_count, check_number
 
 __all__ = ["MODEL_BASED", "mass_study", "mass_study_markdown"]
 
@@ -72,14 +72,16 @@ def _rows(recipe: str, runs_dir: Path | None) -> list[tuple[str, Any]]:
     return rows
 
 
-def _evaluate(policy: Any, seeds: list[int], batch_size: int) -> dict[str, Any]:
+def _evaluate(policy: Any, seeds: list[int], batch_size: int,
+              overrides: dict[str, Any]) -> dict[str, Any]:
     from busuq.evaluation import evaluate_policy, resolve_policy
 
     if isinstance(policy, tuple):
         pol, kw = resolve_policy(policy[0], **policy[1])
     else:
         pol, kw = resolve_policy(str(policy))
-    res = evaluate_policy(pol, seeds=seeds, env_kwargs=kw, batch_size=batch_size)
+    res = evaluate_policy(pol, seeds=seeds, env_kwargs={**kw, **overrides},
+                          batch_size=batch_size)
     return {"per_episode": {m: res["per_episode"][m] for m in _METRICS},
             "mass_kg": res["mass_kg"], "terminated": int(np.sum(res["terminated"]))}
 
@@ -93,9 +95,9 @@ def _iv(x: NDArray, ref: NDArray, rng: np.random.Generator, n: int) -> dict[str,
 
 def mass_study(out_dir: str | Path, *, runs_dir: str | Path | None = None,
                recipes: Sequence[str] = ("semi_active", "active"), episodes: int = 512,
-               seed: int = 1, batch_size: int = 256, n_resamples: int = 10_000,
-               bootstrap_seed: int = 0, log: Callable[[str], None] | None = None
-               ) -> dict[str, Any]:
+               seed: int = 1, duration_s: float | None = None, batch_size: int = 256,
+               n_resamples: int = 10_000, bootstrap_seed: int = 0,
+               log: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Run the study (module docstring) and write ``mass_study.json`` / ``.md``.
 
     Args:
@@ -105,6 +107,7 @@ def mass_study(out_dir: str | Path, *, runs_dir: str | Path | None = None,
         recipes: recipes of :data:`MODEL_BASED`.
         episodes: evaluation episodes (>= 20: two per decile), the same for every row.
         seed: evaluation seed index.
+        duration_s: episode duration, s (default: the env's 10 s).
         batch_size: buses per vector env.
         n_resamples: bootstrap resamples per interval.
         bootstrap_seed: seed of the intervals' generator.
@@ -120,16 +123,21 @@ def mass_study(out_dir: str | Path, *, runs_dir: str | Path | None = None,
     for r in recipes:
         check_choice("recipe", r, tuple(MODEL_BASED))
     check_count("episodes", episodes, 20)
+    over: dict[str, Any] = {}
+    if duration_s is not None:
+        over["episode_duration_s"] = check_number("duration_s", duration_s, "s", 0.0, 600.0,
+                                                  lo_open=True)
     say = log or (lambda _m: None)
     runs = None if runs_dir is None else Path(runs_dir)
     seeds = eval_seeds(seed, episodes)
     t0 = time.perf_counter()
     say("passive")
-    ref = _evaluate("passive", seeds, batch_size)
+    ref = _evaluate("passive", seeds, batch_size, over)
     groups = decile_groups(ref["mass_kg"])
     edges = [[float(ref["mass_kg"][g].min()), float(ref["mass_kg"][g].max())] for g in groups]
     rng = np.random.default_rng(bootstrap_seed)
-    result: dict[str, Any] = {"episodes": episodes, "seed": seed, "reset_seeds":
+    result: dict[str, Any] = {"episodes": episodes, "seed": seed,
+                              "episode_duration_s": duration_s, "reset_seeds":
                               [seeds[0], seeds[-1]], "decile_mass_kg": edges,
                               "n_resamples": n_resamples, "recipes": {}}
     for recipe in recipes:
@@ -137,7 +145,7 @@ def mass_study(out_dir: str | Path, *, runs_dir: str | Path | None = None,
         evaluated = {}
         for label, pol in rows:
             say(f"{recipe}: {label}")
-            ev = _evaluate(pol, seeds, batch_size)
+            ev = _evaluate(pol, seeds, batch_size, over)
             if not np.array_equal(ev["mass_kg"], ref["mass_kg"]):
                 raise RuntimeError(f"{recipe}/{label}: not the reference's episodes")
             evaluated[label] = (pol, ev)

@@ -191,8 +191,7 @@ def _run_mass(args: argparse.Namespace) -> int:
                    "--no-resume": args.no_resume, "--mass-kg": args.mass_kg,
                    "--mass-dist": args.mass_dist, "--rrd": args.rrd, "--policy": args.policy,
                    "--per-decile": args.per_decile, "--policies": args.policies,
-                   "--episodes-per-dist": args.episodes_per_dist,
-                   "--duration-s": args.duration_s}, "--study mass")
+                   "--episodes-per-dist": args.episodes_per_dist}, "--study mass")
     from busuq.mass_study import mass_study
 
     episodes = check_count("--episodes", 512 if args.episodes is None else args.episodes, 20)
@@ -200,7 +199,8 @@ def _run_mass(args: argparse.Namespace) -> int:
     resamples = check_count("--resamples", 10_000 if args.resamples is None else
                             args.resamples, 100)
     res = mass_study(args.out, runs_dir=args.runs, episodes=episodes, seed=seed,
-                     n_resamples=resamples, log=None if args.json else print)
+                     duration_s=args.duration_s, n_resamples=resamples,
+                     log=None if args.json else print)
     if args.json:
         emit_json({"study": "mass", "out": args.out, **res})
     else:

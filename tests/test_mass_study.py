@@ -1,0 +1,49 @@
+"""busuq.mass_study: the learned policies per load assumption, paired per mass decile."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import pytest
+
+from busuq.learned import FeatureSpec, LearnedPolicy, policy_config, save_learned_policy
+from busuq.mass_study import mass_study
+
+
+def test_mass_study_rows_intervals_and_a_variant_equal_to_its_base(tmp_path):
+    from busuq.evaluation import policy_runs, shipped_policies
+
+    runs = tmp_path / "runs"
+    real = policy_runs(shipped_policies()["active"])[0]
+    for v in ("nominal", "ass1"):  # the real policy itself: no difference, exactly
+        shutil.copytree(real, runs / v / "active")
+    est = LearnedPolicy(policy_config({"action_mode": "active", "observe_mass": True,
+                                       "mass_noise_std_kg": 190.0},
+                                      FeatureSpec(mass_estimate=True), (8,)))
+    save_learned_policy(est, runs / "estimate" / "active")
+    res = mass_study(tmp_path / "out", runs_dir=runs, recipes=("active",), episodes=20,
+                     duration_s=0.3, n_resamples=200)
+    rows = res["recipes"]["active"]
+    assert list(rows) == ["nominal", "ass1", "real", "estimate", "lqr[nominal]",
+                          "lqr[estimate]"]
+    for label, r in rows.items():
+        assert len(r["wk_change_deciles"]) == 10
+        iv = r["wk_change"]
+        assert iv["low"] <= iv["value"] <= iv["high"], label
+    for v in ("nominal", "ass1"):
+        assert rows[v]["wk_vs_base"] == {"value": 0.0, "low": 0.0, "high": 0.0}
+        assert rows[v]["wk_change"]["value"] == rows["real"]["wk_change"]["value"]
+    assert "wk_vs_base" in rows["estimate"] and "wk_vs_base" in rows["lqr[estimate]"]
+    assert "wk_vs_base" not in rows["real"] and "wk_vs_base" not in rows["lqr[nominal]"]
+    assert rows["lqr[estimate]"]["policy"]["options"]["design_mass"] == "estimate"
+    on_disk = json.loads((tmp_path / "out" / "mass_study.json").read_text())
+    assert on_disk["recipes"]["active"]["real"]["wk_change"] == rows["real"]["wk_change"]
+    md = (tmp_path / "out" / "mass_study.md").read_text()
+    assert all(f"| {label} |" in md for label in rows)
+
+
+def test_mass_study_names_a_missing_variant(tmp_path):
+    with pytest.raises(FileNotFoundError, match="--mass-variant nominal"):
+        mass_study(tmp_path / "out", runs_dir=tmp_path, recipes=("active",), episodes=20,
+                   duration_s=0.1, n_resamples=100)
