@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from busuq.atomic import atomic_open, atomic_path
+from busuq.utils.atomic import atomic_open, atomic_path
 from busuq.learned import (
     FeatureSpec,
     LearnedPolicy,
@@ -52,7 +52,7 @@ from busuq.learned import (
     save_learned_policy,
     spec_dict,
 )
-from busuq.validation import check_count, check_number
+from busuq.utils.validation import check_count, check_number
 
 __all__ = ["HELDOUT_SEED_BASE", "Distiller", "distill", "reset_seeds"]
 

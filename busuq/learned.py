@@ -42,8 +42,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from busuq.textio import read_json
-from busuq.validation import check_count, check_number
+from busuq.utils.textio import read_json
+from busuq.utils.validation import check_count, check_number
 
 __all__ = ["FORMAT", "PRIVILEGED_ENTRIES", "SENSOR_ENTRIES", "Z_LIMIT", "FeatureSpec",
            "HeaveObserver", "LearnedPolicy", "RoadMemory", "feature_scaling",
@@ -563,7 +563,7 @@ def save_learned_policy(policy: LearnedPolicy, out: str | Path,
     """Write ``out/config.json`` and ``out/policy.pt`` (atomically); returns ``out``."""
     import torch
 
-    from busuq.atomic import atomic_open, atomic_path
+    from busuq.utils.atomic import atomic_open, atomic_path
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from busuq.learned import FeatureSpec
-from busuq.validation import check_choice
+from busuq.utils.validation import check_choice
 
 __all__ = ["MASS_VARIANTS", "NOMINAL_MASS_KG", "RECIPES", "recipe_arguments", "train_recipe"]
 

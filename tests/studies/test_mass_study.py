@@ -1,4 +1,4 @@
-"""busuq.mass_study: the learned policies per load assumption, paired per mass decile."""
+"""busuq.studies.mass_study: the learned policies per load assumption, paired per mass decile."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import shutil
 import pytest
 
 from busuq.learned import FeatureSpec, LearnedPolicy, policy_config, save_learned_policy
-from busuq.mass_study import mass_study
+from busuq.studies.mass_study import mass_study
 
 
 def test_mass_study_rows_intervals_and_a_variant_equal_to_its_base(tmp_path):

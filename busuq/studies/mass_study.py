@@ -9,7 +9,7 @@ model-based counterpart designed at the nominal mass and scheduled on the mass e
 (``design_mass="nominal"`` / ``"estimate"``) are evaluated on the same evaluation episodes
 (the benchmark's: reset seeds :func:`busuq.evaluation.eval_seeds`, the real fleet). The
 study reports, overall and per mass decile (the episodes ranked by mass, ten equal groups,
-as the benchmark's :func:`busuq.benchmark.decile_groups`):
+as the benchmark's :func:`busuq.studies.benchmark.decile_groups`):
 
 - each row's W_k and wheel-load change against the passive damper, with its paired BCa
   interval (:func:`busuq.intervals.paired_change_interval`);
@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from busuq.validation import check_choice, check_count, check_number
+from busuq.utils.validation import check_choice, check_count, check_number
 
 __all__ = ["MODEL_BASED", "mass_study", "mass_study_markdown"]
 
@@ -116,8 +116,8 @@ def mass_study(out_dir: str | Path, *, runs_dir: str | Path | None = None,
     Returns:
         The contents of ``mass_study.json``.
     """
-    from busuq.atomic import atomic_open
-    from busuq.benchmark import decile_groups
+    from busuq.utils.atomic import atomic_open
+    from busuq.studies.benchmark import decile_groups
     from busuq.evaluation import eval_seeds
 
     for r in recipes:
