@@ -42,7 +42,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from busuq.utils.atomic import atomic_open, atomic_path
 from busuq.learned import (
     FeatureSpec,
     LearnedPolicy,
@@ -52,6 +51,7 @@ from busuq.learned import (
     save_learned_policy,
     spec_dict,
 )
+from busuq.utils.atomic import atomic_open, atomic_path
 from busuq.utils.validation import check_count, check_number
 
 __all__ = ["HELDOUT_SEED_BASE", "Distiller", "distill", "reset_seeds"]
@@ -109,7 +109,7 @@ def _teacher_class(teacher: str, options: dict[str, Any]) -> tuple[type, dict[st
 def _tyre_scheduled(cls: type, exponent: float) -> type:
     import dataclasses
 
-    from busuq.recipes import NOMINAL_MASS_KG
+    from busuq.controllers.scheduling import NOMINAL_MASS_KG
 
     class TyreScheduled(cls):  # type: ignore[misc, valid-type]
         __doc__ = (f"{cls.__name__} with q_tyre scaled by (m / {NOMINAL_MASS_KG:g} kg)^"
@@ -157,17 +157,26 @@ class Distiller:
         self.teacher_options = dict(teacher_options or {})
         req = _teacher_requirements(teacher, self.teacher_options)
         student_kw = dict(env_kwargs)
+        for key in ("action_mode", "preview", "preview_distance_m", "preview_points"):
+            if key in req and key in student_kw and req[key] != student_kw[key]:
+                raise ValueError(f"teacher={teacher!r} needs {key}={req[key]!r}; the student's "
+                                 f"env has {key}={student_kw[key]!r}")
+            if key in req and key not in student_kw:
+                # the student acts in the env the teacher needs (and is saved with it)
+                student_kw[key] = req[key]
         self.student_env = policy_env_kwargs(student_kw)  # refuses privileged settings
         self.mass_noise_std_kg = 0.0
         priv = {**student_kw, **req}
         if student_kw.get("observe_mass"):
             # the teacher may need the exact mass; the student gets its own noisy estimate
+            if float(req.get("mass_noise_std_kg", 0.0)) > 0.0:
+                raise ValueError(
+                    f"teacher_options={self.teacher_options!r} give the teacher a noisy mass "
+                    f"estimate (mass_noise_std_kg={req['mass_noise_std_kg']} kg) and the "
+                    f"student observes its own: the student's estimate would carry both "
+                    f"errors; use design_mass='true' or 'nominal' for the teacher")
             self.mass_noise_std_kg = float(student_kw["mass_noise_std_kg"])
-            priv["mass_noise_std_kg"] = req.get("mass_noise_std_kg", 0.0)
-        for key in ("action_mode", "preview", "preview_distance_m", "preview_points"):
-            if key in req and key in student_kw and req[key] != student_kw[key]:
-                raise ValueError(f"teacher={teacher!r} needs {key}={req[key]!r}; the student's "
-                                 f"env has {key}={student_kw[key]!r}")
+            priv["mass_noise_std_kg"] = 0.0
         self.env_kwargs = priv
         self.n_envs = check_count("n_envs", n_envs, 1, 1000)
         self.venv = BusAirSuspensionVectorEnv(self.n_envs, **priv)
@@ -417,6 +426,12 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
             first = st["iteration"] + 1
             wall_before = float(st["wall_s"])
             buf = np.load(ckpt_dir / "buffer.npz")
+            if "iteration" in buf.files and int(buf["iteration"]) != int(st["iteration"]):
+                # the buffer is written first: a stop between the two files
+                raise ValueError(
+                    f"resume: {ckpt_dir} holds the dataset of iteration "
+                    f"{int(buf['iteration'])} and the state of iteration {st['iteration']} "
+                    f"(the run stopped while saving); remove {ckpt_dir} and train again")
             data_x, data_y, data_w = buf["x"], buf["y"], buf["w"]
             say(f"resuming after iteration {first - 1} ({data_x.shape[0]} samples)")
         heldout = [HELDOUT_SEED_BASE + j for j in range(heldout_episodes)]
@@ -532,7 +547,7 @@ def _checkpoint(ckpt_dir: Path, net: Any, opt: Any, gen: Any, rows: list, it: in
 
     ckpt_dir.mkdir(parents=True, exist_ok=True)
     with atomic_path(ckpt_dir / "buffer.npz", suffix=".npz") as tmp:
-        np.savez(tmp, x=x, y=y, w=w)
+        np.savez(tmp, x=x, y=y, w=w, iteration=np.int64(it))
     with atomic_path(ckpt_dir / "state.pt", suffix=".pt") as tmp:
         torch.save({"net": net.state_dict(), "opt": opt.state_dict(), "gen": gen.get_state(),
                     "rows": rows, "iteration": it, "args": args, "wall_s": wall_s}, tmp)

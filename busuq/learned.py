@@ -55,8 +55,6 @@ FORMAT = "busuq.learned"
 #: Standardised features are clamped to +-Z_LIMIT (a state far outside the training data
 #: gives a bounded output).
 Z_LIMIT = 8.0
-#: The mass the policy's heave observer normalises by, kg (the measured fleet's mean).
-NOMINAL_MASS_KG = 15_742.0
 #: The sensor entries of the observation (the first 20 values).
 SENSOR_ENTRIES = ("corner_accel_mps2", "deflection_m", "deflection_rate_mps",
                   "wheel_accel_mps2", "corner_velocity_mps")
@@ -125,6 +123,10 @@ class FeatureSpec:
         check_count("action_history", self.action_history, 0, 100)
         check_count("road_points", self.road_points, 0, 200)
         check_number("road_step_s", self.road_step_s, "s", 0.0, 1.0, lo_open=True)
+        if self.mass_observer and self.sensor_history < 2:
+            raise ValueError(f"sensor_history={self.sensor_history} frames is outside the "
+                             f"allowed range [2, 100] frames with mass_observer=True (the "
+                             f"heave observer fits the period between the last two frames)")
 
 
 class RoadMemory:
@@ -155,6 +157,8 @@ class RoadMemory:
             raise ValueError("distances_m must be uniformly spaced")
         self.L = float(wheelbase_m)
         self.dt = float(dt_s)
+        self.min_speed_mps = check_number("min_speed_mps", min_speed_mps, "m/s", 0.0, 100.0,
+                                          lo_open=True)
         back = max(self.L + self.x1, 0.0)
         self.tape_steps = int(math.ceil(back / (min_speed_mps * self.dt))) + 2
         self.tape = np.zeros((0, 2, self.tape_steps))
@@ -181,6 +185,13 @@ class RoadMemory:
         """
         n, _, q = x_rel.shape
         p = self.x.size
+        slow = speed < self.min_speed_mps * (1.0 - 1e-9)
+        if np.any(slow):
+            raise ValueError(
+                f"speed_mps={float(np.min(speed[slow])):g} m/s is below the slowest speed "
+                f"this policy's road memory covers, {self.min_speed_mps:g} m/s (the lower "
+                f"end of its training env's speed_range_mps); allowed range "
+                f"[{self.min_speed_mps:g}, inf) m/s")
         # ahead of x_1: the preview, linear between its points, held beyond the last
         u = np.clip((x_rel - self.x1) / self.h, 0.0, p - 1.0)
         j0 = np.minimum(np.floor(u).astype(np.int64), max(p - 2, 0))
@@ -368,8 +379,9 @@ class LearnedPolicy:
                 float(kw.get("max_active_force_n", 5_000.0)), float(geo["nominal_mass_kg"]))
         self.n_features = self._feature_count()
         self.hidden = tuple(int(h) for h in config.get("hidden", (256, 256)))
-        torch.manual_seed(int(config.get("init_seed", 0)))
-        self.net = _build_network(self.n_features, self.hidden, 4)
+        with torch.random.fork_rng(devices=[]):  # the caller's torch RNG stays as it was
+            torch.manual_seed(int(config.get("init_seed", 0)))
+            self.net = _build_network(self.n_features, self.hidden, 4)
         if state_dict is not None:
             self.net.load_state_dict(state_dict)
         self.net.eval()
@@ -531,20 +543,16 @@ def policy_config(env_kwargs: dict[str, Any], features: FeatureSpec,
     privileged settings); the geometry its features need (wheelbase, mounts, the bus's
     dampers, the preview positions) comes from the env's bus parameters.
     """
+    from busuq.controllers.scheduling import NOMINAL_MASS_KG
     from busuq.envs.mjcf import corner_geometry
-    from busuq.envs.settings import EnvSettings
+    from busuq.envs.settings import EnvSettings, preview_distances_m
 
     kw = policy_env_kwargs(env_kwargs)
     s = EnvSettings.from_kwargs(**{k: tuple(v) if isinstance(v, list) else v
                                    for k, v in env_kwargs.items()})
     params = s.bus_params()
     cx, cy = corner_geometry(params)
-    try:
-        from busuq.envs.settings import preview_distances_m
-
-        dist = [float(x) for x in preview_distances_m(s)]
-    except ImportError:  # an env without road preview
-        dist = []
+    dist = [float(x) for x in preview_distances_m(s)]
     geometry = {
         "wheelbase_m": float(params.wheelbase_m), "corner_x_m": cx.tolist(),
         "corner_y_m": cy.tolist(),
@@ -572,6 +580,8 @@ def save_learned_policy(policy: LearnedPolicy, out: str | Path,
     config["n_features"] = policy.n_features
     with atomic_path(out / "policy.pt", suffix=".pt") as tmp:
         torch.save({k: v.detach().clone() for k, v in policy.net.state_dict().items()}, tmp)
+        # the config names its weights: a stop between the two files is detected on load
+        config["policy_sha256"] = _sha256(Path(tmp))
     with atomic_open(out / "config.json") as fh:
         json.dump(config, fh, indent=2)
     return out
@@ -600,8 +610,30 @@ def load_learned_policy(path: str | Path) -> LearnedPolicy:
     if config.get("format") != FORMAT:
         raise ValueError(f"{p / 'config.json'}: format={config.get('format')!r} is not "
                          f"{FORMAT!r}")
+    digest = _sha256(p / "policy.pt")
+    if config.get("policy_sha256") != digest:
+        raise ValueError(f"{p / 'policy.pt'} (sha256 {digest[:12]}...) is not the weights "
+                         f"{p / 'config.json'} names (policy_sha256="
+                         f"{str(config.get('policy_sha256'))[:12]}...): an interrupted save "
+                         f"or files from two runs")
+    training = config.get("training", {})
+    if training.get("complete") is False:
+        raise ValueError(f"{p} is an incomplete training run (iterations_done="
+                         f"{training.get('iterations_done')} of {training.get('iterations')}); "
+                         f"finish it with busuq train ... --resume")
     state = torch.load(p / "policy.pt", map_location="cpu", weights_only=True)
-    return LearnedPolicy(config, state)
+    policy = LearnedPolicy(config)
+    if int(config.get("n_features", -1)) != policy.n_features:
+        raise ValueError(f"{p / 'config.json'}: n_features={config.get('n_features')} but its "
+                         f"features give {policy.n_features}")
+    policy.net.load_state_dict(state)
+    return policy
+
+
+def _sha256(path: Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def spec_dict(spec: FeatureSpec) -> dict[str, Any]:

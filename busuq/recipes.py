@@ -20,15 +20,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from busuq.controllers.scheduling import ESTIMATED_MASS_NOISE_STD_KG, NOMINAL_MASS_KG
 from busuq.learned import FeatureSpec
 from busuq.utils.validation import check_choice
 
 __all__ = ["MASS_VARIANTS", "NOMINAL_MASS_KG", "RECIPES", "recipe_arguments", "train_recipe"]
 
-#: Nominal mass, kg (the mean of the measured fleet distribution).
-NOMINAL_MASS_KG = 15_742.0
-#: Std of the mass estimate's error, kg (the DNN estimator's stop-segment error).
-ESTIMATE_NOISE_STD_KG = 190.0
 
 _DAGGER = {"n_envs": 64, "iterations": 12, "beta_decay": 0.6, "stride": 2,
            "fit_steps": 800, "batch_size": 1024, "learning_rate": 1e-3,
@@ -79,7 +76,7 @@ MASS_VARIANTS: dict[str, dict[str, Any]] = {
     "ass1": {"mass_dist": "ass1"},
     "real": {"mass_dist": "real"},
     "estimate": {"mass_dist": "real", "observe_mass": True,
-                 "mass_noise_std_kg": ESTIMATE_NOISE_STD_KG},
+                 "mass_noise_std_kg": ESTIMATED_MASS_NOISE_STD_KG},
 }
 
 
@@ -97,11 +94,13 @@ def recipe_arguments(name: str, mass_variant: str = "real") -> dict[str, Any]:
 
 
 def train_recipe(name: str, *, out: str | Path, seed: int = 0, mass_variant: str = "real",
-                 resume: bool = False, log: Callable[[str], None] | None = None,
+                 resume: bool = False, max_wall_s: float | None = None,
+                 log: Callable[[str], None] | None = None,
                  **overrides: Any) -> dict[str, Any]:
     """Train recipe ``name`` (:data:`RECIPES`) with training seed ``seed`` into ``out``.
 
-    ``overrides`` replace recipe arguments (e.g. ``iterations`` for a short run).
+    ``overrides`` replace recipe arguments (e.g. ``iterations`` for a short run);
+    ``max_wall_s`` stops after the iteration that passes it (an incomplete run, resumable).
     Returns the saved policy's config.
     """
     from busuq.distillation import distill
@@ -111,5 +110,5 @@ def train_recipe(name: str, *, out: str | Path, seed: int = 0, mass_variant: str
     if unknown:
         raise ValueError(f"unknown recipe argument(s) {unknown}; allowed: {sorted(args)}")
     args.update(overrides)
-    return distill(out=out, seed=seed, resume=resume, log=log,
+    return distill(out=out, seed=seed, resume=resume, max_wall_s=max_wall_s, log=log,
                    tags={"recipe": name, "mass_variant": mass_variant}, **args)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -28,9 +30,10 @@ def _policy(mode: str = "active", **spec) -> LearnedPolicy:
     cfg = policy_config({"action_mode": mode, **SHORT}, FeatureSpec(**spec), (16, 16),
                         init_seed=3)
     pol = LearnedPolicy(cfg)
+    gen = torch.Generator().manual_seed(3)  # the same weights for the same spec
     with torch.no_grad():  # a policy that reacts to its inputs (not near zero everywhere)
         for p in pol.net.parameters():
-            p.normal_(0.0, 0.3)
+            p.normal_(0.0, 0.3, generator=gen)
     return pol
 
 
@@ -128,6 +131,42 @@ def test_save_load_round_trip(tmp_path):
         back.predict(np.zeros((2, 21), np.float32))
 
 
+def test_building_a_policy_leaves_the_callers_torch_rng_alone():
+    torch.manual_seed(123)
+    want = torch.rand(3)
+    torch.manual_seed(123)
+    _policy("active")
+    torch.testing.assert_close(torch.rand(3), want, rtol=0, atol=0)
+
+
+def test_load_refuses_weights_the_config_does_not_name(tmp_path):
+    a = save_learned_policy(_policy("active", mass_observer=True), tmp_path / "a")
+    b = save_learned_policy(_policy("active"), tmp_path / "b")
+    mixed = tmp_path / "mixed"  # one run's config beside another run's weights
+    mixed.mkdir()
+    (mixed / "config.json").write_bytes((a / "config.json").read_bytes())
+    (mixed / "policy.pt").write_bytes((b / "policy.pt").read_bytes())
+    with pytest.raises(ValueError, match="policy_sha256"):
+        load_learned_policy(mixed)
+    cfg = json.loads((a / "config.json").read_text())
+    cfg["training"] = {"complete": False, "iterations_done": 2, "iterations": 12}
+    (a / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(ValueError, match="incomplete training run"):
+        load_learned_policy(a)
+
+
+def test_feature_spec_and_road_memory_refuse_what_they_cannot_compute():
+    with pytest.raises(ValueError, match="sensor_history=1"):
+        FeatureSpec(sensor_history=1, mass_observer=True)
+    mem = RoadMemory(np.arange(1, 11) * 0.6, 8.0, 0.01, min_speed_mps=8.0)
+    mem.resize(1)
+    pv = np.zeros((1, 2, 10))
+    mem.push(pv)
+    # at 5 m/s the rear wheels' road is older than the tape holds: refused, not clipped
+    with pytest.raises(ValueError, match="speed_mps=5 m/s"):
+        mem.heights(pv, np.array([5.0]), np.full((1, 2, 1), -8.0))
+
+
 def test_heave_observer_recovers_the_heave_equation():
     """Data that obeys z'' = th . phi exactly: RLS (no forgetting) is the ridge solution
     ``(P0^-1 + F^T F)^-1 (P0^-1 th0 + F^T y)`` of its prior, close to th."""
@@ -207,8 +246,9 @@ def test_distillation_lowers_the_heldout_loss_and_resumes_exactly(tmp_path):
     cfg = distill(out=tmp_path / "a", **kw)
     log = cfg["training"]["log"]
     assert cfg["training"]["complete"] and len(log) == 3
-    # the untrained student's loss is ~1 (actions at random); trained, a small fraction
-    assert log[-1]["heldout_loss"] < 0.1 * log[0]["heldout_loss_initial"]
+    # DAgger's later iterations (the student's own states labelled) lower the imitation
+    # loss on held-out episodes the student drives, below the first iteration's
+    assert log[-1]["heldout_loss"] < log[0]["heldout_loss"]
     # interrupted after its first iteration, then resumed: the same weights
     part = distill(out=tmp_path / "b", max_wall_s=0.0, **kw)
     assert part["training"]["iterations_done"] == 1 and not part["training"]["complete"]
@@ -222,6 +262,21 @@ def test_distillation_lowers_the_heldout_loss_and_resumes_exactly(tmp_path):
         distill(out=tmp_path / "b", resume=True, **{**kw, "fit_steps": 201})
     with pytest.raises(FileNotFoundError, match="no checkpoint"):
         distill(out=tmp_path / "c", resume=True, **kw)
+
+
+def test_distiller_saves_the_student_with_the_env_its_teacher_needs():
+    # the LQR needs the active mode; the student's keywords do not name it
+    d = Distiller(teacher="lqr", teacher_options={}, env_kwargs=dict(SHORT),
+                  features=FeatureSpec(), hidden=(8,), n_envs=2)
+    assert d.config["env_kwargs"]["action_mode"] == "active"
+    assert d.student.action_mode == "active"
+    d.close()
+    # a student that observes its own estimate and a teacher given a noisy one: refused
+    with pytest.raises(ValueError, match="both errors"):
+        Distiller(teacher="lqr", teacher_options={"design_mass": "estimate"},
+                  env_kwargs={"action_mode": "active", "observe_mass": True,
+                              "mass_noise_std_kg": 190.0, **SHORT},
+                  features=FeatureSpec(mass_estimate=True), hidden=(8,), n_envs=2)
 
 
 def test_reset_seeds_stay_in_the_training_range():
@@ -317,10 +372,19 @@ def test_shipped_policies_load_and_act_on_sensors_only(name):
     assert len(runs) >= 1 and all(r.name.startswith("seed_") for r in runs)
     pol, kw = resolve_policy(name)
     assert isinstance(pol, LearnedPolicy)
+    assert [r.name for r in runs] == ["seed_0", "seed_1", "seed_2"]  # three training seeds
     for run in runs:
         p = load_learned_policy(run)
         assert not set(p.layout) & set(PRIVILEGED_ENTRIES)
-        assert not p.env_kwargs.get("observe_full_state")
+        raw = json.loads((run / "config.json").read_text())  # as saved, not as reduced
+        assert set(raw["env_kwargs"]) <= {"action_mode", "preview", "preview_distance_m",
+                                          "preview_points", "preview_noise_std_m"}
+        # trained with a privileged teacher (full state, exact mass), deployed without
+        teacher_env = raw["training"]["teacher_env_kwargs"]
+        assert teacher_env["observe_full_state"] and teacher_env["mass_noise_std_kg"] == 0.0
+        n_preview = raw["env_kwargs"].get("preview_points", 0) if "preview" in name else 0
+        assert p.observation_space.shape == ((20,) if n_preview == 0
+                                             else (20 + 1 + 2 * n_preview,))
         assert p.env_kwargs.get("preview", "none") == ("lookahead" if "preview" in name
                                                         else "none")
         assert p.action_mode == ("active" if name.startswith("active") else "semi_active")

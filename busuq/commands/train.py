@@ -12,6 +12,19 @@ import argparse
 from busuq.commands._common import emit_json, json_object, positive
 from busuq.utils.validation import check_count
 
+#: the SB3 flags' defaults (``--recipe`` refuses a flag that differs from them)
+_SB3_DEFAULTS: dict[str, object] = {
+    "algo": "sac", "action_mode": "semi_active", "timesteps": 200_000, "n_envs": 8,
+    "mass_dist": "real", "checkpoint_every": 50_000, "env_kwargs": None, "init_from": None,
+    "init_steps": 1000, "init_epochs": 30, "init_model": None, "hyperparams": None,
+    "no_progress": False,
+}
+
+
+def _given(args: argparse.Namespace, defaults: dict[str, object]) -> list[str]:
+    """The flags of ``defaults`` that ``args`` sets to another value."""
+    return ["--" + k.replace("_", "-") for k, v in defaults.items() if getattr(args, k) != v]
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     from busuq.recipes import MASS_VARIANTS, RECIPES
@@ -26,28 +39,30 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "fleet; nominal, ass1, estimate: with the mass estimate observed)")
     p.add_argument("--iterations", type=int, default=None,
                    help="--recipe: DAgger iterations (default: the recipe's)")
-    p.add_argument("--algo", choices=("sac", "ppo", "td3"), default="sac",
+    p.add_argument("--algo", choices=("sac", "ppo", "td3"), default=_SB3_DEFAULTS["algo"],
                    help="SB3 algorithm (default sac)")
-    p.add_argument("--action-mode", choices=("semi_active", "active"), default="semi_active",
+    p.add_argument("--action-mode", choices=("semi_active", "active"),
+                   default=_SB3_DEFAULTS["action_mode"],
                    help="env action mode (default semi_active)")
-    p.add_argument("--timesteps", type=int, default=200_000,
+    p.add_argument("--timesteps", type=int, default=_SB3_DEFAULTS["timesteps"],
                    help="total env steps, all buses together (default 200,000)")
     p.add_argument("--out", required=True, help="output folder (model.zip, config.json, ...)")
     p.add_argument("--seed", type=int, default=0, help="training seed (default 0)")
-    p.add_argument("--n-envs", type=int, default=8, help="buses in the vector env (default 8)")
-    p.add_argument("--mass-dist", default="real",
+    p.add_argument("--n-envs", type=int, default=_SB3_DEFAULTS["n_envs"],
+                   help="buses in the vector env (default 8)")
+    p.add_argument("--mass-dist", default=_SB3_DEFAULTS["mass_dist"],
                    help="mass distribution: real, ass1, ass2, a file or a mass in kg")
     p.add_argument("--max-wall-s", type=float, default=None,
                    help="stop after this wall time, s (default: no limit)")
-    p.add_argument("--checkpoint-every", type=int, default=50_000,
+    p.add_argument("--checkpoint-every", type=int, default=_SB3_DEFAULTS["checkpoint_every"],
                    help="env steps between checkpoints (default 50,000)")
     p.add_argument("--env-kwargs", default=None,
                    help="JSON object of further env keyword arguments")
     p.add_argument("--init-from", default=None,
                    help="PPO: imitate this baseline first (e.g. skyhook), then train")
-    p.add_argument("--init-steps", type=int, default=1000,
+    p.add_argument("--init-steps", type=int, default=_SB3_DEFAULTS["init_steps"],
                    help="vector steps of baseline data for --init-from (default 1000)")
-    p.add_argument("--init-epochs", type=int, default=30,
+    p.add_argument("--init-epochs", type=int, default=_SB3_DEFAULTS["init_epochs"],
                    help="passes over the baseline data for --init-from (default 30)")
     p.add_argument("--init-model", default=None,
                    help="start from this saved model's parameters (.zip of the same "
@@ -71,7 +86,15 @@ def _mass_dist(text: str) -> str | float:
 
 def run(args: argparse.Namespace) -> int:
     if args.recipe is not None:
+        given = _given(args, _SB3_DEFAULTS)
+        if given:
+            raise ValueError(f"{', '.join(given)} are SB3 options; --recipe trains with the "
+                             f"recipe's own settings (it takes --out, --seed, --mass-variant, "
+                             f"--iterations, --max-wall-s, --resume, --json)")
         return _run_recipe(args)
+    given = _given(args, {"mass_variant": "real", "iterations": None})
+    if given:
+        raise ValueError(f"{', '.join(given)} need --recipe")
     from busuq.training import DEFAULT_TRAIN_ENV_KWARGS, train
 
     check_count("--timesteps", args.timesteps)
@@ -120,10 +143,12 @@ def _run_recipe(args: argparse.Namespace) -> int:
     over = {}
     if args.iterations is not None:
         over["iterations"] = check_count("--iterations", args.iterations, 1, 99)
+    if args.max_wall_s is not None:
+        positive("--max-wall-s", args.max_wall_s, "s")
     quiet = args.json
     config = train_recipe(args.recipe, out=args.out, seed=args.seed,
                           mass_variant=args.mass_variant, resume=args.resume,
-                          log=None if quiet else print, **over)
+                          max_wall_s=args.max_wall_s, log=None if quiet else print, **over)
     if args.json:
         emit_json(config)
     else:

@@ -13,9 +13,13 @@ as the benchmark's :func:`busuq.studies.benchmark.decile_groups`):
 
 - each row's W_k and wheel-load change against the passive damper, with its paired BCa
   interval (:func:`busuq.intervals.paired_change_interval`);
-- each variant's W_k against the ``real`` policy of its recipe, ``mean(variant) /
-  mean(real) - 1`` on the paired episodes, with its interval: a difference the interval
-  excludes 0 from is a measurable effect of the load assumption;
+- each variant's W_k against the ``real`` policy of its recipe (its first training run),
+  ``mean(variant) / mean(real) - 1`` on the paired episodes, with its interval over the
+  episodes; each variant is one training run, so the ``real`` policy's other training runs
+  (``real[seed_1]``, ...) are rows too, against the same base: the effect of a training
+  seed alone. A variant's difference says something about the load assumption where it
+  exceeds what the training seeds give (with some 40 per-decile intervals per recipe,
+  a few exclude 0 by chance);
 - the model-based controller scheduled on the estimate against its nominal design.
 
 ``busuq evaluate --study mass --runs DIR --out OUT`` runs it (``DIR/<variant>/<recipe>``:
@@ -56,16 +60,19 @@ def _rows(recipe: str, runs_dir: Path | None) -> list[tuple[str, Any]]:
     for v in MASS_VARIANTS:
         path = None if runs_dir is None else runs_dir / v / recipe
         if path is not None and path.exists():
-            rows.append((v, policy_runs(path)[0]))
+            found = policy_runs(path)
         elif v == "real":
             shipped = shipped_policies()
             if recipe not in shipped:
                 raise FileNotFoundError(f"no {runs_dir}/real/{recipe} and no shipped policy "
                                         f"{recipe!r}")
-            rows.append((v, policy_runs(shipped[recipe])[0]))
+            found = policy_runs(shipped[recipe])
         else:
             raise FileNotFoundError(f"no trained policy {path} (train it with busuq train "
                                     f"--recipe {recipe} --mass-variant {v} --out {path})")
+        rows.append((v, found[0]))
+        if v == "real":  # its other training runs: the yardstick of a training seed's effect
+            rows += [(f"real[{r.name}]", r) for r in found[1:]]
     name, opts = MODEL_BASED[recipe]
     for dm in ("nominal", "estimate"):
         rows.append((f"{name}[{dm}]", (name, {**opts, "design_mass": dm})))
@@ -116,19 +123,22 @@ def mass_study(out_dir: str | Path, *, runs_dir: str | Path | None = None,
     Returns:
         The contents of ``mass_study.json``.
     """
-    from busuq.utils.atomic import atomic_open
-    from busuq.studies.benchmark import decile_groups
     from busuq.evaluation import eval_seeds
+    from busuq.studies.benchmark import decile_groups
+    from busuq.utils.atomic import atomic_open
 
     for r in recipes:
         check_choice("recipe", r, tuple(MODEL_BASED))
     check_count("episodes", episodes, 20)
+    check_count("batch_size", batch_size, 1, 100_000)
+    check_count("n_resamples", n_resamples, 100)
     over: dict[str, Any] = {}
     if duration_s is not None:
         over["episode_duration_s"] = check_number("duration_s", duration_s, "s", 0.0, 600.0,
                                                   lo_open=True)
     say = log or (lambda _m: None)
     runs = None if runs_dir is None else Path(runs_dir)
+    rows_of = {recipe: _rows(recipe, runs) for recipe in recipes}  # every policy found first
     seeds = eval_seeds(seed, episodes)
     t0 = time.perf_counter()
     say("passive")
@@ -141,7 +151,7 @@ def mass_study(out_dir: str | Path, *, runs_dir: str | Path | None = None,
                               [seeds[0], seeds[-1]], "decile_mass_kg": edges,
                               "n_resamples": n_resamples, "recipes": {}}
     for recipe in recipes:
-        rows = _rows(recipe, runs)
+        rows = rows_of[recipe]
         evaluated = {}
         for label, pol in rows:
             say(f"{recipe}: {label}")
@@ -166,7 +176,7 @@ def mass_study(out_dir: str | Path, *, runs_dir: str | Path | None = None,
                    "wk_change_deciles": [_iv(wk[g], wk_ref[g], rng, n_resamples)
                                          for g in groups]}
             base = None
-            if label in ("nominal", "ass1", "estimate"):
+            if label in ("nominal", "ass1", "estimate") or label.startswith("real["):
                 base = real
             elif label == f"{name}[estimate]":
                 base = nominal

@@ -158,6 +158,22 @@ def test_bad_arguments_exit_2(argv, capsys, tmp_path, monkeypatch):
     assert not (tmp_path / "x").exists()
 
 
+@pytest.mark.parametrize("argv, words", [
+    (["--recipe", "active", "--timesteps", "5000"], ["--timesteps", "SB3", "--recipe"]),
+    (["--recipe", "active", "--algo", "ppo", "--n-envs", "2"], ["--algo", "--n-envs"]),
+    (["--mass-variant", "ass1"], ["--mass-variant", "need --recipe"]),
+    (["--iterations", "3"], ["--iterations", "need --recipe"]),
+    (["--recipe", "active", "--max-wall-s", "-1"], ["--max-wall-s", "-1"]),
+])
+def test_train_flags_of_the_other_trainer_are_refused(argv, words, capsys, tmp_path,
+                                                      monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["train", "--out", "x", *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and all(w in err for w in words), err
+    assert not (tmp_path / "x").exists()
+
+
 def test_argparse_rejects_unknown_algo(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["train", "--algo", "dqn", "--out", "x"])

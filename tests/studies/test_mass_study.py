@@ -25,8 +25,11 @@ def test_mass_study_rows_intervals_and_a_variant_equal_to_its_base(tmp_path):
     res = mass_study(tmp_path / "out", runs_dir=runs, recipes=("active",), episodes=20,
                      duration_s=0.3, n_resamples=200)
     rows = res["recipes"]["active"]
-    assert list(rows) == ["nominal", "ass1", "real", "estimate", "lqr[nominal]",
+    seeds = [f"real[{r.name}]" for r in policy_runs(shipped_policies()["active"])[1:]]
+    assert list(rows) == ["nominal", "ass1", "real", *seeds, "estimate", "lqr[nominal]",
                           "lqr[estimate]"]
+    for label in seeds:  # another training run of the real recipe, against the first
+        assert "wk_vs_base" in rows[label]
     for label, r in rows.items():
         assert len(r["wk_change_deciles"]) == 10
         iv = r["wk_change"]
@@ -41,6 +44,14 @@ def test_mass_study_rows_intervals_and_a_variant_equal_to_its_base(tmp_path):
     assert on_disk["recipes"]["active"]["real"]["wk_change"] == rows["real"]["wk_change"]
     md = (tmp_path / "out" / "mass_study.md").read_text()
     assert all(f"| {label} |" in md for label in rows)
+
+
+def test_mass_study_checks_its_arguments_before_evaluating(tmp_path):
+    with pytest.raises(ValueError, match="n_resamples"):
+        mass_study(tmp_path / "out", recipes=("active",), episodes=20, n_resamples=10)
+    with pytest.raises(ValueError, match="recipe"):
+        mass_study(tmp_path / "out", recipes=("bogus",), episodes=20)
+    assert not (tmp_path / "out").exists()
 
 
 def test_mass_study_names_a_missing_variant(tmp_path):
