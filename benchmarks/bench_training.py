@@ -89,7 +89,10 @@ def main() -> None:
         "training_env_steps_per_s": statistics.median(rate),
         "bare_env_steps_per_s": bare_rate,
         "training_vs_bare": statistics.median(rate) / bare_rate,
-        "share": share, "cpu_s_per_iteration": cpu / len(rows),
+        "share": share,
+        # the whole run's CPU (setup, the untrained student's held-out pass, the save
+        # included) over its iterations: an upper bound on one iteration's CPU
+        "cpu_s_per_iteration_with_setup": cpu / len(rows),
         "projected_recipe_wall_s": med * args["iterations"],
     }
     if a.json:
@@ -98,7 +101,8 @@ def main() -> None:
     print(f"recipe {a.recipe}: {args['n_envs']} buses x {env_kw.get('episode_duration_s')} s "
           f"episodes, {len(rows)} of {args['iterations']} iterations run")
     print(f"  iteration wall time      {', '.join(f'{t:.1f}' for t in its)} s "
-          f"(median {med:.1f} s; CPU {out['cpu_s_per_iteration']:.1f} s per iteration)")
+          f"(median {med:.1f} s; CPU {out['cpu_s_per_iteration_with_setup']:.1f} s per "
+          f"iteration, setup included)")
     print(f"  env steps/s while training {out['training_env_steps_per_s']:9.0f}")
     print(f"  bare vector env            {bare_rate:9.0f}  (ratio "
           f"{out['training_vs_bare']:.2f})")
