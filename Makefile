@@ -6,9 +6,12 @@ PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.busuq-installed
-# pytest-xdist workers of make test (a test file stays on one worker: its module fixtures
-# are built once)
+# make test: pytest-xdist workers, one per core, handing tests to each other as they go
+# (worksteal: a module's fixtures may be built on both workers, which costs less than the
+# tail of the longest files); one BLAS thread per worker (two workers with BLAS threads
+# beside them on two cores were 10 % slower)
 TEST_WORKERS ?= 2
+TEST_DIST    ?= worksteal
 
 .PHONY: demo test check-wheel lint bench clean-venv
 
@@ -24,7 +27,8 @@ demo: $(STAMP)
 	@echo "open out/paper/report.md"
 
 test: $(STAMP)
-	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile --durations=15
+	OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 \
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist $(TEST_DIST) --durations=15
 
 check-wheel:
 	PYTHON=$(PYTHON) .ci/check_wheel.sh

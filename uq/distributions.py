@@ -835,7 +835,9 @@ class BoundedKDE(Distribution):
 
     def _cdf(self, x):
         a, b = self.lower, self.upper
-        return np.clip(self._blocks(np.clip(x, a, b), self._kernel_cdf), 0.0, 1.0)
+        inside = np.clip(self._blocks(np.clip(x, a, b), self._kernel_cdf), 0.0, 1.0)
+        # exactly 0 below the support and 1 at its top, whatever the summation order
+        return np.where(x >= b, 1.0, np.where(x < a, 0.0, inside))
 
     def _ppf(self, u):
         return _bisect_cdf(self._cdf, u, self.lower, self.upper)

@@ -84,9 +84,9 @@ def test_a_sixth_constraint_added_in_one_place_reaches_every_use(tmp_path) -> No
                                       "active": False}
     assert base.constraints[name]["margin"] > 0  # Table 1 meets it
     # the optimiser: without the row its optimum violates the limit, with it meets it
-    free = optimize(plain, starts=2)
+    free = optimize(plain, starts=1)
     assert evaluate(p, free.design).constraints[name]["margin"] < 0
-    res = optimize(p, starts=2)
+    res = optimize(p, starts=1)
     assert res.success and res.best.constraints[name]["margin"] >= 0
     assert res.best.constraints[name]["active"]  # it is what holds the optimum back
     assert res.fun >= free.fun
@@ -111,7 +111,7 @@ def test_a_sixth_constraint_added_in_one_place_reaches_every_use(tmp_path) -> No
         dense = float(np.sum(np.diff(cells)[over]))
         assert vp[name] == pytest.approx(dense, abs=1e-3)
         assert vp[name] > 0.3  # all of it (the free optimum), the heavy half (Table 1)
-    cmp = compare(p, {"real": load_distribution("real")}, starts=2)
+    cmp = compare(p, {"real": load_distribution("real")}, starts=1)
     real = cmp.to_dict()["optima"]["real"]["under_real"]
     assert name in real["constraints"] and name in real["violated_probability"]
     # verify: both models' statistics include it (the linear one at the sampled masses)

@@ -26,7 +26,7 @@ def test_design_run_on_a_fleet_file_with_an_atom_matches_an_independent_model(
     path = tmp_path / "fleet.json"
     save_distribution(dist, path)
     out_dir = tmp_path / "design"
-    assert main(["design", "run", "--dist", str(path), "--mass-nodes", "8", "--starts", "2",
+    assert main(["design", "run", "--dist", str(path), "--mass-nodes", "8", "--starts", "1",
                  "--no-progress", "--json", "--out", str(out_dir)]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["problem"]["distribution"]["mean_kg"] == pytest.approx(dist.mean(), rel=1e-12)

@@ -75,6 +75,18 @@ def test_bounded_kde_is_normalised_with_exact_moments_and_reflection():
     np.testing.assert_allclose(d.kernel_cdfs(x) @ d.weights, d.cdf(x), atol=1e-13)
 
 
+def test_bounded_kde_cdf_is_exactly_0_and_1_outside_and_at_the_top_of_its_support():
+    # many weighted kernels: the closed form sums to 1 only up to rounding, which depends on
+    # the summation order (BLAS threads); the bounds are exact
+    rng = np.random.default_rng(1)  # its kernels' CDFs at HI sum to 1 - 2e-16
+    d = BoundedKDE(rng.uniform(LO, HI, 100), 624.0, LO, HI, weights=rng.uniform(0, 1, 100))
+    x = np.array([LO - 1e3, np.nextafter(LO, 0.0), HI, np.nextafter(HI, np.inf), HI + 1e3])
+    np.testing.assert_array_equal(d.cdf(x), [0.0, 0.0, 1.0, 1.0, 1.0])
+    assert float(d.cdf(HI)) == 1.0 and float(d.cdf(LO - 1.0)) == 0.0
+    inside = d.cdf(np.linspace(LO, HI, 101))
+    assert np.all(np.diff(inside) >= 0) and inside[0] == pytest.approx(0.0, abs=1e-12)
+
+
 def test_point_mass_and_mixture_with_an_atom():
     pm = PointMass(LO)
     with pytest.raises(ValueError, match="no density"):
