@@ -64,10 +64,11 @@ def test_trip_estimate_contract(telem_sim):
 
 
 @pytest.fixture(scope="module")
-def service_trips():
+def service_trips(built_once):
     from busuq.estimation.service import simulate_service
 
-    return simulate_service("unimodal", 12, 31, duration_s=1500.0)
+    return built_once("service_trips",
+                      lambda: simulate_service("unimodal", 12, 31, duration_s=1500.0))
 
 
 def test_segment_errors_are_calibrated_and_the_ridge_prior_shrinks(service_trips):

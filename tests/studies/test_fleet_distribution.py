@@ -19,8 +19,7 @@ from busuq.studies.fleet_distribution import (
 EMPTY, LADEN = 12_200.0, 20_000.0
 
 
-@pytest.fixture(scope="module")
-def terminal_fleet():
+def _terminal_fleet():
     # 32 trips: the folds and the effective sample size are over trips (their segments share
     # the trip estimate's error), and with half as many the atom's family and its twin
     # without the atom are within the folds' noise of each other
@@ -28,6 +27,11 @@ def terminal_fleet():
     model = load_model(None)
     trips = [trip_estimate(model, preprocess(lg)) for lg in fleet.logs]
     return fleet, trips
+
+
+@pytest.fixture(scope="module")
+def terminal_fleet(built_once):
+    return built_once("terminal_fleet", _terminal_fleet)
 
 
 def test_time_weighted_fit_matches_the_truth_and_finds_the_empty_bus(terminal_fleet):
