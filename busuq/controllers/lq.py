@@ -29,6 +29,7 @@ feed back the full state and the road under the wheels (``observe_full_state=Tru
 from __future__ import annotations
 
 import inspect
+from abc import abstractmethod
 from typing import Any
 
 import numpy as np
@@ -149,9 +150,9 @@ class ModelBasedController(Controller):
                                             "corner_velocity_mps")]
         self._sensors = np.r_[tuple(np.arange(sl.start, sl.stop) for sl in sensors)]
 
+    @abstractmethod
     def _build(self, mass_kg: float) -> Any:
         """The design at ``mass_kg`` (cached by :attr:`schedule`)."""
-        raise NotImplementedError
 
     def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[NDArray[np.float32], None]:

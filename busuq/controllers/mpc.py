@@ -35,6 +35,7 @@ without a solution, the step applies the (clipped) LQ law instead and counts it 
 
 from __future__ import annotations
 
+from abc import abstractmethod
 from typing import Any
 
 import numpy as np
@@ -240,9 +241,9 @@ class MPC(PreviewLQR):
             self._rate_pred = np.zeros((n, self.horizon, 4))
         self._rate_pred[rows] = 0.0
 
+    @abstractmethod
     def _force_bounds(self, obs: NDArray) -> tuple[NDArray, NDArray]:
         """``(n, 4N)`` lower and upper bounds of the scaled forces."""
-        raise NotImplementedError
 
     def _solver(self, i: int, d: MPCDesign, full: bool) -> Any:
         """Row ``i``'s OSQP problem (forces only, or with the deflection rows if ``full``),
