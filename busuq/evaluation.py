@@ -49,7 +49,8 @@ from busuq.utils.validation import check_choice, check_count, check_number
 
 __all__ = ["CONTROLLER_OPTIONS", "DESIGN_MASSES", "EVAL_SEED_BASE", "EXTRA_METRICS", "METRICS",
            "PREVIEW_MODES", "check_options", "controller_options", "eval_seeds",
-           "evaluate_policy", "improvement", "load_policy", "load_policy_run", "policy_runs",
+           "evaluate_policy", "improvement", "load_policy", "load_policy_run", "policy_path",
+           "policy_runs",
            "record_policy_episodes", "resolve_policy", "shipped_policies", "summarize"]
 
 #: First evaluation seed; every training reset seed is below ``2**31``
@@ -140,6 +141,16 @@ def shipped_policies() -> dict[str, Path]:
     return out
 
 
+def policy_path(name: str, shipped: dict[str, Path] | None = None) -> Path | None:
+    """The saved policy ``name`` names: a shipped policy's folder (``shipped``, default
+    :func:`shipped_policies`) or an existing path; ``None`` if it is neither."""
+    shipped = shipped_policies() if shipped is None else shipped
+    if name in shipped:
+        return shipped[name]
+    path = Path(name)
+    return path if path.exists() else None
+
+
 def _is_run(p: Path) -> bool:
     """A saved policy run: an SB3 ``.zip``, or a folder with ``model.zip`` (SB3) or
     ``policy.pt`` + ``config.json`` (learned)."""
@@ -216,14 +227,11 @@ def resolve_policy(name: str, **options: Any) -> tuple[Any, dict[str, Any]]:
             raise ValueError(f"policy={name!r}: {exc}") from None
         return (functools.partial(cls, **options) if options else cls), kw
     shipped = shipped_policies()
-    if name in shipped:
-        p = shipped[name]
-    else:
-        p = Path(name)
-        if not p.exists():
-            raise FileNotFoundError(f"policy={name!r} is neither a controller "
-                                    f"{sorted(CONTROLLERS)}, a shipped policy "
-                                    f"{sorted(shipped)}, nor an existing path")
+    p = policy_path(name, shipped)
+    if p is None:
+        raise FileNotFoundError(f"policy={name!r} is neither a controller "
+                                f"{sorted(CONTROLLERS)}, a shipped policy "
+                                f"{sorted(shipped)}, nor an existing path")
     if options:
         raise ValueError(f"policy={name!r} is a trained policy and takes no options "
                          f"{sorted(options)} (its env settings are its training config's)")

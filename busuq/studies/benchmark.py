@@ -43,7 +43,7 @@ import re
 import sys
 import time
 import zlib
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -58,6 +58,7 @@ from busuq.evaluation import (
     controller_options,
     eval_seeds,
     evaluate_policy,
+    policy_path,
     policy_runs,
     resolve_policy,
     shipped_policies,
@@ -224,14 +225,11 @@ def benchmark_entries(policies: Sequence[str] | None = None, *,
             out += _controller_entries(name, CONTROLLERS[name], previews, preview_distance_m,
                                        preview_points, design_masses, used)
             continue
-        if name in shipped:
-            path = shipped[name]
-        else:
-            path = Path(name)
-            if not path.exists():
-                raise ValueError(f"policies: {name!r} is neither a controller "
-                                 f"{sorted(CONTROLLERS)}, a shipped policy {sorted(shipped)}, "
-                                 "nor an existing path")
+        path = policy_path(name, shipped)
+        if path is None:
+            raise ValueError(f"policies: {name!r} is neither a controller "
+                             f"{sorted(CONTROLLERS)}, a shipped policy {sorted(shipped)}, "
+                             "nor an existing path")
         runs = tuple(str(r) for r in policy_runs(path))
         label = name if name in shipped else path.name
         out.append(Entry(label, name, {}, runs))
@@ -697,26 +695,22 @@ def benchmark_markdown(result: dict[str, Any]) -> str:
         lines += ["", "Reused from an earlier run with the same settings and code (their cost "
                   "is that run's): " + ", ".join(cached) + "."]
     d = result["deciles"]
+    n_deciles = len(d["episodes"])
+
+    def decile_table(cell: Callable[[dict[str, Any]], str]) -> list[str]:
+        rows = [c for c in result["controllers"] if c["label"] != result["reference"]]
+        return (["| controller | " + " | ".join(f"D{k + 1}" for k in range(n_deciles)) + " |",
+                 "|---|" + "---|" * n_deciles]
+                + [f"| {c['label']} | " + " | ".join(cell(x) for x in c["deciles"]) + " |"
+                   for c in rows])
+
     lines += ["", f"## W_k change per mass decile (%, {conf} % interval)", "",
               "Deciles of the episodes' masses (equal episode counts): " + "; ".join(
                   f"D{k + 1} {lo:,.0f}-{hi:,.0f} kg" for k, (lo, hi)
-                  in enumerate(d["mass_ranges_kg"])) + ".", "",
-              "| controller | " + " | ".join(f"D{k + 1}" for k in range(len(d["episodes"])))
-              + " |", "|---|" + "---|" * len(d["episodes"])]
-    for c in result["controllers"]:
-        if c["label"] == result["reference"]:
-            continue
-        lines.append(f"| {c['label']} | " + " | ".join(
-            _pct(x["wk_change_vs_passive"], 0) for x in c["deciles"]) + " |")
-    lines += ["", "## Wheel-load change per mass decile (%)", "",
-              "| controller | " + " | ".join(f"D{k + 1}" for k in range(len(d["episodes"])))
-              + " |", "|---|" + "---|" * len(d["episodes"])]
-    for c in result["controllers"]:
-        if c["label"] == result["reference"]:
-            continue
-        lines.append(f"| {c['label']} | " + " | ".join(
-            f"{100 * x['wheel_load_change_vs_passive']['value']:+.1f}" for x in c["deciles"])
-            + " |")
+                  in enumerate(d["mass_ranges_kg"])) + ".", ""]
+    lines += decile_table(lambda x: _pct(x["wk_change_vs_passive"], 0))
+    lines += ["", "## Wheel-load change per mass decile (%)", ""]
+    lines += decile_table(lambda x: f"{100 * x['wheel_load_change_vs_passive']['value']:+.1f}")
     lines += ["", "![improvement per controller](improvement.png)", "",
               "![improvement per mass decile](deciles.png)", ""]
     return "\n".join(lines)
