@@ -47,7 +47,8 @@ from numpy.typing import NDArray
 
 from busuq.utils.validation import check_choice, check_count, check_number
 
-__all__ = ["CONTROLLER_OPTIONS", "DESIGN_MASSES", "EVAL_SEED_BASE", "EXTRA_METRICS", "METRICS",
+__all__ = ["CONTROLLER_OPTIONS", "DESIGN_MASSES", "DESIGN_REALISMS", "EVAL_SEED_BASE",
+           "EXTRA_METRICS", "METRICS",
            "PREVIEW_MODES", "check_options", "controller_options", "eval_seeds",
            "evaluate_policy", "improvement", "load_policy", "load_policy_run", "policy_path",
            "policy_runs",
@@ -65,8 +66,13 @@ EXTRA_METRICS = ("deflection_max_m", "actuator_power_w", "actuator_force_rms_n")
 DEFAULT_POLICY = ("policies", "semi_active")
 #: Road preview modes of the env (``preview``).
 PREVIEW_MODES = ("none", "lookahead", "wheelbase")
-#: Design-mass choices of the model-based controllers (``design_mass``).
-DESIGN_MASSES = ("nominal", "true", "estimate")
+#: Design-mass choices of the model-based controllers (``design_mass``;
+#: :data:`busuq.controllers.scheduling.DESIGN_MASSES`, which a test checks this is: this
+#: module does not import the controllers until it needs them).
+DESIGN_MASSES = ("robust", "nominal", "true", "estimate")
+#: What the model-based controllers' designs know of the bus (``design_realism``;
+#: :data:`busuq.controllers.realism.DESIGN_REALISMS`, likewise).
+DESIGN_REALISMS = ("ideal", "as_built")
 #: Controller options (:meth:`busuq.controllers.Controller.env_requirements`): name ->
 #: ``check(field, value)``, which returns the value or raises ValueError naming the field,
 #: the value, its unit and the allowed range.
@@ -76,6 +82,7 @@ CONTROLLER_OPTIONS: dict[str, Callable[[str, Any], Any]] = {
                                                         lo_open=True),
     "preview_points": lambda field, v: check_count(field, v, 1, 100),
     "design_mass": lambda field, v: check_choice(field, v, DESIGN_MASSES),
+    "design_realism": lambda field, v: check_choice(field, v, DESIGN_REALISMS),
 }
 
 
@@ -102,10 +109,10 @@ def controller_options(cls: type) -> dict[str, Any]:
     params = inspect.signature(cls.__init__).parameters
     if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
         probes = {"preview": "lookahead", "preview_distance_m": 6.0, "preview_points": 10,
-                  "design_mass": "nominal"}
+                  "design_mass": "nominal", "design_realism": "ideal"}
         out = {}
         for key, value in probes.items():
-            kw = {key: value} if key in ("preview", "design_mass") else {
+            kw = {key: value} if key in ("preview", "design_mass", "design_realism") else {
                 "preview": "lookahead", key: value}
             try:
                 cls.env_requirements(**kw)
@@ -198,7 +205,8 @@ def resolve_policy(name: str, **options: Any) -> tuple[Any, dict[str, Any]]:
             ``seed_0``, ``seed_1``, ...) is its first run here (the benchmark evaluates them
             all).
         **options: the controller's options (:data:`CONTROLLER_OPTIONS`: ``preview``,
-            ``preview_distance_m``, ``preview_points``, ``design_mass``), validated here
+            ``preview_distance_m``, ``preview_points``, ``design_mass``,
+            ``design_realism``), validated here
             and passed to ``env_requirements`` and to the controller; a controller that
             does not take one raises ValueError, a trained policy takes none.
 

@@ -12,7 +12,8 @@ from busuq.utils.validation import check_count
 
 #: Controller option flags: flag -> option name.
 _OPTION_FLAGS = {"--preview": "preview", "--preview-distance-m": "preview_distance_m",
-                 "--preview-points": "preview_points", "--design-mass": "design_mass"}
+                 "--preview-points": "preview_points", "--design-mass": "design_mass",
+                 "--design-realism": "design_realism"}
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -36,9 +37,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--preview-points", type=int, default=None,
                    help="preview points per track, 1-100 (default: the controller's own)")
     p.add_argument("--design-mass", default=None,
-                   help="mass the model-based controllers are designed at: nominal, true or "
-                        "estimate (benchmark: a comma list, one row each; default: the "
-                        "controller's own)")
+                   help="mass the model-based controllers are designed at: robust, nominal, "
+                        "true or estimate (benchmark: a comma list, one row each; default: "
+                        "the controller's own, robust)")
+    p.add_argument("--realism", default=None, metavar="PROFILE",
+                   help="the bus evaluated on: ideal or as_built (the env's realism "
+                        "profile; default: the env's, ideal)")
+    p.add_argument("--design-realism", default=None,
+                   help="the bus the model-based controllers are designed for: ideal or "
+                        "as_built (default: the bus they run on, --realism)")
     p.add_argument("--episodes", type=int, default=None,
                    help="episodes (default 32; benchmark: 512 per controller)")
     p.add_argument("--seed", type=int, default=None,
@@ -113,6 +120,9 @@ def run(args: argparse.Namespace) -> int:
         overrides["episode_duration_s"] = args.duration_s
     if args.study != "mass":
         _refuse(args, {"--runs": args.runs}, "--policy or --study benchmark / robustness")
+    if args.study is not None:
+        _refuse(args, {"--realism": args.realism, "--design-realism": args.design_realism},
+                f"--study {args.study} (it evaluates the ideal bus)")
     if args.study == "benchmark":
         return _run_benchmark(args)
     if args.study == "robustness":
@@ -124,7 +134,17 @@ def run(args: argparse.Namespace) -> int:
                    "--policies": args.policies, "--resamples": args.resamples,
                    "--no-resume": args.no_resume, "--out": args.out},
             "--policy runs (only to --study)")
+    if args.realism is not None:
+        overrides["realism"] = _check_realism(args.realism)
     return _run_policy(args, overrides)
+
+
+def _check_realism(value: str) -> str:
+    """``--realism``: one of the env's realism profiles."""
+    from busuq.envs.settings import REALISMS
+    from busuq.utils.validation import check_choice
+
+    return check_choice("--realism", value, REALISMS)
 
 
 def _run_policy(args: argparse.Namespace, overrides: dict[str, Any]) -> int:

@@ -42,12 +42,11 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from busuq.controllers.linear import LQDesign, discrete_model
+from busuq.controllers.linear import LQDesign
 from busuq.controllers.lq import (
     _CLIPPED_WEIGHTS,
     PreviewLQR,
     clipped_coefficients,
-    full_state,
 )
 from busuq.controllers.scheduling import NOMINAL_MASS_KG
 from busuq.utils.validation import check_count, check_number
@@ -86,8 +85,9 @@ class MPCDesign:
         self.fs = float(force_scale_n)
         m = lq.model
         A, B = m.A, m.B
-        self._sx = [np.eye(14)]
-        self._su = [np.zeros((14, 4 * N))]
+        nx = m.n_states
+        self._sx = [np.eye(nx)]
+        self._su = [np.zeros((nx, 4 * N))]
         for j in range(N):
             su = A @ self._su[-1]
             su[:, 4 * j:4 * j + 4] += B
@@ -107,8 +107,8 @@ class MPCDesign:
         Jq = m.jacobian
         self.Dx = np.vstack([Jq @ self._sx[j][:7] for j in range(1, N + 1)])
         self.Du = fs * np.vstack([Jq @ self._su[j][:7] for j in range(1, N + 1)])
-        self.Rx = np.vstack([Jq @ self._sx[j][7:] for j in range(1, N + 1)])
-        self.Ru = fs * np.vstack([Jq @ self._su[j][7:] for j in range(1, N + 1)])
+        self.Rx = np.vstack([Jq @ self._sx[j][7:14] for j in range(1, N + 1)])
+        self.Ru = fs * np.vstack([Jq @ self._su[j][7:14] for j in range(1, N + 1)])
         #: the constraint matrices: the forces (identity), and with the deflections
         self.A_box = sp.identity(4 * N, format="csc")
         self.A_full = _dense_csc(np.vstack([np.eye(4 * N), self.Du]))
@@ -135,7 +135,8 @@ class MPCDesign:
             N, lq, m = self.N, self.lq, self.lq.model
             A, E0, E1, P = m.A, m.E0, m.E1, lq.P
             nr = 4 * (M + 1)
-            sr = [np.zeros((14, nr))]
+            nx = m.n_states
+            sr = [np.zeros((nx, nr))]
             for j in range(N):
                 s = A @ sr[-1]
                 s[:, 4 * j:4 * j + 4] += E0
@@ -144,9 +145,9 @@ class MPCDesign:
             G0, G1 = lq.G[:, :4], lq.G[:, 4:]
             Fr = self._su[N].T @ P @ sr[N]
             # the value function's linear term of the road from r_N on (tail at r_M)
-            S = lq.costate_gains(M - N)  # (M - N + 1, 14, 4)
-            Ss = np.zeros((14, nr))
-            Ss[:, 4 * N:] = np.transpose(S, (1, 0, 2)).reshape(14, -1)
+            S = lq.costate_gains(M - N)  # (M - N + 1, nx, 4)
+            Ss = np.zeros((nx, nr))
+            Ss[:, 4 * N:] = np.transpose(S, (1, 0, 2)).reshape(nx, -1)
             Fr += self._su[N].T @ Ss
             for j in range(N):
                 zu = lq.Cz @ self._su[j]
@@ -157,7 +158,7 @@ class MPCDesign:
                 Fr += zu.T @ zr
             Jq = m.jacobian
             Dr = np.vstack([Jq @ sr[j][:7] for j in range(1, N + 1)])
-            Rr = np.vstack([Jq @ sr[j][7:] for j in range(1, N + 1)])
+            Rr = np.vstack([Jq @ sr[j][7:14] for j in range(1, N + 1)])
             self._road[M] = (2.0 * self.fs * Fr, Dr, Rr)
         return self._road[M]
 
@@ -193,9 +194,10 @@ class MPC(PreviewLQR):
     def __init__(self, env: Any, mass_kg: float = NOMINAL_MASS_KG,
                  q_defl: float | None = None, q_tyre: float | None = None,
                  r_force: float | None = None, q_roll: float | None = None,
-                 q_pitch: float | None = None, *, design_mass: str = "nominal",
-                 preview: str = "none", preview_distance_m: float | None = 6.0,
-                 preview_points: int | None = 10, horizon: int | None = None,
+                 q_pitch: float | None = None, *, design_mass: str = "robust",
+                 design_realism: str | None = None,
+                 preview: str = "none", preview_distance_m: float | None = None,
+                 preview_points: int | None = None, horizon: int | None = None,
                  deflection_limit_m: float | None = None,
                  eps: float = 1e-4, max_iter: int = 400) -> None:
         import osqp  # noqa: F401  (fail early if the solver is missing)
@@ -212,17 +214,21 @@ class MPC(PreviewLQR):
         self._solvers: list[Any] = []
         self._solver_design: list[Any] = []
         super().__init__(env, mass_kg, q_defl, q_tyre, r_force, q_roll, q_pitch,
-                         design_mass=design_mass, preview=preview,
-                         preview_distance_m=preview_distance_m, preview_points=preview_points)
+                         design_mass=design_mass, design_realism=design_realism,
+                         preview=preview, preview_distance_m=preview_distance_m,
+                         preview_points=preview_points)
         stroke = self.settings.stroke_limit_m
         lim = 0.9 * stroke if deflection_limit_m is None else deflection_limit_m
         self.deflection_limit_m = check_number("deflection_limit_m", lim, "m", 0.0, stroke,
                                                lo_open=True)
 
     def _build(self, mass_kg: float) -> MPCDesign:
-        model = discrete_model(self.params, mass_kg, self.dt, self._damping())
-        lq = LQDesign(model, self.weights, self.settings.stroke_limit_m, self.fmax)
-        return MPCDesign(lq, self.horizon, self.fmax)
+        return MPCDesign(self._stability_design(mass_kg), self.horizon, self.fmax)
+
+    def _stability_design(self, mass_kg: float) -> LQDesign:
+        # the LQ design the MPC equals where no constraint is active
+        return LQDesign(self.design_model(mass_kg), self.weights,
+                        self.settings.stroke_limit_m, self.fmax)
 
     # the LQ law of the design (PreviewLQR.forces reads .K and .road_gains)
     def _lq_forces(self, x: NDArray, road: NDArray, designs: list[MPCDesign]) -> NDArray:
@@ -271,7 +277,8 @@ class MPC(PreviewLQR):
         """The programs of a batch of observations (one per row), without solving them.
 
         Returns:
-            ``{"designs", "x" (n, 14), "R" (n, 4 (M + 1)), "M", "q" (n, 4N), "free" (n, 4N)
+            ``{"designs", "x" (n, n_states) (the design model's state), "R" (n, 4 (M + 1)),
+            "M", "q" (n, 4N), "free" (n, 4N)
             (the deflections with zero forces), "lo", "hi" (n, 4N) (the scaled forces'
             bounds), "v" (n, 4N) (the unconstrained optimum), "deflection" (n, 4N) (its
             deflections)}``; the objective is ``1/2 v^T Pq v + q^T v`` with the design's
@@ -282,8 +289,8 @@ class MPC(PreviewLQR):
         if len(self._solvers) != n:
             self.reset_rows(np.ones(n, dtype=bool))
         shared = self.schedule.shared
-        designs = [self.schedule.nominal] * n if shared else self.schedule.row_designs
-        x = full_state(obs, self.slices)
+        designs = [self.schedule.fixed] * n if shared else self.schedule.row_designs
+        x = self.design_state(obs)
         road = self.preview.samples(obs)  # (n, M0 + 1, 4)
         N = self.horizon
         M = max(road.shape[1] - 1, N)
@@ -401,7 +408,7 @@ class SemiActiveMPC(MPC):
         return self.c_min
 
     def _force_bounds(self, obs: NDArray) -> tuple[NDArray, NDArray]:
-        rate = np.concatenate([obs[:, self.slices["deflection_rate_mps"]][:, None, :],
+        rate = np.concatenate([self.extension_rate(obs)[:, None, :],
                                self._rate_pred[:, 1:]], axis=1).reshape(obs.shape[0], -1)
         span = (self.c_max - self.c_min) / self.fmax
         a = -span * rate  # the force at c_max beyond c_min; 0 at c_min
@@ -409,7 +416,7 @@ class SemiActiveMPC(MPC):
 
     def coefficients(self, obs: NDArray) -> NDArray:
         """``(n, 4)`` damper coefficients, N s/m."""
-        rate = obs[:, self.slices["deflection_rate_mps"]]
+        rate = self.extension_rate(obs)
         desired = self.forces(obs) - self.c_min * rate
         return clipped_coefficients(desired, rate, self.c_min, self.c_max)
 

@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 from busuq.utils.validation import check_choice, check_count, check_number
 
-__all__ = ["PREVIEW_MODES", "RoadPreview", "preview_requirements"]
+__all__ = ["PREVIEW_MODES", "CameraRoadPreview", "RoadPreview", "preview_requirements"]
 
 #: Preview modes of the env and the preview controllers.
 PREVIEW_MODES: tuple[str, ...] = ("none", "lookahead", "wheelbase")
@@ -192,3 +192,151 @@ class RoadPreview:
         tracks = np.array([0, 1, 0, 1])[None, None, :]
         lo = hist[rows, i, tracks]
         return lo + w * (hist[rows, i + 1, tracks] - lo)
+
+
+class CameraRoadPreview(RoadPreview):
+    """The road ahead from a preview camera: noisy, late measurements, remembered.
+
+    The env's ``lookahead`` preview as a camera (``preview_range_m = (near, far)``, white
+    height noise ``noise_std_m``, latency ``latency_s``): the value ``j`` observed at step
+    ``k`` is the road at ``x_j - v latency`` ahead of the front axle now
+    (``x_j`` = ``env.preview_distances_m``), plus the noise. Each row keeps a map of its
+    two tracks on a grid of one cell per control step along the road (cell ``k`` is under
+    the front axle at step ``k``, the cell ``v dt`` long): every measurement is added to
+    its two neighbouring cells with linear weights, a cell's height is the weighted mean of
+    what it received (each point of the road is seen at many steps while it crosses the
+    window, so the noise averages out), and the cell under the front wheels now is set to
+    ``road_m`` (the privileged road under the wheels, as :class:`RoadPreview`). From the
+    map, ``r_{k+n}``: the front wheels' cell ``k + n``, the rear wheels' ``k + n - L / (v
+    dt)`` (linearly between cells); cells the camera has not seen yet (at the start of an
+    episode) linearly between the nearest seen ones; beyond the farthest seen cell, the
+    random-walk prediction (:class:`RoadPreview`). The near limit costs nothing once the bus
+    has driven ``near``: the road between the bumper and the camera's window was measured
+    before.
+
+    Args:
+        env: the unwrapped env (``preview="lookahead"``).
+        road_leak: ``a`` of the random-walk model beyond the known future.
+        noise_std_m: the camera's noise std, m (all measurements weigh the same; kept for
+            the record).
+        latency_s: the camera's latency, s.
+        preview_distance_m, preview_points: as :class:`RoadPreview`.
+    """
+
+    #: the weight of the road under the wheels (exact) against one camera measurement
+    TRUTH_WEIGHT = 1e12
+
+    def __init__(self, env: Any, road_leak: float, *, noise_std_m: float, latency_s: float,
+                 preview_distance_m: float | None = None,
+                 preview_points: int | None = None) -> None:
+        super().__init__(env, "lookahead", road_leak, preview_distance_m=preview_distance_m,
+                         preview_points=preview_points)
+        self.noise_std_m = check_number("noise_std_m", noise_std_m, "m", 0.0, 1.0)
+        self.latency_s = check_number("latency_s", latency_s, "s", 0.0, 10.0)
+        self.far_m = float(self.x[-1])
+        self._rows_k = np.zeros(0, dtype=np.int64)
+        self._w = np.zeros((0, 1, 2))
+        self._wy = np.zeros((0, 1, 2))
+        self._size(float(env.settings.speed_range_mps[0]))
+
+    def _size(self, v_min: float) -> None:
+        """The ring's length for speeds down to ``v_min`` (history ``L`` behind, the longest
+        sequence ahead)."""
+        self._ensure(v_min)
+        cell = v_min * self.dt
+        self._back = int(np.ceil(self.wheelbase_m / cell)) + 2
+        h = self._back + self.n_steps + int(np.ceil(self.far_m / cell)) + 8
+        if self._w.shape[1] < h:
+            n = self._w.shape[0]
+            self._w = np.zeros((n, h, 2))
+            self._wy = np.zeros((n, h, 2))
+            self._rows_k = np.full(n, -1, dtype=np.int64)  # every row starts again
+
+    def reset_rows(self, rows: NDArray[np.bool_]) -> None:
+        n = rows.shape[0]
+        if self._w.shape[0] != n:
+            h = self._w.shape[1]
+            self._w = np.zeros((n, h, 2))
+            self._wy = np.zeros((n, h, 2))
+            self._rows_k = np.full(n, -1, dtype=np.int64)
+        self._w[rows] = 0.0
+        self._wy[rows] = 0.0
+        self._rows_k[rows] = -1
+
+    def samples(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
+        road = obs[:, self.slices["road_m"]]
+        n = obs.shape[0]
+        v = obs[:, self.slices["speed_mps"]][:, 0]
+        if not np.all(v > 0.0):
+            raise ValueError(f"speed_mps={v.min()!r} m/s: the preview needs a positive speed")
+        if self._w.shape[0] != n:
+            self.reset_rows(np.ones(n, dtype=bool))
+        self._size(float(v.min()))
+        H = self._w.shape[1]
+        rows = np.arange(n)
+        self._rows_k += 1
+        k = self._rows_k
+        cell = v * self.dt
+        ahead = np.ceil(self.far_m / cell).astype(np.int64) + 2  # cells the camera reaches
+        # the cell about to enter the window ahead holds an old one: clear it
+        clear = (k + ahead) % H
+        self._w[rows, clear] = 0.0
+        self._wy[rows, clear] = 0.0
+        # the road under the front wheels now: exact
+        now = k % H
+        self._w[rows, now] = self.TRUTH_WEIGHT
+        self._wy[rows, now] = self.TRUTH_WEIGHT * road[:, :2]
+        # the camera's points, where they were measured (latency_s ago)
+        g = k[:, None] + (self.x[None, :] - v[:, None] * self.latency_s) / cell[:, None]
+        g = np.maximum(g, k[:, None].astype(float))  # not behind the wheels
+        i0 = np.floor(g).astype(np.int64)
+        w1 = g - i0
+        meas = np.stack([obs[:, self.slices["preview_left_m"]],
+                         obs[:, self.slices["preview_right_m"]]], axis=-1)  # (n, P, 2)
+        r3 = np.broadcast_to(rows[:, None], i0.shape)
+        for idx, w in ((i0, 1.0 - w1), (i0 + 1, w1)):
+            np.add.at(self._w, (r3, idx % H), np.repeat(w[..., None], 2, axis=-1))
+            np.add.at(self._wy, (r3, idx % H), w[..., None] * meas)
+        # the map over [k - back, k + N]; cells past the reach are unknown
+        N, B = self.n_steps, self._back
+        off = np.arange(-B, N + 1)
+        cells = k[:, None] + off[None, :]
+        ring = cells % H
+        w = self._w[rows[:, None], ring]  # (n, C, 2)
+        wy = self._wy[rows[:, None], ring]
+        known = (w > 0.0) & (off[None, :, None] <= ahead[:, None, None]) \
+            & (cells[..., None] >= 0)
+        vals = np.where(known, wy / np.where(known, w, 1.0), 0.0)
+        filled = _fill(np.moveaxis(vals, 1, -1), np.moveaxis(known, 1, -1), self.a)
+        filled = np.moveaxis(filled, -1, 1)  # (n, C, 2)
+        steps = np.arange(N + 1)
+        seq = np.empty((n, N + 1, 4))
+        seq[:, :, :2] = filled[:, B:, :]
+        # the rear wheels: L behind the front axle, between cells
+        pos = B + steps[None, :] - self.wheelbase_m / cell[:, None]  # (n, N + 1)
+        pos = np.clip(pos, 0.0, B + N)
+        j0 = np.minimum(np.floor(pos).astype(np.int64), B + N - 1)
+        f = (pos - j0)[..., None]
+        lo = filled[rows[:, None], j0]
+        hi = filled[rows[:, None], j0 + 1]
+        seq[:, :, 2:] = lo + f * (hi - lo)
+        seq[:, 0, :] = road
+        return seq
+
+
+def _fill(vals: NDArray, known: NDArray, a: float) -> NDArray:
+    """``vals (..., C)`` with the unknown entries filled: linearly between the known ones
+    around them, the first known one before it, and ``a^m`` times the last known one ``m``
+    cells past it (the random-walk prediction); 0 where nothing is known."""
+    C = vals.shape[-1]
+    idx = np.arange(C)
+    prev = np.maximum.accumulate(np.where(known, idx, -1), axis=-1)
+    nxt = np.flip(np.minimum.accumulate(np.flip(np.where(known, idx, C), -1), axis=-1), -1)
+    pv = np.take_along_axis(vals, np.maximum(prev, 0), -1)
+    nv = np.take_along_axis(vals, np.minimum(nxt, C - 1), -1)
+    span = np.maximum(nxt - prev, 1)
+    lin = pv + (nv - pv) * (idx - prev) / span
+    tail = pv * a ** np.maximum(idx - prev, 0)
+    out = np.where(prev < 0, nv, np.where(nxt >= C, tail, lin))
+    out = np.where(known, vals, out)
+    return np.where((prev < 0) & (nxt >= C), 0.0, out)

@@ -1,7 +1,8 @@
 """The control benchmark: every controller on the same evaluation episodes, with intervals.
 
 :func:`run_benchmark` evaluates every controller of :data:`busuq.controllers.CONTROLLERS`
-(each preview controller once per preview mode) and every shipped policy
+(each preview controller once per preview mode, the LQR and the LQG also scheduled on the
+mass estimate: :data:`DEFAULT_DESIGN_MASSES`) and every shipped policy
 (:func:`busuq.evaluation.shipped_policies`) on the same episodes: the reset seeds
 ``EVAL_SEED_BASE + 1000 seed + j`` of :func:`busuq.evaluation.eval_seeds`, so mass, road
 class, speed and road of episode ``j`` are the same for every controller, whatever its
@@ -67,7 +68,8 @@ from busuq.intervals import Interval, hierarchical_change_interval, paired_chang
 from busuq.utils.atomic import atomic_open, atomic_path
 from busuq.utils.validation import check_count, check_number
 
-__all__ = ["BENCHMARK_FILES", "DEFAULT_EPISODES", "DEFAULT_PREVIEWS", "DEFAULT_SEED", "Entry",
+__all__ = ["BENCHMARK_FILES", "DEFAULT_DESIGN_MASSES", "DEFAULT_EPISODES", "DEFAULT_PREVIEWS",
+           "DEFAULT_SEED", "Entry",
            "benchmark_entries", "benchmark_markdown", "decile_groups", "observed_inputs",
            "run_benchmark"]
 
@@ -78,6 +80,11 @@ DEFAULT_SEED = 1
 #: Preview modes a preview controller (one whose own default is a preview) is run with by
 #: default, each its own row.
 DEFAULT_PREVIEWS = ("lookahead", "wheelbase")
+#: Design masses a controller is run with by default besides its own (each its own row):
+#: the LQR and the LQG scheduled on the mass estimate, which a bus with the mass estimator
+#: can run (:mod:`busuq.controllers.scheduling`).
+DEFAULT_DESIGN_MASSES: dict[str, tuple[str, ...]] = {"lqr": ("estimate",),
+                                                     "lqg": ("estimate",)}
 #: The files :func:`run_benchmark` writes together at the end.
 BENCHMARK_FILES = ("benchmark.json", "report.md", "improvement.png", "deciles.png")
 #: Mass groups of the per-decile statistics (each needs 2 episodes for an interval).
@@ -140,6 +147,8 @@ def _controller_entries(name: str, cls: type, previews: Sequence[str] | None,
     if "design_mass" in taken and design_masses:
         masses = list(design_masses)
         used.add("design_mass")
+    elif "design_mass" in taken:  # its own, and the defaults' other rows
+        masses += [m for m in DEFAULT_DESIGN_MASSES.get(name, ()) if m != own_mass]
     out = []
     for mode in modes:
         for mass in masses:
@@ -188,7 +197,8 @@ def benchmark_entries(policies: Sequence[str] | None = None, *,
             controller's own).
         preview_points: preview points for the preview rows (default: the controller's own).
         design_masses: design masses for the controllers that take ``design_mass`` (one row
-            each; default: the controller's own).
+            each; default: the controller's own, and for a controller of
+            :data:`DEFAULT_DESIGN_MASSES` also those, ``lqr[estimate mass]``).
 
     Returns:
         The rows (labels are unique: the name, and in brackets each option that differs

@@ -136,6 +136,9 @@ def test_train_resume_continues_and_init_model_fine_tunes(tmp_path, capsys):
     ["evaluate", "--policy", "passive", "--preview-distance-m", "-1"],
     ["evaluate", "--policy", "passive", "--preview-points", "0"],
     ["evaluate", "--policy", "passive", "--design-mass", "x"],
+    ["evaluate", "--policy", "lqr", "--design-realism", "x"],
+    ["evaluate", "--study", "benchmark", "--out", "x", "--design-realism", "ideal"],
+    ["evaluate", "--study", "robustness", "--out", "x", "--design-realism", "ideal"],
     ["evaluate", "--policy", "skyhook", "--preview", "lookahead"],
     ["evaluate", "--policy", "default", "--design-mass", "true"],
     ["train", "--timesteps", "0", "--out", "x"],
@@ -237,7 +240,10 @@ def test_evaluate_rrd_bad_path_is_one_line_exit_2(tmp_path, capsys) -> None:
     (["--preview", "foo"], ["--preview", "'foo'", "none", "lookahead", "wheelbase"]),
     (["--preview-distance-m", "-1"], ["--preview-distance-m", "-1.0 m", "(0, 50] m"]),
     (["--preview-points", "200"], ["--preview-points", "200", "[1, 100]"]),
-    (["--design-mass", "x"], ["--design-mass", "'x'", "nominal", "true", "estimate"]),
+    (["--design-mass", "x"], ["--design-mass", "'x'", "robust", "nominal", "true",
+                              "estimate"]),
+    (["--design-realism", "real"], ["--design-realism", "'real'", "ideal", "as_built"]),
+    (["--design-realism", "ideal"], ["skyhook", "design_realism"]),
     (["--preview", "lookahead"], ["skyhook", "preview"]),
 ])
 def test_controller_option_errors_name_flag_value_and_range(argv, words, capsys) -> None:
@@ -269,8 +275,10 @@ def test_benchmark_cli_writes_its_files(tmp_path, capsys) -> None:
     assert out["study"] == "benchmark" and out["out"] == str(tmp_path)
     for name in ("benchmark.json", "report.md", "improvement.png", "deciles.png"):
         assert (tmp_path / name).stat().st_size > 0
-    assert [c["label"] for c in out["controllers"]][0] == "lqr"  # ranked by W_k change
-    assert {c["label"] for c in out["controllers"]} == {"passive", "skyhook", "lqr"}
+    # ranked by W_k change; the LQR also scheduled on the mass estimate (a default row)
+    assert [c["label"] for c in out["controllers"]][-1] == "passive"
+    assert {c["label"] for c in out["controllers"]} == {"passive", "skyhook", "lqr",
+                                                        "lqr[estimate mass]"}
     cmd = ("busuq evaluate --study benchmark --out " + str(tmp_path) + " --policies "
            "skyhook,lqr --episodes 20 --seed 2 --duration-s 0.3 --resamples 200")
     assert out["command"] == cmd and cmd in (tmp_path / "report.md").read_text()

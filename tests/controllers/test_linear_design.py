@@ -13,6 +13,7 @@ from busuq.controllers.linear import (
     cost_outputs,
     discrete_model,
     kalman_filter,
+    rigid_shift,
     sensor_map,
 )
 from busuq.envs.linear import system_matrices
@@ -129,14 +130,19 @@ def test_sensor_map_is_the_env_observation():
 
 def _simulate_filter(kf, model, est, steps, road_increment_std, rng):
     """Run the linear model and the filter side by side; the filter gets the exact sensors
-    and the forces. Returns the errors ``est - xi`` after each correction."""
+    and the forces. Returns the errors ``T z - xi`` after each correction, modulo the rigid
+    shift (the shift that leaves the error's road without a plane component)."""
     a = model.road_leak
+    S = rigid_shift(_corner_jacobian())
+    pinv = np.linalg.pinv(_corner_jacobian())
     xi = np.zeros(25)
     xi[14:18] = rng.normal(0, 0.01, 4)
     errs = []
     for _ in range(steps):
-        est = est + kf.L @ (kf.Cy @ xi - kf.Cy @ est)
-        errs.append(est - xi)
+        y = sensor_map(model, _corner_jacobian())[kf.channels] @ xi
+        est = est + kf.L @ (y - kf.Cy @ est)
+        e = kf.T @ est - xi
+        errs.append(e - S @ (pinv @ e[14:18]))
         u = rng.normal(0, 1000.0, 4)
         x, r = xi[:14], xi[14:18]
         r1 = a * r + rng.normal(0, road_increment_std, 4)
@@ -145,34 +151,42 @@ def _simulate_filter(kf, model, est, steps, road_increment_std, rng):
     return np.array(errs), xi
 
 
+def test_rigid_shift_changes_no_sensor_and_no_force():
+    model = discrete_model(PARAMS, MASS, DT)
+    S = rigid_shift(_corner_jacobian())
+    np.testing.assert_allclose(sensor_map(model, _corner_jacobian()) @ S, 0.0, atol=1e-12)
+    J = model.jacobian
+    np.testing.assert_allclose(J @ S[:7], 0.0, atol=1e-15)  # no deflection
+    np.testing.assert_allclose(S[3:7] - S[14:18], 0.0)  # no tyre deflection
+
+
 def test_kalman_filter_converges_on_the_linear_model():
     """From a wrong initial estimate, on the linear model driven by random forces, the
-    estimate converges. With the road following the filter's model exactly, the deflections,
-    their rates and the body velocities lose a factor 1,000 of their error within a second;
-    what remains is the share of the absolute level of body, wheels and road together, which
-    the sensors see only through the road model's leak and which decays slowly (the tyre
-    deflection's error with it). With a random road the filter tracks the deflections and
-    their rates closely."""
+    estimate converges modulo the rigid shift of body, wheels and road (which no sensor
+    sees): every mode of the filter's error decays (no slow mode of the absolute level), the
+    error loses a factor 1,000 within a second and all of it within 8 s. With a random road
+    the filter tracks the deflections and their rates closely."""
     model = discrete_model(PARAMS, MASS, DT)
     std = np.repeat(np.array([0.1, 1e-3, 0.01, 1.0, 0.01]) * 0.01, 4)
     kf = kalman_filter(model, _corner_jacobian(), road_rate_std_mps=0.05,
                        accel_noise_std_mps2=0.5, sensor_std=std)
-    assert np.max(np.abs(np.linalg.eigvals((np.eye(25) - kf.L @ kf.Cy) @ kf.F))) < 1.0
+    assert kf.F.shape == (22, 22) and kf.T.shape == (25, 22)
+    np.testing.assert_allclose(kf.T.T @ kf.T, np.eye(22), atol=1e-12)
+    assert np.max(np.abs(np.linalg.eigvals((np.eye(22) - kf.L @ kf.Cy) @ kf.F))) < 0.95
     J = model.jacobian
 
     def fast(e):  # deflections, deflection rates, body velocities
         return np.abs(np.c_[e[:, :7] @ J.T, e[:, 7:14] @ J.T, e[:, 7:10]]).max(axis=1)
 
     rng = np.random.default_rng(2)
-    prior = rng.normal(0, [0.02] * 7 + [0.2] * 7 + [0.02] * 4 + [0.2] * 7)
+    prior = kf.T.T @ rng.normal(0, [0.02] * 7 + [0.2] * 7 + [0.02] * 4 + [0.2] * 7)
     errs, _ = _simulate_filter(kf, model, prior, 800, 0.0, rng)
     e = fast(errs)
     assert e[100] < 1e-3 * e[0] and e[-1] < 2e-5 * e[0]
-    tyre = np.abs(errs[:, 3:7] - errs[:, 14:18]).max(axis=1)
-    assert tyre[-1] < 0.05 * tyre[0]
-    assert np.abs(errs[-1]).max() < np.abs(errs[0]).max()
+    whole = np.abs(errs).max(axis=1)
+    assert whole[-1] < 1e-6 * whole[0]
     # with a random road the filter does not see: deflections within 0.1 mm, rates 1 mm/s
-    errs, _ = _simulate_filter(kf, model, np.zeros(25), 1500, 0.05 * DT, rng)
+    errs, _ = _simulate_filter(kf, model, np.zeros(22), 1500, 0.05 * DT, rng)
     e = errs[500:]
     assert np.sqrt(np.mean((e[:, :7] @ J.T) ** 2)) < 1e-4
     assert np.sqrt(np.mean((e[:, 7:14] @ J.T) ** 2)) < 1e-3

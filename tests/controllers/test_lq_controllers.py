@@ -173,6 +173,10 @@ def test_bad_options_rejected():
         LQR.env_requirements(horizon=3)
     with pytest.raises(ValueError, match="design_mass='exact' is not one of"):
         PreviewLQR.env_requirements(design_mass="exact")
+    with pytest.raises(ValueError, match="design_realism='real' is not one of"):
+        LQG.env_requirements(design_realism="real")
+    with pytest.raises(ValueError, match="design_realism='real' is not one of"):
+        LQR(BusAirSuspensionEnv(**FULL), design_realism="real")
     with pytest.raises(ValueError, match="preview='ahead' is not one of"):
         PreviewLQR.env_requirements(preview="ahead")
     with pytest.raises(ValueError, match="preview_points=0 is outside"):
@@ -189,7 +193,8 @@ def test_bad_options_rejected():
         PreviewLQR(BusAirSuspensionEnv(**FULL))
     env = BusAirSuspensionEnv(**PreviewLQR.env_requirements(preview_distance_m=4.0))
     with pytest.raises(ValueError, match="preview_distance_m=6.0 differs"):
-        PreviewLQR(env)
+        PreviewLQR(env, preview_distance_m=6.0)
+    PreviewLQR(env)  # the env's own preview by default
     with pytest.raises(ValueError, match="reference_damping_n_s_per_m=50000.0 N s/m"):
         ClippedLQR(BusAirSuspensionEnv(observe_full_state=True),
                    reference_damping_n_s_per_m=50_000.0)
@@ -209,7 +214,7 @@ def test_lqg_tracks_the_state_and_resets_with_the_episode():
     def record(obs, action, env):
         if ctrl.posterior is not None:
             x = np.concatenate([obs[:, sl[k]] for k in ("body_qpos", "wheel_qpos_m")], 1)
-            J = ctrl.schedule.nominal.lq.model.jacobian
+            J = ctrl.schedule.fixed.lq.model.jacobian
             errs.append((ctrl.posterior[:, :7] - x) @ J.T)
             defl.append(x @ J.T)
 

@@ -272,7 +272,8 @@ def small_study(tmp_path_factory):
 
 
 def _runs(out: Path) -> dict[str, dict]:
-    return {p.stem: json.loads(p.read_text())["row"] for p in (out / "runs").glob("*.json")}
+    rows = [json.loads(p.read_text())["row"] for p in (out / "runs").glob("*.json")]
+    return {r["label"]: r for r in rows}
 
 
 def test_benchmark_files_and_json_keys(small_study) -> None:
@@ -285,7 +286,8 @@ def test_benchmark_files_and_json_keys(small_study) -> None:
     assert res["settings"]["episodes"] == 20 and res["settings"]["seed"] == 3
     assert res["settings"]["eval_seeds"] == [eval_seeds(3, 20)[0], eval_seeds(3, 20)[-1]]
     labels = [c["label"] for c in res["controllers"]]
-    assert sorted(labels) == sorted(["passive", "skyhook", "lqr", "ppo_semi_active",
+    assert sorted(labels) == sorted(["passive", "skyhook", "lqr", "lqr[estimate mass]",
+                                     "ppo_semi_active",
                                      "ppo_semi_active_ass1", "two_seeds"])
     for c in res["controllers"]:
         assert set(c) >= CONTROLLER_KEYS, c["label"]
