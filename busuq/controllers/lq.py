@@ -290,6 +290,8 @@ class ModelBasedController(Controller):
         """``(n, n_actuator_states)`` the design model's actuator states, from the tracked
         commands: the forces (active), or the forces beyond ``c_ref`` the tracked
         coefficients give at the measured extension rate (semi-active)."""
+        if self.tracker.state.shape[0] != obs.shape[0]:
+            self.tracker.reset_rows(np.ones(obs.shape[0], dtype=bool))
         st = self.tracker.state
         if self.action_mode != "semi_active" or not st.shape[1]:
             return st

@@ -49,27 +49,6 @@ def _corner_jacobian():
     return np.stack([np.ones(4), ys, xs], axis=1)
 
 
-class _Settings:
-    """An env's settings with realism values added (what the controllers read)."""
-
-    def __init__(self, base, values):
-        self._base, self._values = base, dict(values)
-
-    def __getattr__(self, name):
-        if name in self._values:
-            return self._values[name]
-        return getattr(self._base, name)
-
-
-def _env_with(env, **values):
-    """``env`` whose settings carry the realism ``values`` (an unwrapped-env stand-in)."""
-    u = env.unwrapped
-    out = SimpleNamespace(settings=_Settings(u.settings, values), obs_slices=u.obs_slices,
-                          preview_distances_m=getattr(u, "preview_distances_m", None))
-    out.unwrapped = out
-    return out
-
-
 # ----------------------------------------------------------------------------- the model
 def _continuous(mass_kg):
     M, C, K, Br = (a[0] if a.ndim == 3 else a for a in system_matrices(PARAMS, mass_kg))
@@ -181,11 +160,11 @@ def test_zero_lag_and_delay_is_the_ideal_model():
 @pytest.mark.parametrize("cls, kw", [
     (LQR, {}), (PreviewLQR, {}), (ClippedLQR, {}), (ClippedPreviewLQR, {}), (LQG, {}),
 ])
-def test_as_built_design_of_a_bus_without_imperfections_is_the_ideal_design(cls, kw):
+def test_as_built_design_of_a_bus_without_imperfections_is_the_ideal_design(cls, kw, with_realism):
     """On a bus whose realism values are all zero, the as-built design is the ideal one,
     exactly (the same gains, filter and preview gains)."""
     env = BusAirSuspensionEnv(**cls.env_requirements(**kw))
-    zero = _env_with(env, **ZERO)
+    zero = with_realism(env, **ZERO)
     ideal = cls(env, design_realism="ideal", **kw)
     built = cls(zero, design_realism="as_built", **kw)
     own = cls(zero, **kw)
@@ -203,9 +182,9 @@ def test_as_built_design_of_a_bus_without_imperfections_is_the_ideal_design(cls,
             assert type(c.preview) is type(ideal.preview)
 
 
-def test_design_bus_reads_the_env_settings():
+def test_design_bus_reads_the_env_settings(with_realism):
     env = BusAirSuspensionEnv(**PreviewLQR.env_requirements())
-    s = _env_with(env, **AS_BUILT).settings
+    s = with_realism(env, **AS_BUILT).settings
     name, bus = design_bus(s, None)
     assert name == "as_built" and bus.actuator_delay_steps == 1
     assert bus.camera and bus.preview_range_m == (4.5, 15.0)
@@ -216,9 +195,9 @@ def test_design_bus_reads_the_env_settings():
 
 
 # ----------------------------------------------------------------------------- the filter
-def test_as_built_lqg_filters_12_sensors_weighted_by_their_noise():
+def test_as_built_lqg_filters_12_sensors_weighted_by_their_noise(with_realism):
     env = BusAirSuspensionEnv(**LQG.env_requirements())
-    ctrl = LQG(_env_with(env, **AS_BUILT))
+    ctrl = LQG(with_realism(env, **AS_BUILT))
     assert ctrl.design_realism == "as_built"
     np.testing.assert_array_equal(ctrl.channels, np.r_[0:8, 12:16])
     floor = np.repeat(np.array(LQG.SENSOR_SCALE) * 0.01, 4)[np.r_[0:8, 12:16]]
@@ -228,7 +207,7 @@ def test_as_built_lqg_filters_12_sensors_weighted_by_their_noise():
     assert d.K.shape == (4, 14 + 4 + 4) and d.kf.Bf.shape == (22, 12)
     np.testing.assert_allclose(d.kf.sensor_noise, np.diag(ctrl.sensor_std ** 2))
     # without the leak the filter keeps all 20 sensors
-    ctrl20 = LQG(_env_with(env, **{**AS_BUILT, "velocity_leak_time_constant_s": 0.0}))
+    ctrl20 = LQG(with_realism(env, **{**AS_BUILT, "velocity_leak_time_constant_s": 0.0}))
     assert ctrl20.channels.size == 20
 
 
@@ -351,7 +330,7 @@ def test_camera_preview_beyond_its_reach_is_the_random_walk_prediction():
 
 @pytest.mark.parametrize("name", ["lqr", "clipped_lqr", "lqg", "preview_lqr",
                                   "clipped_preview_lqr", "mpc_active", "mpc_semi_active"])
-def test_as_built_designs_act_and_track_their_actuator(name):
+def test_as_built_designs_act_and_track_their_actuator(name, with_realism):
     """Each model-based controller designed as built (lag and delay per action mode, noisy
     sensors, the camera) builds, is stable on the fleet, gives actions in [-1, 1] (a
     semi-active one only coefficients in the damping range), and tracks the actuator from
@@ -365,7 +344,7 @@ def test_as_built_designs_act_and_track_their_actuator(name):
     values = {**AS_BUILT, **({"actuator_time_constant_s": 0.015, "actuator_delay_steps": 0}
                              if semi else {})}
     env = BusAirSuspensionVectorEnv(2, **req, episode_duration_s=0.3)
-    ctrl = cls(_env_with(env, **values))
+    ctrl = cls(with_realism(env, **values))
     assert ctrl.design_realism == "as_built"
     assert ctrl.tracker.n_states == (4 if semi else 8)
     assert ctrl.fleet_spectral_radius() <= np.exp(-DT / 5.0)

@@ -42,6 +42,26 @@ def test_mpc_without_active_constraints_is_the_lqr_it_is_built_on(horizon):
     assert mpc.qp_rows == 0 and mpc.fallback_steps == 0
 
 
+def test_as_built_mpc_without_active_constraints_is_the_as_built_lqr(with_realism):
+    """Designed for the lag and the delay (the actuator's states in the model), the MPC
+    without an active constraint is the as-built LQR, at any tracked actuator state."""
+    env = BusAirSuspensionVectorEnv(3, **FULL, max_active_force_n=20_000.0,
+                                    episode_duration_s=1.0)
+    built = with_realism(env, actuator_time_constant_s=0.02, actuator_delay_steps=1)
+    w = {"q_tyre": 0.5, "r_force": 0.002 * 4.0**2}
+    lqr = LQR(built, **w)
+    mpc = ActiveMPC(built, horizon=10, **w)
+    assert lqr.tracker.n_states == mpc.tracker.n_states == 8
+    rng = np.random.default_rng(7)
+    for o in _observations(env, 60, [21, 22, 23])[5:]:
+        st = rng.normal(0, 300.0, (3, 8))
+        lqr.tracker.state, mpc.tracker.state = st.copy(), st.copy()
+        ref = lqr.forces(o)
+        np.testing.assert_allclose(mpc.forces(o), ref, rtol=1e-6,
+                                   atol=1e-7 * np.abs(ref).max())
+    assert mpc.qp_rows == 0 and mpc.fallback_steps == 0
+
+
 def test_mpc_solves_the_constrained_program():
     """With a small actuator the force bounds are active; OSQP's solution is the optimum of
     the program (an independent bound-constrained solver agrees), and the applied forces
