@@ -45,7 +45,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "profile; default: the env's, ideal)")
     p.add_argument("--design-realism", default=None,
                    help="the bus the model-based controllers are designed for: ideal or "
-                        "as_built (default: the bus they run on, --realism)")
+                        "as_built (benchmark: a comma list, one row each; default: the bus "
+                        "they run on, --realism)")
     p.add_argument("--episodes", type=int, default=None,
                    help="episodes (default 32; benchmark: 512 per controller)")
     p.add_argument("--seed", type=int, default=None,
@@ -121,7 +122,7 @@ def run(args: argparse.Namespace) -> int:
     if args.study != "mass":
         _refuse(args, {"--runs": args.runs}, "--policy or --study benchmark / robustness")
     if args.study is not None:
-        _refuse(args, {"--realism": args.realism, "--design-realism": args.design_realism},
+        _refuse(args, {"--realism": args.realism},
                 f"--study {args.study} (it evaluates the ideal bus)")
     if args.study == "benchmark":
         return _run_benchmark(args)
@@ -276,16 +277,20 @@ def _run_benchmark(args: argparse.Namespace) -> int:
                             args.resamples, 100)
     previews = _comma_list("--preview", args.preview)
     masses = _comma_list("--design-mass", args.design_mass)
+    realisms = _comma_list("--design-realism", args.design_realism)
     for v in previews or ():
         _check_options({"preview": v})
     for v in masses or ():
         _check_options({"design_mass": v})
+    for v in realisms or ():
+        _check_options({"design_realism": v})
     given = {k: v for k, v in _given_options(args).items()
              if k in ("preview_distance_m", "preview_points")}
     checked = _check_options(given)
     rows = {"policies": _comma_list("--policies", args.policies), "previews": previews,
             "preview_distance_m": checked.get("preview_distance_m"),
-            "preview_points": checked.get("preview_points"), "design_masses": masses}
+            "preview_points": checked.get("preview_points"), "design_masses": masses,
+            "design_realisms": realisms}
     benchmark_entries(**rows)  # every row valid before any folder is made
     check_writable(f"{args.out}/benchmark.json", "--out")
     cmd = ["busuq", "evaluate", "--study", "benchmark", "--out", str(args.out)]
@@ -294,7 +299,9 @@ def _run_benchmark(args: argparse.Namespace) -> int:
                         ("--preview", args.preview),
                         ("--preview-distance-m", args.preview_distance_m),
                         ("--preview-points", args.preview_points),
-                        ("--design-mass", args.design_mass), ("--resamples", args.resamples)):
+                        ("--design-mass", args.design_mass),
+                        ("--design-realism", args.design_realism),
+                        ("--resamples", args.resamples)):
         if value is not None:
             cmd += [flag, f"{value:g}" if isinstance(value, float) else str(value)]
     res = run_benchmark(args.out, **rows, episodes=episodes, seed=seed,

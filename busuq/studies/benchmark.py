@@ -38,6 +38,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import inspect
+import itertools
 import json
 import os
 import re
@@ -128,7 +129,8 @@ def _unique(seq: Sequence[Any]) -> list[Any]:
 
 def _controller_entries(name: str, cls: type, previews: Sequence[str] | None,
                         preview_distance_m: float | None, preview_points: int | None,
-                        design_masses: Sequence[str] | None, used: set[str]) -> list[Entry]:
+                        design_masses: Sequence[str] | None, used: set[str],
+                        design_realisms: Sequence[str] | None = None) -> list[Entry]:
     taken = controller_options(cls)
     empty = inspect.Parameter.empty
     modes: list[str | None] = [None]
@@ -149,31 +151,37 @@ def _controller_entries(name: str, cls: type, previews: Sequence[str] | None,
         used.add("design_mass")
     elif "design_mass" in taken:  # its own, and the defaults' other rows
         masses += [m for m in DEFAULT_DESIGN_MASSES.get(name, ()) if m != own_mass]
+    realisms: list[str | None] = [None]
+    if "design_realism" in taken and design_realisms:
+        realisms = list(design_realisms)
+        used.add("design_realism")
     out = []
-    for mode in modes:
-        for mass in masses:
-            opts: dict[str, Any] = {}
-            parts: list[str] = []
-            if mode is not None:
-                opts["preview"] = mode
-                if mode != own_mode:
-                    parts.append(mode)
-                if (mode == "lookahead" and preview_distance_m is not None
-                        and "preview_distance_m" in taken):
-                    opts["preview_distance_m"] = preview_distance_m
-                    parts.append(f"{preview_distance_m:g} m")
-                    used.add("preview_distance_m")
-                if (mode != "none" and preview_points is not None
-                        and "preview_points" in taken):
-                    opts["preview_points"] = preview_points
-                    parts.append(f"{preview_points} points")
-                    used.add("preview_points")
-            if mass is not None:
-                opts["design_mass"] = mass
-                if mass != own_mass:
-                    parts.append(f"{mass} mass")
-            label = f"{name}[{', '.join(parts)}]" if parts else name
-            out.append(Entry(label, name, opts))
+    for mode, mass, realism in itertools.product(modes, masses, realisms):
+        opts: dict[str, Any] = {}
+        parts: list[str] = []
+        if mode is not None:
+            opts["preview"] = mode
+            if mode != own_mode:
+                parts.append(mode)
+            if (mode == "lookahead" and preview_distance_m is not None
+                    and "preview_distance_m" in taken):
+                opts["preview_distance_m"] = preview_distance_m
+                parts.append(f"{preview_distance_m:g} m")
+                used.add("preview_distance_m")
+            if (mode != "none" and preview_points is not None
+                    and "preview_points" in taken):
+                opts["preview_points"] = preview_points
+                parts.append(f"{preview_points} points")
+                used.add("preview_points")
+        if mass is not None:
+            opts["design_mass"] = mass
+            if mass != own_mass:
+                parts.append(f"{mass} mass")
+        if realism is not None:
+            opts["design_realism"] = realism
+            parts.append(f"{realism} design")
+        label = f"{name}[{', '.join(parts)}]" if parts else name
+        out.append(Entry(label, name, opts))
     return out
 
 
@@ -181,7 +189,8 @@ def benchmark_entries(policies: Sequence[str] | None = None, *,
                       previews: Sequence[str] | None = None,
                       preview_distance_m: float | None = None,
                       preview_points: int | None = None,
-                      design_masses: Sequence[str] | None = None) -> list[Entry]:
+                      design_masses: Sequence[str] | None = None,
+                      design_realisms: Sequence[str] | None = None) -> list[Entry]:
     """The benchmark's rows: every named controller (with its option variants) and policy.
 
     Args:
@@ -199,6 +208,8 @@ def benchmark_entries(policies: Sequence[str] | None = None, *,
         design_masses: design masses for the controllers that take ``design_mass`` (one row
             each; default: the controller's own, and for a controller of
             :data:`DEFAULT_DESIGN_MASSES` also those, ``lqr[estimate mass]``).
+        design_realisms: what the controllers that take ``design_realism`` are designed
+            for (one row each, ``lqr[ideal design]``; default: the bus they run on).
 
     Returns:
         The rows (labels are unique: the name, and in brackets each option that differs
@@ -214,6 +225,8 @@ def benchmark_entries(policies: Sequence[str] | None = None, *,
         check_options({"preview": v})
     for v in design_masses or ():
         check_options({"design_mass": v})
+    for v in design_realisms or ():
+        check_options({"design_realism": v})
     if preview_distance_m is not None:
         check_options({"preview_distance_m": preview_distance_m})
     if preview_points is not None:
@@ -233,7 +246,7 @@ def benchmark_entries(policies: Sequence[str] | None = None, *,
     for name in chosen:
         if name in CONTROLLERS:
             out += _controller_entries(name, CONTROLLERS[name], previews, preview_distance_m,
-                                       preview_points, design_masses, used)
+                                       preview_points, design_masses, used, design_realisms)
             continue
         path = policy_path(name, shipped)
         if path is None:
@@ -246,7 +259,8 @@ def benchmark_entries(policies: Sequence[str] | None = None, *,
     given = {"preview": ("previews", previews),
              "preview_distance_m": ("preview_distance_m", preview_distance_m),
              "preview_points": ("preview_points", preview_points),
-             "design_mass": ("design_masses", design_masses)}
+             "design_mass": ("design_masses", design_masses),
+             "design_realism": ("design_realisms", design_realisms)}
     for key, (arg, value) in given.items():
         if value not in (None, (), []) and key not in used:
             raise ValueError(f"{arg}={value!r} is given but no selected controller takes "
@@ -490,7 +504,8 @@ def run_benchmark(out_dir: str | Path, *, policies: Sequence[str] | None = None,
                   episodes: int = DEFAULT_EPISODES, seed: int = DEFAULT_SEED,
                   duration_s: float | None = None, previews: Sequence[str] | None = None,
                   preview_distance_m: float | None = None, preview_points: int | None = None,
-                  design_masses: Sequence[str] | None = None, batch_size: int = 256,
+                  design_masses: Sequence[str] | None = None,
+                  design_realisms: Sequence[str] | None = None, batch_size: int = 256,
                   n_resamples: int = 10_000, confidence: float = 0.95,
                   bootstrap_seed: int = 0, resume: bool = True,
                   progress: bool = False, command: str | None = None) -> dict[str, Any]:
@@ -498,8 +513,8 @@ def run_benchmark(out_dir: str | Path, *, policies: Sequence[str] | None = None,
 
     Args:
         out_dir: the output folder.
-        policies, previews, preview_distance_m, preview_points, design_masses: the rows
-            (:func:`benchmark_entries`).
+        policies, previews, preview_distance_m, preview_points, design_masses,
+            design_realisms: the rows (:func:`benchmark_entries`).
         episodes: episodes per controller (the same for all; at least 20, two per mass
             decile).
         seed: evaluation seed index (reset seeds :func:`busuq.evaluation.eval_seeds`).
@@ -527,7 +542,8 @@ def run_benchmark(out_dir: str | Path, *, policies: Sequence[str] | None = None,
                                                        600.0, lo_open=True)
     entries = benchmark_entries(policies, previews=previews,
                                 preview_distance_m=preview_distance_m,
-                                preview_points=preview_points, design_masses=design_masses)
+                                preview_points=preview_points, design_masses=design_masses,
+                                design_realisms=design_realisms)
     out = Path(out_dir)
     run_dir = out / "runs"
     seeds = eval_seeds(seed, episodes)
@@ -594,6 +610,7 @@ def run_benchmark(out_dir: str | Path, *, policies: Sequence[str] | None = None,
                      "preview_distance_m": preview_distance_m,
                      "preview_points": preview_points,
                      "design_masses": list(design_masses) if design_masses else None,
+                     "design_realisms": list(design_realisms) if design_realisms else None,
                      "n_resamples": n_resamples, "confidence": confidence,
                      "bootstrap_seed": bootstrap_seed},
         "reference": REFERENCE,

@@ -229,6 +229,8 @@ def test_rows_of_a_preview_controller(dummy) -> None:
      r"preview_distance_m=-1.0 m .*\(0, 50\] m"),
     ({"policies": ["dummy"], "preview_points": 0}, r"preview_points=0 .*\[1, 100\]"),
     ({"policies": ["dummy"], "design_masses": ["x"]}, "design_mass='x'"),
+    ({"policies": ["lqr"], "design_realisms": ["real"]}, "design_realism='real'"),
+    ({"policies": ["skyhook"], "design_realisms": ["ideal"]}, "no selected controller takes"),
     ({"policies": ["bangbang"]}, "bangbang"),
     ({"policies": []}, "empty"),
     ({"policies": ["skyhook", "skyhook"]}, "more than once"),
@@ -236,6 +238,21 @@ def test_rows_of_a_preview_controller(dummy) -> None:
 def test_bad_rows_are_refused(dummy, kwargs, match) -> None:
     with pytest.raises(ValueError, match=match):
         benchmark_entries(**kwargs)
+
+
+def test_default_rows_of_the_model_based_controllers() -> None:
+    """The LQR and the LQG also scheduled on the mass estimate by default; each design
+    realism asked for is a row of every controller that takes it."""
+    rows = benchmark_entries(["lqr", "lqg", "mpc_active", "skyhook"])
+    assert [r.label for r in rows] == ["passive", "lqr", "lqr[estimate mass]", "lqg",
+                                       "lqg[estimate mass]", "mpc_active", "skyhook"]
+    assert rows[2].options == {"design_mass": "estimate"} and rows[1].options == {}
+    rows = benchmark_entries(["lqr"], design_masses=["true"])
+    assert [r.label for r in rows] == ["passive", "lqr[true mass]"]
+    rows = benchmark_entries(["clipped_lqr", "skyhook"], design_realisms=["ideal", "as_built"])
+    assert [r.label for r in rows] == ["passive", "clipped_lqr[ideal design]",
+                                       "clipped_lqr[as_built design]", "skyhook"]
+    assert rows[1].options == {"design_realism": "ideal"}
 
 
 def test_decile_groups_rank_the_episodes_by_mass() -> None:
