@@ -59,9 +59,12 @@ Z_LIMIT = 8.0
 SENSOR_ENTRIES = ("corner_accel_mps2", "deflection_m", "deflection_rate_mps",
                   "wheel_accel_mps2", "corner_velocity_mps")
 #: Observation entries no deployable policy may see: the full state and the road under the
-#: wheels (``observe_full_state``). The exact mass (``observe_mass`` with
-#: ``mass_noise_std_kg = 0``) is refused by :func:`policy_env_kwargs` as well.
-PRIVILEGED_ENTRIES = ("body_qpos", "wheel_qpos_m", "body_qvel", "wheel_qvel_mps", "road_m")
+#: wheels (``observe_full_state``), with the as-built bus's extras (the actuators' state,
+#: the true road ahead). The exact mass (``observe_mass`` with ``mass_noise_std_kg = 0``)
+#: is refused by :func:`policy_env_kwargs` as well.
+PRIVILEGED_ENTRIES = ("body_qpos", "wheel_qpos_m", "body_qvel", "wheel_qvel_mps", "road_m",
+                      "actuator_applied", "actuator_pending", "preview_true_left_m",
+                      "preview_true_right_m")
 #: Env keywords that define what a policy observes and how it acts (kept in its config).
 _POLICY_ENV_KEYS = ("action_mode", "control_period_s", "timestep_s",
                     "damping_range_n_s_per_m", "max_active_force_n", "stroke_limit_m",

@@ -41,6 +41,30 @@
  * which travels with the state in mujoco.rollout and mujoco.batch, and the force is
  * evaluated at a tiny positive height so that no NaN enters the solver; busuq's Python side
  * checks userdata and raises SimulationDiverged. Actuators without a tag get 0.
+ *
+ * busuq_act_dyn (installed as mjcb_act_dyn) dispatches on the actuator's dynprm[0]:
+ *
+ *   7304 = an actuator lag (the env's as-built damper or active actuator): the activation u
+ *     is the applied damping coefficient / force, ctrl the command; over one physics step h
+ *
+ *       u' = ctrl + (u - ctrl) exp(-h / tau)          (tau = dynprm[1]; tau = 0: u' = ctrl)
+ *
+ *     the exact first-order lag for a command held over the step, then (dynprm[2] = R > 0)
+ *     limited to |u' - u| <= R h (a force-rate limit). Returns (u' - u) / h, so that the
+ *     Euler update lands on u'.
+ *   7303 = the W_k comfort filter (actdim 9): activations [x (8), v_prev]; dynprm[1] the
+ *     index of a numeric field holding Phi (8 x 8, row-major) then Gamma (8), dynprm[2]
+ *     the dof whose velocity v is filtered (the body heave). At step n it advances the
+ *     exactly discretised W_k filter by the previous step's acceleration,
+ *
+ *       x' = Phi x + Gamma (v - v_prev) / h,      v_prev' = v,
+ *
+ *     (with Euler, (v_n - v_{n-1}) / h is exactly the acceleration the integrator applied
+ *     over step n - 1) and writes act_dot = (x' - x) / h, (v - v_prev) / h itself (MuJoCo
+ *     leaves act_dot to a callback whose actuator has more than one activation). After a
+ *     step the activations thus hold the filter state one physics step behind the time;
+ *     busuq's episode core completes the last step from the current velocity.
+ *   otherwise the orifice reservoir (biasprm[0] = 7302, see above).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -49,6 +73,9 @@
 
 #define BUSUQ_TAG 7301.0
 #define BUSUQ_RESERVOIR_TAG 7302.0
+#define BUSUQ_WK_TAG 7303.0
+#define BUSUQ_LAG_TAG 7304.0
+#define BUSUQ_WK_STATES 8
 
 /* The spring height h = h_m0 + d of actuator id, flagging a crushed spring. */
 static mjtNum busuq_height(const mjModel* m, const mjData* d, int id, const mjtNum* prm) {
@@ -118,6 +145,57 @@ mjtNum busuq_reservoir_dyn(const mjModel* m, const mjData* d, int id) {
   mjtNum a = d->act[m->actuator_actadr[id]];
   mjtNum dt = m->opt.timestep;
   return (busuq_reservoir_next(prm, a, h, dt) - a) / dt;
+}
+
+/* The lag's activation rate over one step (see the header). */
+static mjtNum busuq_lag_dyn(const mjModel* m, const mjData* d, int id, const mjtNum* dprm) {
+  const int adr = m->actuator_actadr[id];
+  const mjtNum h = m->opt.timestep;
+  const mjtNum u = d->act[adr], cmd = d->ctrl[id];
+  const mjtNum tau = dprm[1], rate = dprm[2];
+  mjtNum next = tau > 0 ? cmd + (u - cmd) * exp(-h / tau) : cmd;
+  if (rate > 0) {
+    const mjtNum lim = rate * h;
+    if (next - u > lim) next = u + lim;
+    else if (u - next > lim) next = u - lim;
+  }
+  return (next - u) / h;
+}
+
+/* The W_k filter's step (see the header); writes act_dot of its 9 activations. */
+static void busuq_wk_dyn(const mjModel* m, const mjData* d, int id, const mjtNum* dprm) {
+  const int adr = m->actuator_actadr[id];
+  const int nid = (int)dprm[1], dof = (int)dprm[2];
+  if (m->actuator_actnum[id] != BUSUQ_WK_STATES + 1 || nid < 0 || nid >= m->nnumeric
+      || m->numeric_size[nid] != BUSUQ_WK_STATES * (BUSUQ_WK_STATES + 1) || dof < 0
+      || dof >= m->nv) {
+    return; /* not a busuq W_k filter: no dynamics */
+  }
+  const mjtNum* phi = m->numeric_data + m->numeric_adr[nid];
+  const mjtNum* gamma = phi + BUSUQ_WK_STATES * BUSUQ_WK_STATES;
+  const mjtNum h = m->opt.timestep;
+  const mjtNum* x = d->act + adr;
+  mjtNum* xdot = ((mjData*)d)->act_dot + adr; /* this callback's own outputs */
+  const mjtNum v = d->qvel[dof];
+  const mjtNum accel = (v - x[BUSUQ_WK_STATES]) / h;
+  for (int i = 0; i < BUSUQ_WK_STATES; i++) {
+    mjtNum next = gamma[i] * accel;
+    for (int j = 0; j < BUSUQ_WK_STATES; j++) next += phi[BUSUQ_WK_STATES * i + j] * x[j];
+    xdot[i] = (next - x[i]) / h;
+  }
+  xdot[BUSUQ_WK_STATES] = accel;
+}
+
+mjtNum busuq_act_dyn(const mjModel* m, const mjData* d, int id) {
+  const mjtNum* dprm = m->actuator_dynprm + (size_t)id * mjNDYN;
+  if (dprm[0] == BUSUQ_LAG_TAG) {
+    return busuq_lag_dyn(m, d, id, dprm);
+  }
+  if (dprm[0] == BUSUQ_WK_TAG) {
+    busuq_wk_dyn(m, d, id, dprm);
+    return 0;
+  }
+  return busuq_reservoir_dyn(m, d, id);
 }
 
 /*

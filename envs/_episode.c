@@ -3,18 +3,25 @@
  *
  * EpisodeCore (envs/episode.py) keeps, per row (bus), the state vector
  *
- *   S = [qpos (7), qvel (7), qvel_prev (7), road (4), wk_state (nz), mass_estimate (1)
- *        (, speed (1), preview (npv) with a road preview)]
+ *   S = [qpos (7), qvel (7), qvel_prev (7), road (4), filter states (nflt), mass_estimate
+ *        (1), W_k activations (9) (, speed (1), preview (npv) with a road preview)
+ *        (, the full state's extras: the true preview (npvt), the applied actuator values
+ *        (nlag), the pending commands (npend))]
  *
  * and a constant matrix M such that Y = S M holds the observation, the deflections, the
- * wheel loads, the W_k-weighted CG acceleration and the W_k filter's next state. These two
- * functions do, for all rows, what the NumPy expressions documented in EpisodeCore do,
- * without the ~40 small NumPy calls per step (they are the single env's main cost):
+ * wheel loads, the W_k-weighted CG acceleration and the core's filter states' next values
+ * (the leaky velocity integrators of the as-built sensors; none in the ideal env). The W_k
+ * filter itself runs at the physics step inside MuJoCo (its activations, envs/_airspring.c);
+ * S holds them as MuJoCo leaves them. These two functions do, for all rows, what the NumPy
+ * expressions documented in EpisodeCore do, without the ~40 small NumPy calls per step
+ * (they are the single env's main cost):
  *
  *   busuq_core_controls: validate the actions, write damper coefficients / actuator
- *     forces and road slopes into the MuJoCo controls, return the road at the step's end.
+ *     forces (through the transport delay's FIFO of commands, if any) and road slopes into
+ *     the MuJoCo controls, return the road at the step's end.
  *   busuq_core_observe: advance S, Y = S M (M stored by columns, zeros skipped), the
- *     W_k state, the reward terms, termination, truncation and the float32 observation.
+ *     filter states, the reward terms, termination, truncation and the float32 observation
+ *     (plus the episode's sensor noise, if any).
  *
  * The specification of this arithmetic is the plain NumPy step of envs/episode_reference.py
  * (tests/envs/test_episode_reference.py checks the two agree step by step).
@@ -36,13 +43,23 @@
 #define NCHECK 12 /* deflection (4), -deflection (4), wheel load (4) */
 #define NTERM 5   /* comfort, road_holding, travel, energy, termination */
 
+#define NSENSOR 20 /* the sensor entries, first in every observation */
+#define NWK 9      /* the W_k filter's activations */
+
 typedef struct {
   /* sizes */
-  int64_t n, ns, ny, obs_dim, nz, horizon, semi;
+  int64_t n, ns, ny, obs_dim, nflt, horizon, semi;
   /* S column offsets; s_pv the first of the npv preview columns (npv = 0: no preview) */
-  int64_t s_qp, s_qv, s_qvp, s_rd, s_wk, s_pv, npv;
+  int64_t s_qp, s_qv, s_qvp, s_rd, s_flt, s_wka, s_pv, npv;
   /* Y column offsets */
-  int64_t y_z, y_quad, y_check, y_wk;
+  int64_t y_flt, y_quad, y_check, y_wk;
+  /* the W_k filter's first activation in MuJoCo's act; the transport delay (control
+     periods; 0: none) */
+  int64_t a_wk, delay;
+  /* the full state's extras (sizes 0: none): the true preview's columns (from the table
+     preview_true), the lagged actuators' applied values (from act at a_lag), the pending
+     commands (from the FIFO, the next to apply first) */
+  int64_t s_pvt, npvt, s_lag, nlag, a_lag, s_pend, npend;
   /* control layout: first index of the 4 dampers, 4 active forces, 4 tyre slopes */
   int64_t damper0, active0, tyre0;
   /* M by columns: column j uses entries m_ptr[j] .. m_ptr[j+1]-1 of m_row / m_val */
@@ -64,6 +81,9 @@ typedef struct {
   const double* obs_lo;     /* (obs_dim,) */
   const double* obs_hi;     /* (obs_dim,) */
   const double* preview;    /* (n, horizon + 1, npv): the preview of each control step */
+  const double* noise;      /* (n, horizon + 1, NSENSOR) sensor noise per step, or NULL */
+  double* fifo;             /* (n, delay, 4) the commands on their way (delay > 0) */
+  const double* preview_true; /* (n, horizon + 1, npvt) the noise-free preview, or NULL */
 } busuq_core;
 
 /* Index of the first action entry that is NaN or outside [-1, 1], plus 1; 0 if none. */
@@ -77,8 +97,10 @@ int64_t busuq_check_actions(const double* a, int64_t count) {
 /*
  * Controls of m rows: row j of a (m, 4) and of q1 (m, 4) belong to core row r = rows[j]
  * (rows == NULL: r = j), whose controls are row r of ctrl (row stride ctrl_stride). Writes
- * the road at the end of the step to q1. Returns busuq_check_actions(a, 4 m): nothing is
- * written if it is not 0.
+ * the road at the end of the step to q1. With a transport delay d, the command of step k
+ * goes into slot k mod d of the row's FIFO and the controls get the slot's previous
+ * command (that of step k - d). Returns busuq_check_actions(a, 4 m): nothing is written if
+ * it is not 0.
  */
 int64_t busuq_core_controls(const busuq_core* c, const double* a, double* ctrl,
                             int64_t ctrl_stride, const int64_t* rows, int64_t m,
@@ -94,12 +116,15 @@ int64_t busuq_core_controls(const busuq_core* c, const double* a, double* ctrl,
     const int64_t k = c->k[r];
     const double* q0r = c->road + (r * hp1 + k) * NCORNER;
     const double* q1r = q0r + NCORNER;
+    double* slot = c->delay ? c->fifo + (r * c->delay + k % c->delay) * NCORNER : NULL;
     for (int i = 0; i < NCORNER; i++) {
-      if (c->semi) {
-        cj[c->damper0 + i] = c->c0 + (aj[i] + 1.0) * half;
-      } else {
-        cj[c->active0 + i] = aj[i] * c->fmax;
+      double cmd = c->semi ? c->c0 + (aj[i] + 1.0) * half : aj[i] * c->fmax;
+      if (slot) {
+        const double due = slot[i];
+        slot[i] = cmd;
+        cmd = due;
       }
+      cj[(c->semi ? c->damper0 : c->active0) + i] = cmd;
       cj[c->tyre0 + i] = (q1r[i] - q0r[i]) * c->inv_dt;
       q1[NCORNER * j + i] = q1r[i];
     }
@@ -108,17 +133,18 @@ int64_t busuq_core_controls(const busuq_core* c, const double* a, double* ctrl,
 }
 
 /*
- * One step of all n rows from the new state: qpos, qvel (n, 7) with row strides, road_q
- * (n, 4), a (n, 4) the applied actions (energy term; may be NULL). Writes obs (n, obs_dim)
- * float32, terminated and truncated (n,) uint8, and the core's S, Y, terms, reward, k.
- * The preview columns of S get row min(k + 1, horizon) of the row's preview table.
- * Returns the number of rows whose new S is not finite.
+ * One step of all n rows from the new state: qpos, qvel (n, 7) and act (n, na) with row
+ * strides, road_q (n, 4), a (n, 4) the commanded actions (energy term; may be NULL).
+ * Writes obs (n, obs_dim) float32, terminated and truncated (n,) uint8, and the core's S,
+ * Y, terms, reward, k. The preview columns of S get row min(k + 1, horizon) of the row's
+ * preview table; the observation's sensor entries get row min(k + 1, horizon) of its
+ * noise table (if any). Returns the number of rows whose new S is not finite.
  */
 int64_t busuq_core_observe(busuq_core* c, const double* qpos, int64_t qpos_stride,
-                           const double* qvel, int64_t qvel_stride, const double* road_q,
-                           const double* a, float* obs, uint8_t* terminated,
-                           uint8_t* truncated) {
-  const int64_t ns = c->ns, ny = c->ny, dim = c->obs_dim, nz = c->nz, npv = c->npv;
+                           const double* qvel, int64_t qvel_stride, const double* act,
+                           int64_t act_stride, const double* road_q, const double* a,
+                           float* obs, uint8_t* terminated, uint8_t* truncated) {
+  const int64_t ns = c->ns, ny = c->ny, dim = c->obs_dim, nflt = c->nflt, npv = c->npv;
   const int64_t hp1 = c->horizon + 1;
   int64_t nonfinite = 0;
   for (int64_t r = 0; r < c->n; r++) {
@@ -132,10 +158,27 @@ int64_t busuq_core_observe(busuq_core* c, const double* qpos, int64_t qpos_strid
       S[c->s_qv + i] = qv[i];
     }
     for (int i = 0; i < NCORNER; i++) S[c->s_rd + i] = road_q[NCORNER * r + i];
+    const double* wka = act + r * act_stride + c->a_wk;
+    for (int i = 0; i < NWK; i++) S[c->s_wka + i] = wka[i];
+    const int64_t kn = c->k[r] < c->horizon ? c->k[r] + 1 : c->horizon;
     if (npv) {
-      const int64_t kn = c->k[r] < c->horizon ? c->k[r] + 1 : c->horizon;
       const double* pv = c->preview + (r * hp1 + kn) * npv;
       for (int64_t i = 0; i < npv; i++) S[c->s_pv + i] = pv[i];
+    }
+    if (c->npvt) {
+      const double* pv = c->preview_true + (r * hp1 + kn) * c->npvt;
+      for (int64_t i = 0; i < c->npvt; i++) S[c->s_pvt + i] = pv[i];
+    }
+    if (c->nlag) {
+      const double* u = act + r * act_stride + c->a_lag;
+      for (int64_t i = 0; i < c->nlag; i++) S[c->s_lag + i] = u[i];
+    }
+    if (c->npend) { /* after step k the slot of step k + 1 + j applies j steps from now */
+      const double* q = c->fifo + r * c->delay * NCORNER;
+      for (int64_t j = 0; j < c->delay; j++) {
+        const double* slot = q + ((c->k[r] + 1 + j) % c->delay) * NCORNER;
+        for (int i = 0; i < NCORNER; i++) S[c->s_pend + NCORNER * j + i] = slot[i];
+      }
     }
     /* Y = S M */
     for (int64_t j = 0; j < ny; j++) {
@@ -143,7 +186,7 @@ int64_t busuq_core_observe(busuq_core* c, const double* qpos, int64_t qpos_strid
       for (int64_t p = c->m_ptr[j]; p < c->m_ptr[j + 1]; p++) acc += S[c->m_row[p]] * c->m_val[p];
       Y[j] = acc;
     }
-    for (int64_t i = 0; i < nz; i++) S[c->s_wk + i] = Y[c->y_z + i];
+    for (int64_t i = 0; i < nflt; i++) S[c->s_flt + i] = Y[c->y_flt + i];
     double finite_sum = 0.0;
     for (int64_t i = 0; i < ns; i++) finite_sum += S[i];
     if (!isfinite(finite_sum)) nonfinite++;
@@ -176,8 +219,10 @@ int64_t busuq_core_observe(busuq_core* c, const double* qpos, int64_t qpos_strid
     terminated[r] = term;
     truncated[r] = (uint8_t)(!term && c->k[r] >= c->horizon);
     float* o = obs + r * dim;
+    const double* nz = c->noise ? c->noise + (r * hp1 + kn) * NSENSOR : NULL;
     for (int64_t i = 0; i < dim; i++) {
       double v = Y[i];
+      if (nz && i < NSENSOR) v += nz[i];
       v = v > c->obs_lo[i] ? v : c->obs_lo[i];
       v = v < c->obs_hi[i] ? v : c->obs_hi[i];
       o[i] = (float)v;

@@ -73,7 +73,17 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
     The air springs are polytropic (``p V^1.3 = const``), evaluated at every physics
     substep by a native MuJoCo callback. The road enters through the tyres and is exactly
-    piecewise linear between control instants (sampled at the control rate).
+    piecewise linear between control instants (sampled at the control rate); the rear
+    wheels run in their own tracks (the rear track is narrower than the front one), on a
+    road correlated with the front wheels' (``rear_track_offset_m``).
+
+    ``realism="ideal"`` (the default) is the ideal bus: the actuators do what they are
+    told at once, the sensors are exact, a preview is the true road. ``realism="as_built"``
+    is the bus as built: the dampers and actuators follow their command through a lag (and
+    the active ones a transport delay), the sensors are noisy, the velocities are what the
+    bus integrates from its accelerometers, and the look-ahead preview is a camera (a window
+    4.5-15 m ahead, noise, latency). Each of those values is an argument of its own
+    (Arguments below; sources in docs/env.md, "The bus as built").
 
     ## Action Space
 
@@ -90,6 +100,15 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     is dissipative only. ``active``: ``F_i = a_i F_max`` (default F_max = 5,000 N) along the
     extension (positive pushes the body up and the wheel down), in parallel with the bus's
     passive damper (``params``' ``damping_n_s_per_m``: 11,085 N s/m in Table 1).
+
+    The command reaches the actuator after ``actuator_delay_steps`` control periods (before
+    an episode's first commands arrive, the command at rest: the passive damper
+    coefficient, or 0 N), and the applied coefficient / force ``u`` follows it through a
+    first-order lag ``tau = actuator_time_constant_s``, exact at every physics step
+    (``u' = u_c + (u - u_c) exp(-h / tau)``) and clamped to the actuator's range, so a
+    damper stays dissipative through the lag; ``max_force_rate_n_per_s`` limits the
+    active force's slew. The lag's state lives in MuJoCo's activations (it survives
+    ``copy.deepcopy``; a reset puts it at rest).
 
     ## Observation Space
 
@@ -118,19 +137,31 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     | 34-37 | *(full state)* road height under each wheel         | 1      | position (m) |
     | last  | *(observe_mass)* mass estimate (**)                 | 60,000 | mass (kg)      |
 
-    (*) an integrated accelerometer, as skyhook hardware uses. (**) ``m + e`` with
+    (*) an integrated accelerometer, as skyhook hardware uses: exact (ideal), or with
+    ``velocity_leak_time_constant_s = tau_v > 0`` (as built) what the bus computes, the
+    leaky integral ``v_k = lam v_{k-1} + dt a_k`` of the corner accelerometer's reading
+    (``lam = exp(-dt / tau_v)``); the deflection rate is then the same leaky integral of
+    the corner minus the wheel accelerometer's reading. The readings of the corner and
+    wheel accelerometers and of the height sensors carry white noise and a per-episode
+    bias (``*_noise_std_*``, ``*_bias_std_*``); the velocities integrate that noise. (**)
+    ``m + e`` with
     ``e ~ N(0, mass_noise_std_kg^2)`` drawn once per episode. (***) ``P = preview_points``;
     the left track is FL's and RL's, the right FR's and RR's. The preview positions ``x_j``
     (signed distances along the road from the front axle, positive ahead, increasing) are
     ``env.unwrapped.preview_distances_m`` (:func:`busuq.envs.settings.preview_distances_m`):
-    ``preview="lookahead"`` (a forward road sensor) ``x_j = j D / P`` with
-    ``D = preview_distance_m``; ``preview="wheelbase"`` (the road the front wheels have
-    crossed) ``x_j = -L + j L / P`` with ``L = l_f + l_r`` (``x_P = 0``: the road under the
-    front wheels now). The value at ``x_j`` at step ``k`` is the road height the front
-    wheel of that track meets at ``t_k + x_j / v`` and the rear wheel at
-    ``t_k + (x_j + L) / v`` (the same profile the wheels drive on, bump included; 0 before
-    the road starts), plus white noise ``N(0, preview_noise_std_m^2)`` drawn per point and
-    step. What of this a real bus has: docs/env.md, "Road preview".
+    ``preview="lookahead"`` (a forward road sensor, the camera) ``x_j = a + j (b - a) / P``
+    with ``(a, b) = preview_range_m`` (ideal ``(0, preview_distance_m)``: ``x_j = j D /
+    P``); ``preview="wheelbase"`` (the road the front wheels have crossed) ``x_j = -L + j L
+    / P`` with ``L = l_f + l_r`` (``x_P = 0``: the road under the front wheels now). The
+    value at ``x_j`` at step ``k`` is the road height of that track's front-wheel profile
+    at ``x_j`` ahead of the front axle as measured ``preview_latency_s = tau`` earlier (the
+    look-ahead camera only): the road the front wheel meets at ``t_k + x_j / v - tau``,
+    ``x_j - v tau`` ahead of it now (:func:`busuq.envs.settings.preview_positions_now_m`;
+    bump included; 0 before the road starts), plus a per-episode bias per track
+    (``preview_bias_std_m``) and white noise ``N(0, preview_noise_std_m^2)`` per point
+    and step. The rear wheels meet that road ``L / v`` later only with
+    ``rear_track_offset_m = 0``; otherwise their own, correlated track. What of this a real
+    bus has: docs/env.md, "Road preview" and "The bus as built".
 
     Positions are measured from the static equilibrium of the episode's mass. The sampled
     (true) mass is privileged: it is in ``info["mass_kg"]``, not in the observation.
@@ -141,8 +172,10 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     reward_termination`` (each term is in ``info`` as ``reward_<term>``, all <= 0):
 
     - ``reward_comfort = -comfort_weight * a_w(t)^2`` with ``a_w`` the ISO 2631-1 W_k
-      weighted vertical CG acceleration (m/s^2, streaming filter at the control rate);
-      its episode mean is minus the squared W_k-weighted RMS.
+      weighted vertical CG acceleration (m/s^2) at the control instant: the analogue W_k
+      run at the physics step on the integrator's acceleration (exactly discretised;
+      within 0.4 dB of ISO 2631-1's table up to 80 Hz); its episode mean is minus the
+      squared W_k-weighted RMS.
     - ``reward_road_holding = -road_holding_weight * mean_i (F_d,i / F_t0,i)^2``, dynamic
       wheel load ``F_d = k_t (z_t - q)`` relative to the static tyre load ``F_t0``.
     - ``reward_travel = -travel_weight * mean_i (d_i / stroke_limit_m)^2``.
@@ -176,9 +209,12 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     class (uniform over ``road_classes``), a speed (uniform over ``speed_range_mps``), the
     road's seed, and with probability ``bump_probability`` a 0.5 m long (1 - cos) bump.
     ``reset(options=...)`` may fix ``mass_kg``, ``road_class`` and ``speed_mps`` (the random
-    stream is unchanged). The road preview's noise comes from a generator seeded by the
-    road's seed (:func:`busuq.envs.episode.preview_noise`), not from ``np_random``: with or
-    without a preview, noisy or not, the same seeds give the same episodes.
+    stream is unchanged). The sensors' noise and biases, the road preview's noise and its
+    bias come from generators seeded by the road's seed
+    (:func:`busuq.envs.episode.sensor_noise`, :func:`~busuq.envs.episode.preview_noise`,
+    :func:`~busuq.envs.episode.preview_bias`), not from ``np_random``: with or without a
+    preview, noisy or not, the same seeds give the same masses, roads and speeds. The
+    actuators start at rest (their rest command, every pending command too).
 
     ## Episode End
 
@@ -216,10 +252,32 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     | ``mass_noise_std_kg`` | 0.0 | std of the mass estimate's error (kg) |
     | ``preview`` | ``"none"`` | road preview: ``"none"``, ``"lookahead"`` (a forward road |
     | | | sensor) or ``"wheelbase"`` (the road under the front wheels, for the rear) |
-    | ``preview_distance_m`` | 6.0 | look-ahead range D (m, (0, 50]; ``"lookahead"``) |
+    | ``preview_distance_m`` | profile | far end D of the look-ahead window (m, (0, 50]; |
+    | | | ideal 6, as built 15; ``"lookahead"``) |
     | ``preview_points`` | 10 | preview points P per track (1-100) |
-    | ``preview_noise_std_m`` | 0.0 | std of the preview's white noise per point and step |
-    | | | (m, [0, 0.1]) |
+    | ``preview_noise_std_m`` | profile | std of the preview's white noise per point and step |
+    | | | (m, [0, 0.1]; ideal 0, as built 0.003) |
+    | ``realism`` | ``"ideal"`` | ``"ideal"`` or ``"as_built"``: the values the arguments |
+    | | | below take when left at None |
+    | ``actuator_time_constant_s`` | profile | lag tau (s, [0, 0.5]; ideal 0, as built |
+    | | | 0.015 semi-active, 0.020 active) |
+    | ``actuator_delay_steps`` | profile | transport delay (control periods, 0-20; ideal 0, |
+    | | | as built 0 semi-active, 1 active) |
+    | ``max_force_rate_n_per_s`` | None | active force slew limit (N/s, > 0); None: none |
+    | ``accel_noise_std_mps2`` | profile | corner accelerometers' noise (m/s^2, [0, 5]; 0.03) |
+    | ``wheel_accel_noise_std_mps2`` | profile | wheel accelerometers' (m/s^2, [0, 50]; 0.1) |
+    | ``deflection_noise_std_m`` | profile | height sensors' (m, [0, 0.01]; as built 0.0005) |
+    | ``accel_bias_std_mps2``, ``wheel_accel_bias_std_mps2``, ``deflection_bias_std_m`` | |
+    | | 0 | std of each sensor's per-episode bias (same units and ranges) |
+    | ``velocity_leak_time_constant_s`` | profile | tau_v of the integrated velocities (s, |
+    | | | [0, 1000]; 0: exact (ideal); as built 1.0) |
+    | ``preview_range_m`` | profile | the camera's window (a, b) (m, 0 <= a < b <= 50; |
+    | | | ideal (0, D), as built (4.5, 15)); ``"lookahead"`` only |
+    | ``preview_bias_std_m`` | 0 | std of the preview's per-episode bias per track (m) |
+    | ``preview_latency_s`` | profile | the camera's latency (s, [0, 0.5]; as built 0.05); |
+    | | | ``"lookahead"`` only |
+    | ``rear_track_offset_m`` | params | lateral offset of the rear wheels from the front |
+    | | | tracks (m, [0, 1]; default half the track-width difference, 0.1075 m) |
     | ``params`` | Table 1 | :class:`busuq.envs.params.BusParams` |
     | ``render_mode`` | None | ``"rgb_array"`` or ``"human"`` (``MUJOCO_GL=egl`` headless) |
     | ``width``, ``height`` | 480, 270 | image size (pixels) |
@@ -235,6 +293,13 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
       ``preview_points``, ``preview_noise_std_m``) adds the speed and the previewed road
       heights to the observation, and the default ``preview="none"`` leaves every number
       (observations, rewards, random stream) unchanged.
+    - v0, the bus as built: ``realism`` and the arguments of its profile (actuator lag and
+      delay, sensor noise and biases, integrated velocities, the camera's window, bias
+      and latency); the default ``"ideal"`` keeps the observations bit for bit. Two
+      corrections change numbers on purpose: the W_k comfort filter runs at the physics
+      step (the 100 Hz filter weighted 31.5 Hz at 0.67x and nothing above 50 Hz), and the
+      rear wheels run in their own tracks (``rear_track_offset_m=0`` restores the old
+      roads, and with it the old observations bit for bit).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}
@@ -294,9 +359,9 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         if not np.shares_memory(self._act_tyre, d.act):  # pragma: no cover - model layout
             raise ValueError("the tyre activations must be consecutive actuators")
         self._step_args = (_addr(self._a), _addr(d.ctrl), d.ctrl.size, _addr(self._q1))
-        self._obs_args = (_addr(d.qpos), 7, _addr(d.qvel), 7, _addr(self._q1),
-                          _addr(self._a), _addr(self._obs), _addr(self._flags),
-                          _addr(self._flags) + 1)
+        self._obs_args = (_addr(d.qpos), 7, _addr(d.qvel), 7, _addr(d.act), d.act.size,
+                          _addr(self._q1), _addr(self._a), _addr(self._obs),
+                          _addr(self._flags), _addr(self._flags) + 1)
 
     def __deepcopy__(self, memo: dict) -> BusAirSuspensionEnv:
         new = type(self).__new__(type(self))

@@ -24,9 +24,15 @@ from numpy.typing import NDArray
 
 from busuq.envs.episode_native import NativeCore
 from busuq.envs.episode_native import address as _addr
-from busuq.envs.episode_reference import REWARD_TERMS, observation_high, observation_layout
-from busuq.envs.iso2631 import wk_state_space
-from busuq.envs.mjcf import tyre_preload
+from busuq.envs.episode_reference import (
+    REWARD_TERMS,
+    full_state_extras,
+    leaky_integral,
+    observation_high,
+    observation_layout,
+)
+from busuq.envs.iso2631 import wk_zoh
+from busuq.envs.mjcf import ActuatorLag, tyre_preload
 from busuq.envs.model import BusModel, SimulationDiverged
 from busuq.envs.params import MASS_RANGE_KG
 from busuq.envs.roads import ISO8608_GD_N0_M3, BumpRoad, iso8608_roads
@@ -35,14 +41,22 @@ from busuq.utils.validation import check_choice, check_number
 
 __all__ = [
     "ACTIVE_ACTUATOR_GROUP",
-    "RESET_WARNINGS",
+    "PREVIEW_BIAS_SPAWN_KEY",
     "PREVIEW_NOISE_SPAWN_KEY",
+    "RESET_WARNINGS",
+    "SENSOR_NOISE_FIELDS",
+    "SENSOR_NOISE_KINDS",
+    "SENSOR_NOISE_SPAWN_KEY",
     "EpisodeCore",
+    "actuator_lag",
     "check_finite_state",
     "load_actions",
     "make_bus",
+    "preview_bias",
     "preview_noise",
     "raise_bad_action",
+    "rest_command",
+    "sensor_noise",
 ]
 
 #: Actuator group of the active force actuators in the env's model (disabled in
@@ -50,8 +64,36 @@ __all__ = [
 ACTIVE_ACTUATOR_GROUP = 3
 
 
+def rest_command(settings: EnvSettings) -> NDArray[np.float64]:
+    """The actuators' command at rest, ``(4,)``: what they apply before an episode's first
+    command has arrived (the delay's FIFO and the lag start there).
+
+    Semi-active: the bus's passive damper coefficients (the ``damping_n_s_per_m`` of
+    ``params``) within ``damping_range_n_s_per_m``, N s/m; active: 0 N.
+    """
+    if settings.action_mode != "semi_active":
+        return np.zeros(4)
+    p = settings.bus_params()
+    c = np.array([p.front.damper.damping_n_s_per_m] * 2 + [p.rear.damper.damping_n_s_per_m] * 2)
+    return np.clip(c, *settings.damping_range_n_s_per_m)
+
+
+def actuator_lag(settings: EnvSettings) -> ActuatorLag | None:
+    """The lag of the env's controlled actuators, or None (``actuator_time_constant_s = 0``
+    and no force-rate limit: the command applies at once)."""
+    tau, rate = settings.actuator_time_constant_s, settings.max_force_rate_n_per_s
+    if tau == 0.0 and rate is None:
+        return None
+    rest = tuple(float(v) for v in rest_command(settings))
+    if settings.action_mode == "semi_active":
+        return ActuatorLag("damper", tau, None, tuple(settings.damping_range_n_s_per_m), rest)
+    f = settings.max_active_force_n
+    return ActuatorLag("active", tau, rate, (-f, f), rest)
+
+
 def make_bus(settings: EnvSettings, *, visual: bool = True) -> BusModel:
-    """The env's :class:`BusModel`: the settings' timestep, unused MuJoCo stages off.
+    """The env's :class:`BusModel`: the settings' timestep and actuator lag, the W_k comfort
+    filter at the physics step, unused MuJoCo stages off.
 
     ``visual=False`` builds the physics alone (no geoms, sites, camera or light: same ids
     and trajectories, a cheaper step), for the vector env, which does not render.
@@ -65,7 +107,8 @@ def make_bus(settings: EnvSettings, *, visual: bool = True) -> BusModel:
     put in :data:`ACTIVE_ACTUATOR_GROUP` and that group is disabled
     (``opt.disableactuator``), which again changes no number.
     """
-    bus = BusModel(settings.bus_params(), visual=visual)
+    bus = BusModel(settings.bus_params(), visual=visual, lag=actuator_lag(settings),
+                   wk_filter=True)
     m = bus.model
     if m.neq or m.jnt_limited.any() or m.tendon_limited.any():
         raise ValueError("the bus model has constraints; the env cannot disable the solver")
@@ -90,10 +133,15 @@ class EpisodeCore:
     ``mujoco.batch.Batch``) and hands the new state to :meth:`observe`.
 
     Everything the observation and the reward need is linear in the row vector
-    ``S = [qpos (7), qvel (7), qvel_prev (7), road (4), wk_state (8), mass_estimate (1)]``
-    (the W_k filter as a state-space system included), so one matrix product
-    ``Y = S @ M`` per step gives the observation, the deflections, the wheel loads, the
-    weighted acceleration and the filter's next state for all rows at once. The per-step
+    ``S = [qpos (7), qvel (7), qvel_prev (7), road (4), filters (0 or 8), mass_estimate (1),
+    wk_act (9)]`` (+ speed and preview with a road preview): ``filters`` are the leaky
+    velocity integrators of the as-built sensors (``velocity_leak_time_constant_s > 0``),
+    ``wk_act`` the W_k comfort filter's activations as MuJoCo leaves them after a step (the
+    filter runs at the physics step, one step behind; the map completes its last step from
+    the heave velocity). So one matrix product ``Y = S @ M`` per step gives the
+    observation, the deflections, the wheel loads, the weighted acceleration and the
+    filters' next states for all rows at once; the sensor noise (drawn per episode) is
+    added to the observation's sensor entries. The per-step
     arithmetic (:meth:`controls`, :meth:`observe`) runs in C (``envs/_episode.c`` through
     :class:`~busuq.envs.episode_native.NativeCore`, on this object's arrays, which are therefore
     never reallocated); draws and resets stay in Python. What each step computes is
@@ -126,7 +174,11 @@ class EpisodeCore:
         self.tyre_act_sl = _as_slice(ix.tyre_act)
         self.c0, self.c1 = settings.damping_range_n_s_per_m
         self.semi = settings.action_mode == "semi_active"
-        obs_kw = {"preview": settings.preview, "preview_points": settings.preview_points}
+        #: the transport delay, control periods, and the commands at rest
+        self.delay_steps = int(settings.actuator_delay_steps)
+        self.rest_command = rest_command(settings)
+        obs_kw = {"preview": settings.preview, "preview_points": settings.preview_points,
+                  "extras": full_state_extras(settings)}
         self.layout = observation_layout(settings.observe_full_state, settings.observe_mass,
                                          **obs_kw)
         self.obs_high = observation_high(settings.observe_full_state, settings.observe_mass,
@@ -135,24 +187,38 @@ class EpisodeCore:
         #: ``(P,)`` preview positions relative to the front axle, m (empty: no preview)
         self.preview_distances_m = preview_distances_m(settings)
         npv = 2 * self.preview_distances_m.size  # left track's P points, then the right's
-        wk_at, wk_b, wk_c, wk_d = wk_state_space(1.0 / self.dt)
-        nz = wk_at.shape[0]
+        tau_v = settings.velocity_leak_time_constant_s
+        #: the leak factor of the velocity integrators per control period (0: exact)
+        self.leak = float(np.exp(-self.dt / tau_v)) if tau_v > 0 else 0.0
+        nflt = 8 if tau_v > 0 else 0
 
         # --- the linear map Y = S @ M
-        S_QP, S_QV, S_QVP, S_RD, S_WK, S_M = 0, 7, 14, 21, 25, 25 + nz
-        self.ns = S_M + 1
+        S_QP, S_QV, S_QVP, S_RD, S_F = 0, 7, 14, 21, 25
+        S_M = S_F + nflt
+        S_WKA = S_M + 1
+        self.ns = S_WKA + 9
         self.s_cols = {"qpos": slice(S_QP, S_QP + 7), "qvel": slice(S_QV, S_QV + 7),
                        "qvel_prev": slice(S_QVP, S_QVP + 7), "road": slice(S_RD, S_RD + 4),
-                       "wk": slice(S_WK, S_WK + nz), "mass": S_M}
+                       "filter": slice(S_F, S_F + nflt), "mass": S_M,
+                       "wk_act": slice(S_WKA, S_WKA + 9)}
         if npv:  # the speed and the preview (the row of the preview table of the step)
-            S_V, S_PV = S_M + 1, S_M + 2
+            S_V, S_PV = self.ns, self.ns + 1
             self.ns = S_PV + npv
             self.s_cols.update(speed=S_V, preview=slice(S_PV, S_PV + npv))
-        Y_DEF, Y_NDEF, Y_LOAD, Y_WK, Y_Z = dim, dim + 4, dim + 8, dim + 12, dim + 13
-        ny = Y_Z + nz
+        # the full state's extras of the bus as built: the true preview, the applied
+        # actuator values, the pending commands (each copied into S by the native core)
+        extras = {name: count for name, count, _, _ in obs_kw["extras"]}
+        npvt = 2 * extras.get("preview_true_left_m", 0)
+        nlag = extras.get("actuator_applied", 0)
+        npend = extras.get("actuator_pending", 0)
+        for name, count in (("preview_true", npvt), ("lag", nlag), ("pending", npend)):
+            self.s_cols[name] = slice(self.ns, self.ns + count)
+            self.ns += count
+        Y_DEF, Y_NDEF, Y_LOAD, Y_WK, Y_F = dim, dim + 4, dim + 8, dim + 12, dim + 13
+        ny = Y_F + nflt
         self.y_cols = {"deflection": slice(Y_DEF, Y_DEF + 4), "check": slice(Y_DEF, Y_WK),
                        "quad": slice(Y_NDEF, Y_WK + 1), "load": slice(Y_LOAD, Y_LOAD + 4),
-                       "wk": Y_WK, "z": slice(Y_Z, Y_Z + nz)}
+                       "wk": Y_WK, "filter": slice(Y_F, Y_F + nflt)}
         M = np.zeros((self.ns, ny))
         bd, wd = ix.body_dofs, ix.wheel_dofs
         jac = bus.corner_jacobian  # (4, 3)
@@ -167,10 +233,21 @@ class EpisodeCore:
         road[S_RD + np.arange(4), np.arange(4)] = 1.0
         defl = pos[:, bd] @ jac.T - pos[:, wd]
         corner_v = vel[:, bd] @ jac.T
+        rate = corner_v - vel[:, wd]
+        if nflt:  # the leaky integrals of the velocity changes over the period
+            dv = vel.copy()  # S -> qvel - qvel_prev
+            dv[S_QVP + np.arange(7), np.arange(7)] = -1.0
+            corner_dv = dv[:, bd] @ jac.T
+            flt = np.zeros((self.ns, nflt))
+            flt[S_F + np.arange(nflt), np.arange(nflt)] = self.leak
+            flt[:, :4] += corner_dv
+            flt[:, 4:] += corner_dv - dv[:, wd]
+            corner_v, rate = flt[:, :4], flt[:, 4:]
+            M[:, Y_F:Y_F + nflt] = flt
         L = self.layout
         M[:, L["corner_accel_mps2"]] = acc[:, bd] @ jac.T
         M[:, L["deflection_m"]] = defl
-        M[:, L["deflection_rate_mps"]] = corner_v - vel[:, wd]
+        M[:, L["deflection_rate_mps"]] = rate
         M[:, L["wheel_accel_mps2"]] = acc[:, wd]
         M[:, L["corner_velocity_mps"]] = corner_v
         if settings.observe_full_state:
@@ -185,14 +262,23 @@ class EpisodeCore:
             M[S_V, L["speed_mps"]] = 1.0
             o_pv = L["preview_left_m"].start  # preview_right_m follows preview_left_m
             M[S_PV + np.arange(npv), o_pv + np.arange(npv)] = 1.0
+        for s_name, o_name, count in (("preview_true", "preview_true_left_m", npvt),
+                                      ("lag", "actuator_applied", nlag),
+                                      ("pending", "actuator_pending", npend)):
+            if count:  # (preview_true_right_m follows preview_true_left_m)
+                s0, o0 = self.s_cols[s_name].start, L[o_name].start
+                M[s0 + np.arange(count), o0 + np.arange(count)] = 1.0
         M[:, Y_DEF:Y_DEF + 4] = defl
         M[:, Y_NDEF:Y_NDEF + 4] = -defl
         M[:, Y_LOAD:Y_LOAD + 4] = (pos[:, wd] - road) * self.kt
-        x_wk = acc[:, bd[0]]  # CG vertical acceleration
-        wk = np.zeros((self.ns, nz))
-        wk[S_WK + np.arange(nz), np.arange(nz)] = 1.0
-        M[:, Y_WK] = wk @ wk_c + wk_d * x_wk
-        M[:, Y_Z:Y_Z + nz] = wk @ wk_at + np.outer(x_wk, wk_b)
+        # W_k: y = C x(t), x(t) = Phi x(t - h) + Gamma (v(t) - v(t - h)) / h from the filter's
+        # activations [x(t - h), v(t - h)] and the heave (CG) velocity v(t)
+        h = float(bus.model.opt.timestep)
+        phi, gamma, c_wk = wk_zoh(h)
+        M[S_WKA:S_WKA + 8, Y_WK] = c_wk @ phi
+        g = float(c_wk @ gamma) / h
+        M[S_WKA + 8, Y_WK] = -g
+        M[S_QV + bd[0], Y_WK] = g
         self.M = M
         # quadratic reward weights on Y[:, quad] ** 2 * quad_scale -> (comfort, road, travel)
         W = np.zeros((9, 3))
@@ -217,6 +303,22 @@ class EpisodeCore:
         #: ``(n, horizon + 1, 2 P)`` the preview's noise (``preview_noise_std_m > 0``), or None
         self.preview_noise_m = (np.zeros((n, self.horizon + 1, npv))
                                 if npv and settings.preview_noise_std_m > 0 else None)
+        #: ``(n, 2)`` the preview's bias per track (``preview_bias_std_m > 0``), or None
+        self.preview_bias_m = (np.zeros((n, 2)) if npv and settings.preview_bias_std_m > 0
+                               else None)
+        noisy = any(getattr(settings, f) > 0 for f in SENSOR_NOISE_FIELDS)
+        #: ``(n, horizon + 1, 12)`` the sensors' raw noise per step (bias included): corner
+        #: accelerometers (4), height sensors (4), wheel accelerometers (4)
+        #: (:func:`sensor_noise`); None without sensor noise
+        self.sensor_noise_raw = np.zeros((n, self.horizon + 1, 12)) if noisy else None
+        #: ``(n, horizon + 1, 20)`` what the noise adds to the 20 sensor entries (the
+        #: velocity channels: its leaky integral), or None
+        self.sensor_noise = np.zeros((n, self.horizon + 1, 20)) if noisy else None
+        #: ``(n, delay, 4)`` the commands on their way to the actuators (transport delay)
+        self.fifo = np.zeros((n, max(self.delay_steps, 1), 4))
+        #: ``(n, horizon + 1, 2 P)`` the true preview of the full state (noise-free, no
+        #: latency), with ``full_state_extras``' true preview; else ``(n, 1, 0)``
+        self.preview_true = np.zeros((n, self.horizon + 1, npvt) if npvt else (n, 1, 0))
         #: per row the episode's road: ``(ISO 8608 road, bump road or None)``
         self.roads: list[tuple[Any, Any]] = [(None, None)] * n
         self.k = np.zeros(n, dtype=np.int64)
@@ -264,6 +366,11 @@ class EpisodeCore:
                       workers: int = 1) -> None:
         """Draw mass, road class, speed and road for each row from its rng; zero its state.
 
+        The sensor noise and the preview's bias and noise come from generators seeded by
+        the episode's road seed (:func:`sensor_noise`, :func:`preview_bias`,
+        :func:`preview_noise`), not from ``rngs[j]``; the delay's FIFO starts full of
+        :func:`rest_command`.
+
         Row ``rows[j]`` draws from ``rngs[j]`` only, in a fixed order (mass, road class,
         speed, road seed, bump, mass-estimate noise), so its episode does not depend on the
         other rows; the roads are then synthesised together
@@ -290,7 +397,8 @@ class EpisodeCore:
                                                          else ((),) * 6)
         wb = self.bus.params.wheelbase_m
         roads = iso8608_roads(classes, speeds_mps=speeds, seeds=seeds, wheelbase_m=wb,
-                              length_m=1000.0, dx_m=0.04, ramp_length_m=10.0, workers=workers)
+                              length_m=1000.0, dx_m=0.04, ramp_length_m=10.0,
+                              rear_track_offset_m=s.rear_track_offset_m, workers=workers)
         t = np.arange(self.horizon + 1) * self.dt
         ft0 = tyre_preload(self.bus.params, np.array(masses)) if rows else np.empty((0, 4))
         for j, row in enumerate(rows):
@@ -316,8 +424,25 @@ class EpisodeCore:
             self.S[row] = 0.0
             self.S[row, self.s_cols["road"]] = table[0]
             self.S[row, self.s_cols["mass"]] = self.mass_estimate_kg[row]
+            self.fifo[row] = self.rest_command
+            self.S[row, self.s_cols["lag"]] = self.rest_command[:self.s_cols["lag"].stop
+                                                                 - self.s_cols["lag"].start]
+            self.S[row, self.s_cols["pending"]] = np.tile(
+                self.rest_command, self.delay_steps)[:self.s_cols["pending"].stop
+                                                     - self.s_cols["pending"].start]
+            if self.sensor_noise is not None:
+                raw = sensor_noise(seeds[j], s)
+                self.sensor_noise_raw[row] = raw
+                self.sensor_noise[row] = self._noise_entries(raw)
             if self.preview_distances_m.size:
                 pv = self.preview_table(row)
+                if self.preview_true.shape[2]:
+                    self.preview_true[row] = self.preview_table(row, latency_s=0.0)
+                    self.S[row, self.s_cols["preview_true"]] = self.preview_true[row, 0]
+                if self.preview_bias_m is not None:
+                    bias = s.preview_bias_std_m * preview_bias(seeds[j])
+                    self.preview_bias_m[row] = bias
+                    pv = pv + np.repeat(bias, pv.shape[1] // 2)
                 if self.preview_noise_m is not None:
                     noise = s.preview_noise_std_m * preview_noise(seeds[j], pv.shape)
                     self.preview_noise_m[row] = noise
@@ -391,24 +516,49 @@ class EpisodeCore:
             q[on] += bump.profile(x[on])
         return q
 
-    def preview_table(self, row: int) -> NDArray[np.float64]:
+    def preview_table(self, row: int, latency_s: float | None = None) -> NDArray[np.float64]:
         """Row ``row``'s noise-free road preview at every control instant, ``(horizon + 1, 2 P)``.
 
         Entry ``[k, j]`` (left track) and ``[k, P + j]`` (right track) is the road profile at
-        ``v t_k + x_j`` (``x_j`` the preview positions :attr:`preview_distances_m`, ``v`` the
-        row's speed): the height the front wheel of that track meets at ``t_k + x_j / v`` and
-        the rear wheel at ``t_k + (x_j + L) / v``, 0 before the road starts.
+        ``v (t_k - tau) + x_j`` (``x_j`` the preview positions :attr:`preview_distances_m`,
+        ``v`` the row's speed, ``tau`` the look-ahead camera's ``preview_latency_s``): what
+        the camera measured ``tau`` ago at ``x_j`` ahead of the front axle, the height the
+        front wheel of that track meets at ``t_k + x_j / v - tau`` (0 before the road
+        starts). ``latency_s`` replaces ``tau`` (0: the true road at ``x_j`` now).
         """
         t = np.arange(self.horizon + 1) * self.dt
+        lat = self.s.preview_latency_applied_s if latency_s is None else latency_s
+        if lat > 0.0:
+            t = t - lat
         # by point, then by step: each point's distances increase, which np.interp's
         # search of the profile grid follows (twice as fast as step by step)
         x = self.speed_mps[row] * t + self.preview_distances_m[:, None]
         q = self.road_profile(row, x)  # (P, horizon + 1, 2)
         return np.concatenate([q[..., 0].T, q[..., 1].T], axis=1)
 
+    def _noise_entries(self, raw: NDArray[np.float64]) -> NDArray[np.float64]:
+        """What raw sensor noise ``(T, 12)`` adds to the 20 sensor entries, ``(T, 20)``."""
+        out = np.zeros((raw.shape[0], 20))
+        L = self.layout
+        acc, defl, wheel = raw[:, 0:4], raw[:, 4:8], raw[:, 8:12]
+        out[:, L["corner_accel_mps2"]] = acc
+        out[:, L["deflection_m"]] = defl
+        out[:, L["wheel_accel_mps2"]] = wheel
+        if self.leak > 0.0:  # the velocity channels integrate the accelerometers' noise
+            out[:, L["corner_velocity_mps"]] = leaky_integral(self.dt * acc, self.leak)
+            out[:, L["deflection_rate_mps"]] = leaky_integral(self.dt * (acc - wheel),
+                                                              self.leak)
+        return out
+
     def obs_rows(self, rows: Any = slice(None)) -> NDArray[np.float32]:
-        """Observations ``(m, dim)`` float32 of ``rows`` from the last map."""
-        o = self.Y[rows, : self.obs_dim].astype(np.float32)
+        """Observations ``(m, dim)`` float32 of ``rows`` from the last map (sensor noise
+        included)."""
+        y = self.Y[rows, : self.obs_dim]
+        if self.sensor_noise is not None:
+            idx = self._rows[rows]
+            y = y.copy()
+            y[..., :20] += self.sensor_noise[idx, np.minimum(self.k[idx], self.horizon)]
+        o = y.astype(np.float32)
         return np.clip(o, self.obs_lo32, self.obs_hi32, out=o)
 
     # ------------------------------------------------------------------ stepping
@@ -456,21 +606,22 @@ class EpisodeCore:
         """Road heights at the end of every row's current step, ``(n, 4)``, m."""
         return self.road[self._rows, np.minimum(self.k + 1, self.horizon)]
 
-    def observe(self, qpos: NDArray, qvel: NDArray, road_q: NDArray,
+    def observe(self, qpos: NDArray, qvel: NDArray, act: NDArray, road_q: NDArray,
                 a: NDArray | None) -> tuple[NDArray[np.float32], NDArray, NDArray, NDArray]:
         """Advance every row's episode by one step given its new state.
 
         In native code (:class:`~busuq.envs.episode_native.NativeCore`), per row: ``S[qvel_prev] =
-        S[qvel]``, ``S[qpos], S[qvel], S[road] = qpos, qvel, road_q``, ``Y = S M``,
-        ``S[wk] = Y[z]``; the reward terms ``(Y[quad]^2 quad_scale) W`` (comfort, road
-        holding, travel), ``energy_w sum a^2`` (active), ``-penalty`` if terminated;
+        S[qvel]``, ``S[qpos], S[qvel], S[wk_act], S[road] = qpos, qvel, act[W_k], road_q``,
+        ``Y = S M``, ``S[filter] = Y[filter]``; the reward terms ``(Y[quad]^2 quad_scale) W``
+        (comfort, road holding, travel), ``energy_w sum a^2`` (active), ``-penalty`` if terminated;
         ``terminated = any(Y[check] >= check_thr)``, ``k += 1``,
         ``truncated = k >= horizon and not terminated``; the observation
-        ``clip(Y[:dim], -high, high)`` as float32. :attr:`nonfinite` is the number of rows
-        whose new state is not finite (the caller raises).
+        ``clip(Y[:dim] + noise, -high, high)`` as float32. :attr:`nonfinite` is the number of
+        rows whose new state is not finite (the caller raises).
 
         Args:
             qpos, qvel: ``(n, 7)`` state after the step (float64, contiguous rows).
+            act: ``(n, na)`` MuJoCo's activations after the step (float64, contiguous rows).
             road_q: ``(n, 4)`` road height under each wheel after the step, m.
             a: ``(n, 4)`` the normalised actions applied (for the energy term).
 
@@ -479,9 +630,10 @@ class EpisodeCore:
             the reward terms are in :attr:`terms` (columns in :data:`REWARD_TERMS` order).
         """
         n = self.n
-        for name, x in (("qpos", qpos), ("qvel", qvel)):
-            if x.shape != (n, 7) or x.dtype != np.float64 or x.strides[1] != 8:
-                raise TypeError(f"{name} must be a float64 ({n}, 7) array with contiguous "
+        na = self.bus.model.na
+        for name, x, w in (("qpos", qpos, 7), ("qvel", qvel, 7), ("act", act, na)):
+            if x.shape != (n, w) or x.dtype != np.float64 or x.strides[1] != 8:
+                raise TypeError(f"{name} must be a float64 ({n}, {w}) array with contiguous "
                                 "rows")
         road_q = np.ascontiguousarray(road_q, dtype=np.float64).reshape(n, 4)
         if a is not None:
@@ -491,14 +643,55 @@ class EpisodeCore:
         truncated = np.empty(n, dtype=bool)
         self.nonfinite = self.native.observe(
             _addr(qpos), qpos.strides[0] // 8, _addr(qvel), qvel.strides[0] // 8,
-            _addr(road_q), None if a is None else _addr(a), _addr(obs), _addr(terminated),
-            _addr(truncated))
+            _addr(act), act.strides[0] // 8, _addr(road_q), None if a is None else _addr(a),
+            _addr(obs), _addr(terminated), _addr(truncated))
         return obs, self.reward, terminated, truncated
 
 
 #: Spawn key of the preview noise's generator below the episode's road seed (the ISO 8608
-#: road draws its phases from the road seed itself, spawn key ``()``).
+#: road draws its phases from the road seed itself, spawn key ``()``; its offset rear
+#: tracks from ``(5,)``).
 PREVIEW_NOISE_SPAWN_KEY: tuple[int, ...] = (1,)
+#: Spawn key of the sensors' noise (biases, then the white noise).
+SENSOR_NOISE_SPAWN_KEY: tuple[int, ...] = (2,)
+#: Spawn key of the preview's per-episode bias.
+PREVIEW_BIAS_SPAWN_KEY: tuple[int, ...] = (3,)
+
+#: The sensor noise arguments, ``(white noise std, bias std)`` per kind of reading, in the
+#: order of the raw noise's columns (corner accelerometers, height sensors, wheel
+#: accelerometers; 4 each).
+SENSOR_NOISE_KINDS: tuple[tuple[str, str], ...] = (
+    ("accel_noise_std_mps2", "accel_bias_std_mps2"),
+    ("deflection_noise_std_m", "deflection_bias_std_m"),
+    ("wheel_accel_noise_std_mps2", "wheel_accel_bias_std_mps2"),
+)
+SENSOR_NOISE_FIELDS: tuple[str, ...] = tuple(f for pair in SENSOR_NOISE_KINDS for f in pair)
+
+
+def sensor_noise(road_seed: int, settings: EnvSettings) -> NDArray[np.float64]:
+    """An episode's raw sensor noise, ``(horizon + 1, 12)``, from its road seed.
+
+    ``numpy.random.default_rng(SeedSequence(road_seed, spawn_key=SENSOR_NOISE_SPAWN_KEY))``
+    draws 12 standard normals (one bias per reading: 4 corner accelerometers, 4 height
+    sensors, 4 wheel accelerometers), then ``(horizon + 1, 12)`` (the white noise per
+    step); column ``i`` is ``bias_std b_i + noise_std w_{k,i}`` with the stds of its kind
+    (:data:`SENSOR_NOISE_KINDS`). Row ``k`` is the noise of the observation after step
+    ``k`` (row 0: the reset observation).
+    """
+    seq = np.random.SeedSequence(int(road_seed), spawn_key=SENSOR_NOISE_SPAWN_KEY)
+    g = np.random.default_rng(seq)
+    b = g.standard_normal(12)
+    w = g.standard_normal((settings.horizon + 1, 12))
+    noise_std = np.repeat([getattr(settings, name) for name, _ in SENSOR_NOISE_KINDS], 4)
+    bias_std = np.repeat([getattr(settings, name) for _, name in SENSOR_NOISE_KINDS], 4)
+    return bias_std * b + noise_std * w
+
+
+def preview_bias(road_seed: int) -> NDArray[np.float64]:
+    """An episode's standard normal preview bias per track, ``(2,)`` (left, right), from its
+    road seed (``spawn_key=PREVIEW_BIAS_SPAWN_KEY``)."""
+    seq = np.random.SeedSequence(int(road_seed), spawn_key=PREVIEW_BIAS_SPAWN_KEY)
+    return np.random.default_rng(seq).standard_normal(2)
 
 
 def preview_noise(road_seed: int, shape: tuple[int, ...]) -> NDArray[np.float64]:

@@ -22,16 +22,17 @@ class _CoreStruct(ctypes.Structure):
     """Mirror of ``busuq_core`` in ``_episode.c`` (field order and types must match)."""
 
     _fields_ = [(name, _I64) for name in (
-        "n", "ns", "ny", "obs_dim", "nz", "horizon", "semi",
-        "s_qp", "s_qv", "s_qvp", "s_rd", "s_wk", "s_pv", "npv",
-        "y_z", "y_quad", "y_check", "y_wk",
+        "n", "ns", "ny", "obs_dim", "nflt", "horizon", "semi",
+        "s_qp", "s_qv", "s_qvp", "s_rd", "s_flt", "s_wka", "s_pv", "npv",
+        "y_flt", "y_quad", "y_check", "y_wk", "a_wk", "delay",
+        "s_pvt", "npvt", "s_lag", "nlag", "a_lag", "s_pend", "npend",
         "damper0", "active0", "tyre0")] + [
         ("m_ptr", _P), ("m_row", _P), ("m_val", _P)] + [
         (name, ctypes.c_double) for name in (
             "c0", "c1", "fmax", "inv_dt", "energy_w", "penalty")] + [
         (name, _P) for name in (
             "S", "Y", "quad_scale", "W", "check_thr", "terms", "reward", "road", "k",
-            "obs_lo", "obs_hi", "preview")]
+            "obs_lo", "obs_hi", "preview", "noise", "fifo", "preview_true")]
 
 
 def address(array: Any) -> int:
@@ -67,7 +68,7 @@ class NativeCore:
         f_ctrl.argtypes = [_P, _P, _P, _I64, _P, _I64, _P]
         f_obs = lib.busuq_core_observe
         f_obs.restype = _I64
-        f_obs.argtypes = [_P, _P, _I64, _P, _I64, _P, _P, _P, _P, _P]
+        f_obs.argtypes = [_P, _P, _I64, _P, _I64, _P, _I64, _P, _P, _P, _P, _P]
         f_chk = lib.busuq_check_actions
         f_chk.restype = _I64
         f_chk.argtypes = [_P, _I64]
@@ -97,14 +98,30 @@ class NativeCore:
 
         st = _CoreStruct()
         st.n, st.ns, st.ny = core.n, core.ns, core.Y.shape[1]
-        st.obs_dim, st.nz, st.horizon = core.obs_dim, core.S[:, sc["wk"]].shape[1], core.horizon
+        st.obs_dim, st.horizon = core.obs_dim, core.horizon
+        st.nflt = core.S[:, sc["filter"]].shape[1]
         st.semi = int(core.semi)
         st.s_qp, st.s_qv, st.s_qvp = start(sc["qpos"]), start(sc["qvel"]), start(sc["qvel_prev"])
-        st.s_rd, st.s_wk = start(sc["road"]), start(sc["wk"])
+        st.s_rd, st.s_flt, st.s_wka = start(sc["road"]), start(sc["filter"]), start(sc["wk_act"])
         st.npv = core.preview.shape[2]
         st.s_pv = start(sc["preview"]) if st.npv else 0
-        st.y_z, st.y_quad, st.y_check, st.y_wk = (start(yc["z"]), start(yc["quad"]),
-                                                  start(yc["check"]), start(yc["wk"]))
+        st.y_flt, st.y_quad, st.y_check, st.y_wk = (start(yc["filter"]), start(yc["quad"]),
+                                                    start(yc["check"]), start(yc["wk"]))
+        wk_act = np.asarray(core.bus.index.wk_act)
+        if wk_act.size != 9 or not np.array_equal(wk_act, wk_act[0] + np.arange(9)):
+            raise ValueError("native episode core needs the model's 9 W_k filter activations")
+        st.a_wk = int(wk_act[0])
+        st.delay = int(core.delay_steps)
+        for s_name, size in (("preview_true", "npvt"), ("lag", "nlag"), ("pending", "npend")):
+            sl = sc[s_name]
+            setattr(st, {"preview_true": "s_pvt", "lag": "s_lag", "pending": "s_pend"}[s_name],
+                    int(sl.start))
+            setattr(st, size, int(sl.stop - sl.start))
+        lag_act = np.asarray(core.bus.index.lag_act)
+        if st.nlag:
+            if lag_act.size != 4 or not np.array_equal(lag_act, lag_act[0] + np.arange(4)):
+                raise ValueError("native episode core needs 4 consecutive lag activations")
+            st.a_lag = int(lag_act[0])
         st.damper0, st.active0 = first4(core.damper_sl), first4(core.active_sl)
         st.tyre0 = first4(core.tyre_sl)
         st.m_ptr = _address(self.m_ptr, np.int64)
@@ -113,8 +130,10 @@ class NativeCore:
         st.c0, st.c1, st.fmax = core.c0, core.c1, core.s.max_active_force_n
         st.inv_dt, st.energy_w, st.penalty = core.inv_dt, core._energy, core._penalty
         for name in ("S", "Y", "quad_scale", "check_thr", "terms", "reward", "road",
-                     "preview"):
+                     "preview", "fifo", "preview_true"):
             setattr(st, name, _address(getattr(core, name), f64))
+        st.noise = (None if core.sensor_noise is None
+                    else _address(core.sensor_noise, f64))
         st.W = _address(self.W, f64)
         st.k = _address(core.k, np.int64)
         st.obs_lo, st.obs_hi = _address(self.obs_lo, f64), _address(self.obs_hi, f64)
@@ -132,8 +151,8 @@ class NativeCore:
         return self._f_ctrl(self._ptr, a_ptr, ctrl_ptr, ctrl_stride, rows_ptr, m, q1_ptr)
 
     def observe(self, qpos_ptr: int, qpos_stride: int, qvel_ptr: int, qvel_stride: int,
-                road_ptr: int, a_ptr: int | None, obs_ptr: int, term_ptr: int,
-                trunc_ptr: int) -> int:
+                act_ptr: int, act_stride: int, road_ptr: int, a_ptr: int | None, obs_ptr: int,
+                term_ptr: int, trunc_ptr: int) -> int:
         """``busuq_core_observe``; returns the number of rows with a non-finite state."""
-        return self._f_obs(self._ptr, qpos_ptr, qpos_stride, qvel_ptr, qvel_stride, road_ptr,
-                           a_ptr, obs_ptr, term_ptr, trunc_ptr)
+        return self._f_obs(self._ptr, qpos_ptr, qpos_stride, qvel_ptr, qvel_stride, act_ptr,
+                           act_stride, road_ptr, a_ptr, obs_ptr, term_ptr, trunc_ptr)

@@ -30,6 +30,12 @@ since no discrete frequency corresponds to them. The upward step keeps its analo
 factor (w5/w6)^2, so the discrete response is exact at DC of that section. Each of the four
 sections is one second-order section (scipy ``sos`` layout ``[b0, b1, b2, 1, a1, a2]``).
 
+The env weights its acceleration at the physics step instead (:func:`wk_zoh`): the
+analogue W_k discretised exactly for a piecewise-constant input, which is what an Euler
+integrator's acceleration is (constant over each step). At a 2 ms step its response stays
+within 0.4 dB of the analogue one up to 80 Hz, where a filter at a 100 Hz control rate
+cannot weight anything above 50 Hz.
+
 Pure numpy/scipy; from busuq only the shared validators are imported.
 """
 
@@ -38,7 +44,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import signal
+from scipy import linalg, signal
 
 from busuq.utils.validation import check_count, check_number
 
@@ -48,8 +54,10 @@ __all__ = [
     "wk_filter",
     "wk_response",
     "wk_sos",
+    "wk_analogue_state_space",
     "wk_state_space",
     "wk_weighted_rms",
+    "wk_zoh",
 ]
 
 #: W_k parameters from ISO 2631-1 Table A.2 (frequencies in Hz, quality factors).
@@ -194,6 +202,74 @@ def wk_state_space(fs_hz: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, fl
         Cp = Cn
     C, D = Cp, Dp
     return A.T.copy(), B, C, float(D)
+
+
+def wk_analogue_state_space() -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """The analogue W_k as one continuous state-space system ``x' = A x + B a, y = C x + D a``.
+
+    The four sections of the module docstring in series, each in controllable canonical
+    form (``A_i = [[-a1, -a2], [1, 0]]``, ``B_i = [1, 0]``, ``C_i = [b1 - b0 a1,
+    b2 - b0 a2]``, ``D_i = b0`` for ``(b0 s^2 + b1 s + b2) / (s^2 + a1 s + a2)``), the output
+    of one the input of the next. ``D = 0`` (W_k falls off at high frequency).
+
+    Returns:
+        ``(A (8, 8), B (8,), C (8,), D)`` with ``C (j w I - A)^-1 B + D = W_k(j w)``.
+    """
+    A = np.zeros((0, 0))
+    B = np.zeros(0)
+    C = np.zeros(0)
+    D = 1.0
+    for b, a in _analogue_sections(lambda fc: 2.0 * np.pi * fc):
+        b0, b1, b2 = b / a[0]
+        _, a1, a2 = a / a[0]
+        Ai = np.array([[-a1, -a2], [1.0, 0.0]])
+        Bi = np.array([1.0, 0.0])
+        Ci = np.array([b1 - b0 * a1, b2 - b0 * a2])
+        n0 = A.shape[0]
+        An = np.zeros((n0 + 2, n0 + 2))
+        An[:n0, :n0] = A
+        An[n0:, n0:] = Ai
+        An[n0:, :n0] = np.outer(Bi, C)  # this section's input is the cascade's output so far
+        A, B = An, np.concatenate([B, Bi * D])
+        C, D = np.concatenate([b0 * C, Ci]), b0 * D
+    return A, B, C, float(D)
+
+
+def wk_zoh(timestep_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The analogue W_k discretised exactly for an input held constant over each step.
+
+    ``x_{n+1} = Phi x_n + Gamma a_n``, ``y_{n+1} = C x_{n+1}`` is the analogue filter of
+    :func:`wk_analogue_state_space` driven by ``a(t) = a_n`` on ``[t_n, t_n + h)``: with
+    MuJoCo's Euler integrator the acceleration is exactly that (``v_{n+1} = v_n + h a_n``),
+    so the output samples are the W_k-weighted acceleration of the simulated motion without
+    approximation. ``Phi = exp(A h)``, ``Gamma = int_0^h exp(A s) ds B`` (one matrix
+    exponential of the augmented system).
+
+    As a digital filter its response ``C (z I - Phi)^-1 Gamma`` at ``z = exp(j w h)``
+    differs from the analogue W_k by the hold's ``sinc(f h)`` (-0.39 dB at 80 Hz for
+    h = 2 ms; tested against ISO 2631-1's tabulated weights).
+
+    Args:
+        timestep_s: the step h in s, in (0, 0.01].
+
+    Returns:
+        ``(Phi (8, 8), Gamma (8,), C (8,))``.
+
+    Example:
+        >>> phi, gamma, c = wk_zoh(0.002)
+        >>> phi.shape, gamma.shape, c.shape
+        ((8, 8), (8,), (8,))
+    """
+    h = check_number("timestep_s", timestep_s, "s", 0.0, 0.01, lo_open=True)
+    A, B, C, D = wk_analogue_state_space()
+    if D != 0.0:  # pragma: no cover - a property of the weighting
+        raise ValueError("the W_k state space has a direct term; the hold needs D = 0")
+    n = A.shape[0]
+    aug = np.zeros((n + 1, n + 1))
+    aug[:n, :n] = A * h
+    aug[:n, n] = B * h
+    e = linalg.expm(aug)
+    return e[:n, :n].copy(), e[:n, n].copy(), C.copy()
 
 
 def wk_filter(accel: np.ndarray, fs_hz: float) -> np.ndarray:

@@ -22,6 +22,14 @@ Structure (every element named, names in :mod:`busuq.envs.names`):
   callback advances the reservoir's gas density, activation 0 at rest), no force; the
   spring's callback reads that activation. Without one the model is exactly the above.
 - contacts disabled: the tyre is a bilateral spring, never a contact (the road is not a body).
+- optional (the env's models, :class:`ActuatorLag`): the controlled actuators (the
+  ``air_spring_*`` dampers or the ``active_*`` forces) get ``dyntype="user"`` with the lag
+  tag: their activation is the applied damping coefficient / force, a first-order lag of
+  the command (ctrl), clamped to the actuator's range (``actrange``).
+- optional (``wk_filter=True``, the env's models): one more actuator ``wk_filter`` on the
+  heave joint, last, with no force and 9 activations carrying the ISO 2631-1 W_k filter of
+  the body's vertical acceleration at the physics step (its discretisation in the custom
+  numeric ``wk_filter_zoh``; the C callback advances it, see ``envs/_airspring.c``).
 
 Gravity is on; the static preloads (``F_0`` in the springs, ``F_t0`` in the tyres) balance it,
 so ``qpos = 0`` is the exact equilibrium for the mass the model was last set to.
@@ -29,11 +37,14 @@ so ``qpos = 0`` is the exact equilibrium for the mass the model was last set to.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import ArrayLike
 
 from busuq.envs import names as N
 from busuq.envs.airspring import static_state
+from busuq.envs.iso2631 import wk_zoh
 from busuq.envs.params import BusParams
 
 #: ``biasprm`` layout of the ``air_spring_*`` actuators, shared with ``_airspring.c``.
@@ -45,8 +56,51 @@ BIAS_AREA, BIAS_PM0, BIAS_HM0, BIAS_LAMBDA, BIAS_PATM, BIAS_CORNER = 1, 2, 3, 4,
 BIAS_OFFSET, BIAS_CONDUCTANCE, BIAS_RESERVOIR_ACT = 7, 8, 9
 """e = V_aux / A (m), G (m^3/(s Pa)), 1 + activation address of the reservoir (0: none)."""
 
+#: ``dynprm[0]`` of a lagged actuator and of the W_k filter (the dynamics callback checks it).
+LAG_TAG = 7304.0
+WK_TAG = 7303.0
+
 #: Spring models :func:`build_xml` can emit.
 SPRING_MODELS = ("polytropic", "linear")
+#: Which actuators an :class:`ActuatorLag` acts on.
+LAG_KINDS = ("damper", "active")
+
+
+@dataclass(frozen=True)
+class ActuatorLag:
+    """A first-order lag (and optional rate limit) between the controls and the actuators.
+
+    Attributes:
+        kind: ``"damper"`` (the ``air_spring_*`` damping coefficients, N s/m) or
+            ``"active"`` (the ``active_*`` forces, N).
+        time_constant_s: tau, s (0: the applied value jumps to the command each step,
+            within the rate limit).
+        max_rate_per_s: limit of |du/dt| (N s/m per s or N/s); None: none.
+        value_range: ``(lo, hi)`` the applied value is clamped to (``actrange``).
+        rest: the applied value at rest (4 corners), inside ``value_range``.
+    """
+
+    kind: str
+    time_constant_s: float
+    max_rate_per_s: float | None
+    value_range: tuple[float, float]
+    rest: tuple[float, float, float, float]
+
+    def __post_init__(self) -> None:
+        if self.kind not in LAG_KINDS:
+            raise ValueError(f"kind={self.kind!r} is not one of {LAG_KINDS}")
+        lo, hi = self.value_range
+        if not (lo <= hi and all(lo <= r <= hi for r in self.rest)):
+            raise ValueError(f"rest={self.rest!r} must lie in value_range={self.value_range!r}")
+
+    def dynprm(self) -> str:
+        return f"{_f(LAG_TAG)} {_f(self.time_constant_s)} {_f(self.max_rate_per_s or 0.0)}"
+
+    def actrange(self) -> str:
+        """The activation's clamp, and ``actearly``: the force of a physics step uses the
+        lagged value at its end (so a lag of 0 is no lag, not one physics step of delay)."""
+        lo, hi = self.value_range
+        return f'actlimited="true" actrange="{_f(lo)} {_f(hi)}" actearly="true"'
 
 
 def _f(x: float) -> str:
@@ -125,7 +179,8 @@ def tyre_preload(params: BusParams, mass_kg: ArrayLike) -> np.ndarray:
 
 
 def build_xml(params: BusParams | None = None, *, spring_model: str = "polytropic",
-              visual: bool = True) -> str:
+              visual: bool = True, lag: ActuatorLag | None = None,
+              wk_filter: bool = False) -> str:
     """Return the MJCF text of the bus for ``params`` at its ``body.sprung_mass_kg``.
 
     Args:
@@ -138,6 +193,10 @@ def build_xml(params: BusParams | None = None, *, spring_model: str = "polytropi
             same bodies, joints, tendons and actuators with the same ids, the same
             dynamics bit for bit, and a cheaper ``mj_step`` (no geom, site or camera
             poses to compute); it cannot be rendered.
+        lag: a lag of the damper or active actuators (:class:`ActuatorLag`); None: the
+            controls act at once.
+        wk_filter: add the ``wk_filter`` actuator (the W_k comfort filter at the physics
+            step, for :func:`wk_zoh` at ``params.sim.timestep_s``).
 
     Raises:
         ValueError: unknown ``spring_model``.
@@ -152,8 +211,12 @@ def build_xml(params: BusParams | None = None, *, spring_model: str = "polytropi
     r_w = [a.tyre.rolling_radius_m for a in axles]
     h_cg = p.body.cg_height_m
     reservoir = spring_model == "polytropic" and has_reservoir(p)
-    # tyres (integrators) come first among the actuators with an activation
-    bias = (spring_biasprm(p, m, np.arange(4) + 4 if reservoir else None)
+    damper_lag = lag if lag is not None and lag.kind == "damper" else None
+    active_lag = lag if lag is not None and lag.kind == "active" else None
+    # activations in actuator order: lagged dampers, lagged active forces, the tyres
+    # (integrators), the reservoirs, the W_k filter
+    res_act0 = 4 * (damper_lag is not None) + 4 * (active_lag is not None) + 4
+    bias = (spring_biasprm(p, m, np.arange(4) + res_act0 if reservoir else None)
             if spring_model == "polytropic" else linear_spring_biasprm(p, m))
     ft0 = tyre_preload(p, m)
     b = p.body
@@ -228,24 +291,36 @@ def build_xml(params: BusParams | None = None, *, spring_model: str = "polytropi
             f'      <joint joint="{N.wheel_joint(c)}" coef="-1"/>',
             "    </fixed>",
         ]
-    lines += ["  </tendon>", "  <actuator>"]
+    lines += ["  </tendon>"]
+    if wk_filter:
+        phi, gamma, _ = wk_zoh(p.sim.timestep_s)
+        data = " ".join(_f(v) for v in np.concatenate([phi.ravel(), gamma]))
+        lines += ["  <custom>",
+                  f'    <numeric name="{N.WK_FILTER_NUMERIC}" size="{phi.size + gamma.size}"'
+                  f' data="{data}"/>',
+                  "  </custom>"]
+    lines += ["  <actuator>"]
+    d_dyn = (f' dyntype="user" dynprm="{damper_lag.dynprm()}" {damper_lag.actrange()}'
+             if damper_lag is not None else "")
     for i, c in enumerate(N.CORNERS):
         prm = " ".join(_f(v) for v in bias[i])
-        if spring_model == "polytropic":
+        kind = "user" if spring_model == "polytropic" else "affine"
+        lines.append(
+            f'    <general name="{N.spring_actuator(c)}" tendon="{N.deflection_tendon(c)}"'
+            f' gaintype="affine" gainprm="0 0 -1" biastype="{kind}" biasprm="{prm}"{d_dyn}/>'
+        )
+    for c in N.CORNERS:
+        if active_lag is None:
             lines.append(
-                f'    <general name="{N.spring_actuator(c)}" tendon="{N.deflection_tendon(c)}"'
-                f' gaintype="affine" gainprm="0 0 -1" biastype="user" biasprm="{prm}"/>'
+                f'    <motor name="{N.active_actuator(c)}" tendon="{N.deflection_tendon(c)}"'
+                ' gear="1"/>'
             )
         else:
             lines.append(
-                f'    <general name="{N.spring_actuator(c)}" tendon="{N.deflection_tendon(c)}"'
-                f' gaintype="affine" gainprm="0 0 -1" biastype="affine" biasprm="{prm}"/>'
+                f'    <general name="{N.active_actuator(c)}" tendon="{N.deflection_tendon(c)}"'
+                f' gaintype="fixed" gainprm="1" biastype="none" dyntype="user"'
+                f' dynprm="{active_lag.dynprm()}" {active_lag.actrange()}/>'
             )
-    for c in N.CORNERS:
-        lines.append(
-            f'    <motor name="{N.active_actuator(c)}" tendon="{N.deflection_tendon(c)}"'
-            ' gear="1"/>'
-        )
     for i, c in enumerate(N.CORNERS):
         kt = axles[i].tyre.stiffness_n_per_m
         lines.append(
@@ -262,5 +337,13 @@ def build_xml(params: BusParams | None = None, *, spring_model: str = "polytropi
                 f' dyntype="user" gaintype="fixed" gainprm="0" biastype="none"'
                 f' biasprm="{prm}"/>'
             )
+    if wk_filter:
+        # numeric 0 (the only one); dof 0 (the heave joint is the first); checked by
+        # busuq.envs.model.ModelIndex
+        lines.append(
+            f'    <general name="{N.WK_FILTER_ACTUATOR}" joint="{N.HEAVE_JOINT}" dyntype="user"'
+            f' actdim="9" dynprm="{_f(WK_TAG)} 0 0" gaintype="fixed" gainprm="0"'
+            ' biastype="none"/>'
+        )
     lines += ["  </actuator>", "</mujoco>", ""]
     return "\n".join(lines)

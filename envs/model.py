@@ -87,6 +87,15 @@ class ModelIndex:
     """the ``reservoir_*`` actuators (empty in a model without orifice reservoirs)."""
     reservoir_act: NDArray[np.int_]
     """addresses of their activations (the reservoirs' relative gas densities minus 1)."""
+    lagged: NDArray[np.int_]
+    """the actuators with a lag (the dampers or the active forces; empty without a lag)."""
+    lag_act: NDArray[np.int_]
+    """addresses of their activations (the applied damping coefficients or forces)."""
+    wk: int
+    """the ``wk_filter`` actuator (-1 if the model has none)."""
+    wk_act: NDArray[np.int_]
+    """addresses of its 9 activations (the W_k filter state, the heave velocity one physics
+    step ago; empty without one)."""
 
     @classmethod
     def of(cls, model: mujoco.MjModel) -> ModelIndex:
@@ -100,6 +109,19 @@ class ModelIndex:
         tyre = np.array([aid(n) for n in N.TYRE_ACTUATORS])
         reservoir = np.array([aid(n) for n in N.RESERVOIR_ACTUATORS])
         reservoir = reservoir[reservoir >= 0]
+        controlled = np.array([aid(n) for n in N.SPRING_ACTUATORS + N.ACTIVE_ACTUATORS])
+        tag = model.actuator_dynprm[controlled, 0]
+        lagged = controlled[tag == mjcf.LAG_TAG]
+        wk = aid(N.WK_FILTER_ACTUATOR)
+        wk_act = np.zeros(0, dtype=int)
+        if wk >= 0:
+            nid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_NUMERIC, N.WK_FILTER_NUMERIC)
+            prm = model.actuator_dynprm[wk]
+            if (prm[0] != mjcf.WK_TAG or int(prm[1]) != nid or int(prm[2]) != dof(N.HEAVE_JOINT)
+                    or model.actuator_actnum[wk] != 9):  # pragma: no cover - model layout
+                raise ValueError("the wk_filter actuator does not name its numeric field and "
+                                 "the heave dof")
+            wk_act = model.actuator_actadr[wk] + np.arange(9)
         return cls(
             body=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, N.SPRUNG_BODY),
             body_dofs=np.array([dof(n) for n in N.BODY_JOINTS]),
@@ -111,6 +133,10 @@ class ModelIndex:
             tyre_act=np.array([model.actuator_actadr[i] for i in tyre]),
             reservoir=reservoir,
             reservoir_act=np.array([model.actuator_actadr[i] for i in reservoir], dtype=int),
+            lagged=lagged,
+            lag_act=np.array([model.actuator_actadr[i] for i in lagged], dtype=int),
+            wk=int(wk),
+            wk_act=wk_act,
         )
 
 
@@ -125,6 +151,10 @@ class BusModel:
         visual: build the renderable model (default) or the physics alone
             (:func:`busuq.envs.mjcf.build_xml`: same ids and dynamics, no geoms, sites,
             camera or light; for batches that are never rendered).
+        lag: a lag between the damper or active controls and the applied values
+            (:class:`busuq.envs.mjcf.ActuatorLag`; the env's as-built actuators); None: none.
+        wk_filter: carry the W_k comfort filter at the physics step in the activations
+            (the env's models; :func:`busuq.envs.mjcf.build_xml`).
 
     Attributes:
         model: the ``mujoco.MjModel`` (mutated by :meth:`set_mass`).
@@ -133,14 +163,18 @@ class BusModel:
     """
 
     def __init__(self, params: BusParams | None = None, *,
-                 spring_model: str = "polytropic", visual: bool = True) -> None:
+                 spring_model: str = "polytropic", visual: bool = True,
+                 lag: mjcf.ActuatorLag | None = None, wk_filter: bool = False) -> None:
         self.params = params or BusParams()
         self.spring_model = spring_model
         self.visual = bool(visual)
-        if spring_model == "polytropic":
-            native.install(reservoir=mjcf.has_reservoir(self.params))
+        self.lag = lag
+        reservoir = spring_model == "polytropic" and mjcf.has_reservoir(self.params)
+        native.install(bias=spring_model == "polytropic",
+                       dynamics=reservoir or lag is not None or wk_filter)
         self.model = mujoco.MjModel.from_xml_string(
-            mjcf.build_xml(self.params, spring_model=spring_model, visual=self.visual)
+            mjcf.build_xml(self.params, spring_model=spring_model, visual=self.visual,
+                           lag=lag, wk_filter=wk_filter)
         )
         self.index = ModelIndex.of(self.model)
         self.has_reservoir = self.index.reservoir.size > 0
@@ -285,6 +319,14 @@ class BusModel:
         u[self.index.damper] = self.passive_damping_n_s_per_m
         return u
 
+    def rest_act(self) -> NDArray[np.float64]:
+        """The activations at rest: 0, except the lagged actuators' applied values
+        (:attr:`busuq.envs.mjcf.ActuatorLag.rest`)."""
+        act = np.zeros(self.model.na)
+        if self.lag is not None:
+            act[self.index.lag_act] = self.lag.rest
+        return act
+
     def make_data(self, road_m: ArrayLike | None = None) -> mujoco.MjData:
         """A fresh ``MjData`` at rest in the static equilibrium, forward dynamics computed.
 
@@ -300,6 +342,8 @@ class BusModel:
         """Reset ``data`` to rest at the static equilibrium and run ``mj_forward``."""
         mujoco.mj_resetData(self.model, data)
         data.ctrl[:] = self.nominal_ctrl()
+        if self.lag is not None:
+            data.act[self.index.lag_act] = self.lag.rest
         if road_m is not None:
             data.act[self.index.tyre_act] = np.asarray(road_m, float)
         mujoco.mj_forward(self.model, data)

@@ -72,6 +72,12 @@ def reservoir_actuator(c: str) -> str:
     return f"reservoir_{c}"
 
 
+WK_FILTER_ACTUATOR = "wk_filter"
+"""The ISO 2631-1 W_k comfort filter (env models only): 9 activations (the filter state and
+the body's heave velocity one physics step ago), no force."""
+WK_FILTER_NUMERIC = "wk_filter_zoh"
+"""Custom numeric field of the W_k filter's discretisation: Phi (8 x 8, row-major), Gamma (8)."""
+
 SPRING_ACTUATORS = tuple(spring_actuator(c) for c in CORNERS)
 ACTIVE_ACTUATORS = tuple(active_actuator(c) for c in CORNERS)
 TYRE_ACTUATORS = tuple(tyre_actuator(c) for c in CORNERS)

@@ -2,10 +2,12 @@
 
 MuJoCo calls ``mjcb_act_bias`` for every actuator with ``biastype="user"`` (the spring force
 law) and ``mjcb_act_dyn`` for every actuator with ``dyntype="user"`` (an orifice reservoir's
-state). busuq installs C functions (through ctypes) rather than Python ones: they are
-faster (measured in docs/model.md), and they are the only kind ``mujoco.rollout`` and
-``mujoco.batch.Batch`` accept. The callbacks are process-wide; they read all their
-constants from the model (``actuator_biasprm``), so any number of bus models with
+state, the env's actuator lags and its W_k comfort filter; one dispatcher,
+``busuq_act_dyn``, tells them apart by their tags). busuq installs C functions (through
+ctypes) rather than Python ones: they are faster (measured in docs/model.md), and they are
+the only kind ``mujoco.rollout`` and ``mujoco.batch.Batch`` accept. The callbacks are
+process-wide; they read all their constants from the model (``actuator_biasprm``,
+``actuator_dynprm`` and the W_k filter's numeric field), so any number of bus models with
 different masses share them.
 Actuators of other models without busuq's tags get zero.
 
@@ -60,8 +62,9 @@ def bias_callback() -> ctypes._CFuncPtr:
 
 @functools.cache
 def dyn_callback() -> ctypes._CFuncPtr:
-    """The C function ``busuq_reservoir_dyn`` (reservoir dynamics) as a function pointer."""
-    return ctypes.cast(library().busuq_reservoir_dyn, _BIAS_FN)
+    """The C function ``busuq_act_dyn`` (reservoir, actuator lag and W_k filter dynamics)
+    as a function pointer."""
+    return ctypes.cast(library().busuq_act_dyn, _BIAS_FN)
 
 
 def _install_one(fn: ctypes._CFuncPtr, get: Any, set_: Any, name: str) -> None:
@@ -82,15 +85,16 @@ def _install_one(fn: ctypes._CFuncPtr, get: Any, set_: Any, name: str) -> None:
         )
 
 
-def install(*, reservoir: bool = False) -> None:
-    """Install the spring callback as ``mjcb_act_bias`` (idempotent), and with
-    ``reservoir`` the reservoir dynamics as ``mjcb_act_dyn``.
+def install(*, bias: bool = True, dynamics: bool = False) -> None:
+    """Install the spring callback as ``mjcb_act_bias`` (with ``bias``) and the activation
+    dynamics as ``mjcb_act_dyn`` (with ``dynamics``); idempotent.
 
     Raises:
         RuntimeError: another (non-busuq) callback is already installed there.
     """
-    _install_one(bias_callback(), mujoco.get_mjcb_act_bias, mujoco.set_mjcb_act_bias,
-                 "mjcb_act_bias")
-    if reservoir:
+    if bias:
+        _install_one(bias_callback(), mujoco.get_mjcb_act_bias, mujoco.set_mjcb_act_bias,
+                     "mjcb_act_bias")
+    if dynamics:
         _install_one(dyn_callback(), mujoco.get_mjcb_act_dyn, mujoco.set_mjcb_act_dyn,
                      "mjcb_act_dyn")

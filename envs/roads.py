@@ -73,6 +73,7 @@ __all__ = [
     "paper_noise_road",
     "paper_noise_stationary_rms_m",
     "rear_delay_s",
+    "rear_track_coherence",
     "sine_road",
 ]
 
@@ -499,6 +500,22 @@ class Iso8608Road(_SpatialRoad):
     Front wheels are at x = v t, rear at x - wheelbase. The profile is faded in with
     0.5 (1 - cos(pi x / ramp_length_m)) for x < ramp_length_m, so it starts at 0.
 
+    Rear tracks: a bus's rear wheels do not run in its front wheels' tracks when the track
+    widths differ (Table 1: 1.744 m front, 1.529 m rear: each rear wheel 0.1075 m inboard).
+    With ``rear_track_offset_m = delta > 0`` each rear wheel has its own profile, correlated
+    with its front wheel's by the coherence of two parallel lines ``delta`` apart on an
+    isotropic road with this PSD (exponent 2; Robson 1979, "Road surface description and
+    vehicle response", Int. J. Vehicle Design 1(1))::
+
+        gamma(n) = x K_1(x),   x = 2 pi n delta     (K_1: modified Bessel, second kind)
+
+    per frequency bin: ``rear = gamma front + sqrt(1 - gamma^2) W`` with ``W`` an
+    independent profile of the same PSD (phases from the seed's child stream
+    ``SeedSequence(seed, spawn_key=(5,))``, so the front tracks do not depend on
+    ``delta``). gamma is 1 at low frequency (0.99 at 0.1 cycles/m for delta = 0.1075 m) and
+    0.30 at the band's top (2.83 cycles/m). ``delta = 0`` (the default): the rear wheels
+    run in the front tracks, exactly :meth:`profile` ``wheelbase`` behind.
+
     Args:
         iso_class: "A" ... "H".
         speed_mps: v in m/s, in (0, 100].
@@ -512,6 +529,8 @@ class Iso8608Road(_SpatialRoad):
         coherence: gamma(n) for "coherent": a float in [0, 1] or a callable of n (cycles/m,
             array) returning values in [0, 1].
         ramp_length_m: fade-in length in m, in [0, length_m].
+        rear_track_offset_m: lateral offset delta of the rear wheels from the front tracks,
+            m, in [0, 5] (0: the rear wheels in the front tracks).
         seed: integer seed, or
         rng: a numpy Generator (one integer is drawn from it).
         _synthesize: private; :func:`iso8608_roads` builds many roads without their
@@ -530,6 +549,7 @@ class Iso8608Road(_SpatialRoad):
         tracks: str = "independent",
         coherence: float | Callable[[np.ndarray], np.ndarray] = 1.0,
         ramp_length_m: float = 20.0,
+        rear_track_offset_m: float = 0.0,
         seed: int | None = None,
         rng: np.random.Generator | None = None,
         _synthesize: bool = True,
@@ -558,6 +578,8 @@ class Iso8608Road(_SpatialRoad):
         else:
             self.coherence = check_number("coherence", coherence, "", 0.0, 1.0)
         self.ramp_length_m = check_number("ramp_length_m", ramp_length_m, "m", 0.0, self.length_m)
+        self.rear_track_offset_m = check_number("rear_track_offset_m", rear_track_offset_m,
+                                                "m", 0.0, 5.0)
         self.seed = _entropy(seed, rng)
         self._lag = self.wheelbase_m
         self.duration_s = None
@@ -569,25 +591,61 @@ class Iso8608Road(_SpatialRoad):
             _synthesize_iso8608([self])
 
     def _set_profile(self, z_left: np.ndarray, z_right: np.ndarray,
-                     x: np.ndarray | None = None) -> None:
-        """Store the periodic profile, with its first point repeated at x = L."""
+                     x: np.ndarray | None = None, rear: tuple[np.ndarray, np.ndarray] | None
+                     = None) -> None:
+        """Store the periodic profile, with its first point repeated at x = L (and the rear
+        tracks' when they are offset)."""
         m = self.n_grid
         self._x = np.arange(m + 1) * self.dx_m if x is None else x
-        z = np.empty((2, m + 1))
+        z = np.empty((2 if rear is None else 4, m + 1))
         z[0, :m], z[1, :m] = z_left, z_right
+        if rear is not None:
+            z[2, :m], z[3, :m] = rear
         z[:, m] = z[:, 0]
         self._z = z
 
-    def _track_values(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _track_values(self, u: np.ndarray, rows: tuple[int, int] = (0, 1)
+                      ) -> tuple[np.ndarray, np.ndarray]:
         # within the first period the modulo is u itself (fmod is exact): skip its cost
         xm = u if u.size and u.max() < self.length_m else np.mod(u, self.length_m)
-        left = np.interp(xm, self._x, self._z[0])
-        right = left if self.tracks == "identical" else np.interp(xm, self._x, self._z[1])
+        left = np.interp(xm, self._x, self._z[rows[0]])
+        right = left if self.tracks == "identical" else np.interp(xm, self._x,
+                                                                   self._z[rows[1]])
         if self.ramp_length_m > 0.0:
             r = np.minimum(u / self.ramp_length_m, 1.0)
             ramp = 0.5 * (1.0 - np.cos(np.pi * r))
             left, right = left * ramp, right * ramp
         return left, right
+
+    def heights(self, t_s: np.ndarray | float) -> np.ndarray:
+        if self.rear_track_offset_m == 0.0:
+            return super().heights(t_s)
+        t = _times(t_s)
+        u = self._abscissa(t.ravel())
+        out = np.empty((u.size, 4))
+        out[:, 0], out[:, 1] = self._track_values(np.maximum(u, 0.0))
+        out[:, 2], out[:, 3] = self._track_values(np.maximum(u - self._lag, 0.0), (2, 3))
+        return out.reshape(t.shape + (4,))
+
+    heights.__doc__ = Road.heights.__doc__
+
+    def rear_profile(self, x_m: np.ndarray | float) -> np.ndarray:
+        """Left and right *rear* track heights at distances ``x_m`` along the road.
+
+        The road under the rear wheels when they are at ``x`` (they are at ``v t -
+        wheelbase``): :meth:`profile` itself with ``rear_track_offset_m = 0``, the offset
+        tracks' otherwise.
+
+        Returns:
+            Heights in m, shape ``x_m.shape + (2,)`` (left: RL, right: RR).
+        """
+        if self.rear_track_offset_m == 0.0:
+            return self.profile(x_m)
+        x = np.asarray(x_m, dtype=float)
+        if not np.all(np.isfinite(x)):
+            raise ValueError("x_m contains non-finite distances; allowed: finite metres")
+        left, right = self._track_values(np.maximum(x.ravel(), 0.0), (2, 3))
+        return np.stack([left, right], axis=-1).reshape(x.shape + (2,))
 
     @property
     def rms_m(self) -> float:
@@ -607,8 +665,29 @@ class Iso8608Road(_SpatialRoad):
             "tracks": self.tracks,
             "coherence": coh if not callable(coh) else getattr(coh, "__name__", repr(coh)),
             "ramp_length_m": self.ramp_length_m,
+            "rear_track_offset_m": self.rear_track_offset_m,
             "seed": self.seed,
         }
+
+
+def rear_track_coherence(n_cpm: np.ndarray, offset_m: float) -> np.ndarray:
+    """Coherence of two parallel tracks ``offset_m`` apart on an isotropic ISO 8608 road.
+
+    ``gamma(n) = x K_1(x)``, ``x = 2 pi n delta`` (Robson 1979, PSD exponent 2): 1 at
+    ``n = 0`` or ``delta = 0``, falling towards 0 as ``n delta`` grows.
+
+    Example:
+        >>> rear_track_coherence(np.array([0.0, 0.1, 2.83]), 0.1075).round(3).tolist()
+        [1.0, 0.992, 0.301]
+    """
+    from scipy import special
+
+    n = np.asarray(n_cpm, dtype=float)
+    x = 2.0 * np.pi * np.abs(n) * float(offset_m)
+    out = np.ones_like(x)
+    pos = x > 0
+    out[pos] = x[pos] * special.k1(x[pos])
+    return out
 
 
 #: Builder name of :class:`Iso8608Road` (kept: ``iso8608_road(...)`` is the class).
@@ -627,6 +706,7 @@ def iso8608_roads(
     tracks: str = "independent",
     coherence: float | Callable[[np.ndarray], np.ndarray] = 1.0,
     ramp_length_m: float = 20.0,
+    rear_track_offset_m: float = 0.0,
     workers: int | None = None,
 ) -> list[Iso8608Road]:
     """Many ISO 8608 roads at once, each the road :func:`iso8608_road` gives.
@@ -642,8 +722,8 @@ def iso8608_roads(
         iso_classes: class of each road ("A" ... "H").
         speeds_mps: speed of each road, m/s (same length).
         seeds: integer seed of each road (``None``: fresh entropy for that road).
-        wheelbase_m, length_m, band_cpm, dx_m, tracks, coherence, ramp_length_m: as for
-            :func:`iso8608_road`, shared by all roads.
+        wheelbase_m, length_m, band_cpm, dx_m, tracks, coherence, ramp_length_m,
+            rear_track_offset_m: as for :func:`iso8608_road`, shared by all roads.
         workers: threads that synthesise the roads (default 1); the roads do not depend on
             it.
 
@@ -657,7 +737,8 @@ def iso8608_roads(
                          f"speeds_mps and {len(seed_list)} seeds; they must be equally long")
     roads = [Iso8608Road(iso_class=c, speed_mps=v, wheelbase_m=wheelbase_m, length_m=length_m,
                          band_cpm=band_cpm, dx_m=dx_m, tracks=tracks, coherence=coherence,
-                         ramp_length_m=ramp_length_m, seed=sd, rng=None, _synthesize=False)
+                         ramp_length_m=ramp_length_m, rear_track_offset_m=rear_track_offset_m,
+                         seed=sd, rng=None, _synthesize=False)
              for c, v, sd in zip(classes, speeds, seed_list, strict=True)]
     nw = 1 if workers is None else check_count("workers", workers)
     nw = min(nw, len(roads))
@@ -685,11 +766,13 @@ def _synthesize_iso8608(roads: list[Iso8608Road]) -> None:
     """
     r0 = roads[0]
     m, length, band_cpm, tracks = r0.n_grid, r0.length_m, r0.band_cpm, r0.tracks
+    offset = r0.rear_track_offset_m
     for r in roads:
-        if (r.n_grid, r.length_m, r.band_cpm, r.tracks) != (m, length, band_cpm, tracks) \
+        if (r.n_grid, r.length_m, r.band_cpm, r.tracks, r.rear_track_offset_m) \
+                != (m, length, band_cpm, tracks, offset) \
                 or r.coherence is not r0.coherence and r.coherence != r0.coherence:
             raise ValueError("roads synthesised together must share length, grid, band, "
-                             "tracks and coherence")
+                             "tracks, coherence and rear track offset")
     n, k_size = len(roads), m // 2 + 1
     amps = [_iso8608_bin_amplitudes(r.iso_class, m, length, *band_cpm) for r in roads]
     band = amps[0][0]  # the same bins for every class: the class only scales the power
@@ -703,8 +786,9 @@ def _synthesize_iso8608(roads: list[Iso8608Road]) -> None:
         phase[1, i] = g.uniform(0.0, 2.0 * np.pi, k_size)[band]  # the other draw
     spec = np.zeros((2, n, k_size), complex)
     spec[:, :, band] = amp * np.exp(1j * phase)
+    f = np.arange(k_size) * (1.0 / length)
+    gam = None
     if tracks == "coherent":
-        f = np.arange(k_size) * (1.0 / length)
         coh = r0.coherence
         gam = coh(f) if callable(coh) else np.full(k_size, coh)
         gam = np.asarray(gam, dtype=float)
@@ -714,11 +798,30 @@ def _synthesize_iso8608(roads: list[Iso8608Road]) -> None:
         for i in range(n):
             spec[1, i] = np.sqrt(gam) * spec[0, i] + np.sqrt(1.0 - gam) * spec[1, i]
     rows = spec[:1] if tracks == "identical" else spec
+    if offset > 0.0:
+        # the rear tracks: gamma front + sqrt(1 - gamma^2) W, W independent profiles with the
+        # same PSD and the same left-right relation, phases from the seed's child stream
+        g_rear = rear_track_coherence(f[band], offset)
+        w_phase = np.empty((2, n, nb))
+        for i, r in enumerate(roads):
+            g = np.random.default_rng(np.random.SeedSequence(r.seed, spawn_key=(5,)))
+            w_phase[0, i] = g.uniform(0.0, 2.0 * np.pi, k_size)[band]
+            w_phase[1, i] = g.uniform(0.0, 2.0 * np.pi, k_size)[band]
+        w = np.zeros((2, n, k_size), complex)
+        w[:, :, band] = amp * np.exp(1j * w_phase)
+        if gam is not None:
+            w[1] = np.sqrt(gam) * w[0] + np.sqrt(1.0 - gam) * w[1]
+        rear = np.zeros((2, n, k_size), complex)
+        rear[:, :, band] = (g_rear * spec[:, :, band]
+                            + np.sqrt(1.0 - g_rear**2) * w[:, :, band])
+        rows = np.concatenate([rows, rear[:1] if tracks == "identical" else rear])
     z = sp_fft.irfft(rows.reshape(-1, k_size), m).reshape(rows.shape[:2] + (m,))
     x = np.arange(m + 1) * r0.dx_m
     x.flags.writeable = False
+    nf = 1 if tracks == "identical" else 2  # front rows
     for i, r in enumerate(roads):
-        r._set_profile(z[0, i], z[-1, i], x)
+        back = None if offset == 0.0 else (z[nf, i], z[-1, i])
+        r._set_profile(z[0, i], z[nf - 1, i], x, back)
 
 
 # --------------------------------------------------------------------------- bump

@@ -19,14 +19,64 @@ from busuq.envs.params import MASS_RANGE_KG, BusParams, with_overrides
 from busuq.envs.roads import ISO8608_GD_N0_M3
 from busuq.utils.validation import check_choice, check_count, check_number, check_pair
 
-__all__ = ["ACTION_MODES", "PREVIEW_MODES", "EnvSettings", "MassSource",
-           "preview_distances_m"]
+__all__ = ["ACTION_MODES", "PREVIEW_MODES", "REALISM_PROFILES", "REALISMS", "EnvSettings",
+           "MassSource", "preview_distances_m", "preview_positions_now_m"]
 
 #: Action modes of the env.
 ACTION_MODES: tuple[str, ...] = ("semi_active", "active")
 #: Road preview modes of the env (``preview``): none, a forward road sensor, or the road the
 #: front wheels have crossed (wheelbase preview).
 PREVIEW_MODES: tuple[str, ...] = ("none", "lookahead", "wheelbase")
+
+#: The realism profiles (``realism``): the ideal bus and the bus as built.
+REALISMS: tuple[str, ...] = ("ideal", "as_built")
+
+#: The values each realism profile gives the arguments left at None; a pair ``(semi-active,
+#: active)`` where the value depends on the action mode. Sources of the ``as_built`` values
+#: (docs/env.md, "The bus as built"): semi-active dampers (CDC valves, MR) follow a command in
+#: 10-20 ms (Hrovat et al., ASME J. Dyn. Sys. 115(3), 1993); an active actuator has a
+#: bandwidth (20 ms) and a computation / CAN delay (one 10 ms control period); automotive
+#: MEMS body accelerometers 0.03 m/s^2 RMS and wheel accelerometers 0.1 m/s^2 as installed;
+#: height sensors 0.5 mm; the production preview camera (Mercedes Road Surface Scan: a
+#: stereo camera) 4.5-15 m ahead, 3 mm, 50 ms. No bias and no force-rate limit are part of
+#: either profile (each is an argument of its own).
+REALISM_PROFILES: dict[str, dict[str, Any]] = {
+    "ideal": {
+        "actuator_time_constant_s": (0.0, 0.0),
+        "actuator_delay_steps": (0, 0),
+        "max_force_rate_n_per_s": None,
+        "accel_noise_std_mps2": 0.0,
+        "wheel_accel_noise_std_mps2": 0.0,
+        "deflection_noise_std_m": 0.0,
+        "accel_bias_std_mps2": 0.0,
+        "wheel_accel_bias_std_mps2": 0.0,
+        "deflection_bias_std_m": 0.0,
+        "velocity_leak_time_constant_s": 0.0,
+        "preview_range_m": (0.0, 6.0),
+        "preview_noise_std_m": 0.0,
+        "preview_bias_std_m": 0.0,
+        "preview_latency_s": 0.0,
+    },
+    "as_built": {
+        "actuator_time_constant_s": (0.015, 0.020),
+        "actuator_delay_steps": (0, 1),
+        "max_force_rate_n_per_s": None,
+        "accel_noise_std_mps2": 0.03,
+        "wheel_accel_noise_std_mps2": 0.1,
+        "deflection_noise_std_m": 0.0005,
+        "accel_bias_std_mps2": 0.0,
+        "wheel_accel_bias_std_mps2": 0.0,
+        "deflection_bias_std_m": 0.0,
+        "velocity_leak_time_constant_s": 1.0,
+        "preview_range_m": (4.5, 15.0),
+        "preview_noise_std_m": 0.003,
+        "preview_bias_std_m": 0.0,
+        "preview_latency_s": 0.05,
+    },
+}
+
+#: The arguments a realism profile sets (None: the profile's value).
+REALISM_FIELDS: tuple[str, ...] = tuple(REALISM_PROFILES["ideal"])
 
 
 class MassSource:
@@ -121,10 +171,55 @@ class EnvSettings:
     observe_mass: bool = False
     mass_noise_std_kg: float = 0.0
     preview: str = "none"
-    preview_distance_m: float = 6.0
+    preview_distance_m: float | None = None
     preview_points: int = 10
-    preview_noise_std_m: float = 0.0
+    preview_noise_std_m: float | None = None
+    realism: str = "ideal"
+    actuator_time_constant_s: float | None = None
+    actuator_delay_steps: int | None = None
+    max_force_rate_n_per_s: float | None = None
+    accel_noise_std_mps2: float | None = None
+    wheel_accel_noise_std_mps2: float | None = None
+    deflection_noise_std_m: float | None = None
+    accel_bias_std_mps2: float | None = None
+    wheel_accel_bias_std_mps2: float | None = None
+    deflection_bias_std_m: float | None = None
+    velocity_leak_time_constant_s: float | None = None
+    preview_range_m: tuple[float, float] | None = None
+    preview_bias_std_m: float | None = None
+    preview_latency_s: float | None = None
+    rear_track_offset_m: float | None = None
     params: BusParams | None = None
+
+    def __post_init__(self) -> None:
+        # The arguments left at None take their realism profile's value (and the preview
+        # window its far end from preview_distance_m), so that a settings object always
+        # holds numbers; which were given is kept for the checks of validate().
+        given = frozenset(k for k in (*REALISM_FIELDS, "preview_distance_m",
+                                      "rear_track_offset_m")
+                          if getattr(self, k) is not None)
+        object.__setattr__(self, "_given", given)
+        profile = REALISM_PROFILES.get(self.realism)
+        if profile is None:  # validate() names it
+            return
+        semi = 0 if self.action_mode == "semi_active" else 1
+        for name, value in profile.items():
+            if getattr(self, name) is None:
+                if isinstance(value, tuple) and name != "preview_range_m":
+                    value = value[semi]
+                object.__setattr__(self, name, value)
+        if "preview_range_m" not in given and self.preview_distance_m is not None:
+            object.__setattr__(self, "preview_range_m",
+                               (self.preview_range_m[0], self.preview_distance_m))
+        if isinstance(self.preview_range_m, list):
+            object.__setattr__(self, "preview_range_m", tuple(self.preview_range_m))
+        if self.preview_distance_m is None and isinstance(self.preview_range_m, tuple) \
+                and len(self.preview_range_m) == 2:
+            object.__setattr__(self, "preview_distance_m", self.preview_range_m[1])
+        if self.rear_track_offset_m is None:
+            p = self.params or BusParams()
+            object.__setattr__(self, "rear_track_offset_m", round(abs(
+                p.front.track_width_m - p.rear.track_width_m) / 2.0, 12))
 
     @classmethod
     def from_kwargs(cls, **kw: Any) -> EnvSettings:
@@ -139,6 +234,7 @@ class EnvSettings:
 
     def validate(self) -> None:
         """Raise ValueError naming the first argument outside its documented range."""
+        check_choice("realism", self.realism, REALISMS)
         check_choice("action_mode", self.action_mode, ACTION_MODES)
         check_number("control_period_s", self.control_period_s, "s", 1e-3, 0.1)
         ts = check_number("timestep_s", self.timestep_s, "s", 1e-4, 0.005)
@@ -165,11 +261,52 @@ class EnvSettings:
         check_number("stroke_limit_m", self.stroke_limit_m, "m", 0.0, 0.3, lo_open=True)
         check_number("mass_noise_std_kg", self.mass_noise_std_kg, "kg", 0.0, 20_000.0)
         check_choice("preview", self.preview, PREVIEW_MODES)
+        if "preview_range_m" in self._given:  # (preview_distance_m is its far end)
+            check_pair("preview_range_m", self.preview_range_m, "m", 0.0, 50.0, strict=True)
         check_number("preview_distance_m", self.preview_distance_m, "m", 0.0, 50.0,
                      lo_open=True)
         check_count("preview_points", self.preview_points, 1, 100)
         check_number("preview_noise_std_m", self.preview_noise_std_m, "m", 0.0, 0.1)
+        self._validate_realism()
         MassSource(self.mass_dist, self.mass_range())  # names a bad mass_dist / range
+
+    def _validate_realism(self) -> None:
+        """The realism profile's arguments (ValueError names the first bad one)."""
+        given = self._given
+        check_number("actuator_time_constant_s", self.actuator_time_constant_s, "s", 0.0, 0.5)
+        check_count("actuator_delay_steps", self.actuator_delay_steps, 0, 20)
+        if self.max_force_rate_n_per_s is not None:
+            if self.action_mode != "active":
+                raise ValueError(f"max_force_rate_n_per_s={self.max_force_rate_n_per_s!r} "
+                                 "N/s limits the active force: it needs "
+                                 "action_mode='active'")
+            check_number("max_force_rate_n_per_s", self.max_force_rate_n_per_s, "N/s", 0.0,
+                         1e9, lo_open=True)
+        for name, unit, hi in (("accel_noise_std_mps2", "m/s^2", 5.0),
+                               ("accel_bias_std_mps2", "m/s^2", 5.0),
+                               ("wheel_accel_noise_std_mps2", "m/s^2", 50.0),
+                               ("wheel_accel_bias_std_mps2", "m/s^2", 50.0),
+                               ("deflection_noise_std_m", "m", 0.01),
+                               ("deflection_bias_std_m", "m", 0.01),
+                               ("preview_bias_std_m", "m", 0.1)):
+            check_number(name, getattr(self, name), unit, 0.0, hi)
+        check_number("velocity_leak_time_constant_s", self.velocity_leak_time_constant_s, "s",
+                     0.0, 1000.0)
+        check_number("rear_track_offset_m", self.rear_track_offset_m, "m", 0.0, 1.0)
+        lookahead = self.preview == "lookahead"
+        for name in ("preview_range_m", "preview_latency_s"):
+            if name in given and not lookahead:
+                raise ValueError(f"{name}={getattr(self, name)!r} describes the look-ahead "
+                                 f"camera: it needs preview='lookahead' (got "
+                                 f"preview={self.preview!r})")
+        near, far = check_pair("preview_range_m", self.preview_range_m, "m", 0.0, 50.0,
+                               strict=True)
+        if "preview_range_m" in given and "preview_distance_m" in given \
+                and far != self.preview_distance_m:
+            raise ValueError(f"preview_distance_m={self.preview_distance_m!r} m and "
+                             f"preview_range_m={self.preview_range_m!r} m disagree on the far "
+                             "end of the window; give one of them")
+        check_number("preview_latency_s", self.preview_latency_s, "s", 0.0, 0.5)
 
     def mass_range(self) -> tuple[float, float]:
         """The range episodes draw masses in: ``mass_range_kg`` or the bus's physical one."""
@@ -192,10 +329,23 @@ class EnvSettings:
         p = self.params or BusParams()
         return with_overrides(p, {"sim.timestep_s": self.timestep_s})
 
+    @property
+    def preview_latency_applied_s(self) -> float:
+        """The preview's latency as the env applies it: ``preview_latency_s`` with the
+        look-ahead camera, 0 otherwise (the wheelbase preview reports the road the front
+        wheels crossed, already past)."""
+        return self.preview_latency_s if self.preview == "lookahead" else 0.0
+
     def to_kwargs(self) -> dict[str, Any]:
-        """JSON-able constructor keywords (``params`` and non-name mass sources excluded)."""
+        """JSON-able constructor keywords (``params`` and non-name mass sources excluded).
+
+        Every realism argument is given with its resolved value, so the keywords rebuild
+        these settings exactly whatever profile they name (the look-ahead camera's window
+        and latency only with ``preview="lookahead"``, where they apply).
+        """
+        camera = () if self.preview == "lookahead" else ("preview_range_m", "preview_latency_s")
         out = {k: getattr(self, k) for k in self.__dataclass_fields__
-               if k != "params"}
+               if k != "params" and k not in camera}
         for k, v in out.items():
             if isinstance(v, tuple):
                 out[k] = list(v)
@@ -210,15 +360,18 @@ def preview_distances_m(settings: EnvSettings) -> NDArray[np.float64]:
     Signed distances along the road relative to the front axle (positive ahead),
     increasing, ``P = preview_points``:
 
-    - ``"lookahead"`` (a forward road sensor): ``x_j = j D / P``, ``j = 1..P``,
-      ``D = preview_distance_m``;
+    - ``"lookahead"`` (a forward road sensor, the camera): ``x_j = a + j (b - a) / P``,
+      ``j = 1..P``, ``(a, b) = preview_range_m`` (ideal: ``(0, preview_distance_m)``, so
+      ``x_j = j D / P``);
     - ``"wheelbase"`` (the road the front wheels have crossed): ``x_j = -L + j L / P``,
       ``j = 1..P``, ``L = l_f + l_r`` the bus's wheelbase (``x_P = 0``: under the front
       wheels now);
     - ``"none"``: empty, ``(0,)``.
 
     The preview value at ``x_j`` at control step ``k`` is the road height the front wheel
-    of its track meets at ``t_k + x_j / v`` and the rear wheel at ``t_k + (x_j + L) / v``.
+    of its track meets at ``t_k + x_j / v`` as the camera saw it ``preview_latency_s``
+    earlier: with a latency ``tau`` the value is the road ``x_j - v tau`` ahead of the front
+    axle now (:func:`preview_positions_now_m`).
 
     Example:
         >>> s = EnvSettings.from_kwargs(preview="lookahead", preview_distance_m=4.0,
@@ -231,8 +384,26 @@ def preview_distances_m(settings: EnvSettings) -> NDArray[np.float64]:
     p = settings.preview_points
     j = np.arange(1, p + 1, dtype=np.float64)
     if settings.preview == "lookahead":
-        return j * settings.preview_distance_m / p
+        near, far = settings.preview_range_m
+        return near + j * (far - near) / p
     if settings.preview == "wheelbase":
         wb = settings.bus_params().wheelbase_m
         return wb * (j - p) / p  # = -L + j L / P, exactly 0 at j = P
     return np.zeros(0)
+
+
+def preview_positions_now_m(settings: EnvSettings, speed_mps: float) -> NDArray[np.float64]:
+    """Where the preview's points lie relative to the front axle now, ``(P,)``, m.
+
+    ``x_j - v tau``: the look-ahead camera's points :func:`preview_distances_m` moved back
+    by the bus's travel over the latency ``tau = preview_latency_s`` (0 for the wheelbase
+    preview), at speed ``v``.
+
+    Example:
+        >>> s = EnvSettings.from_kwargs(preview="lookahead", preview_range_m=(4.5, 15.0),
+        ...                             preview_points=3, preview_latency_s=0.05)
+        >>> preview_positions_now_m(s, 10.0).tolist()
+        [7.5, 11.0, 14.5]
+    """
+    v = check_number("speed_mps", speed_mps, "m/s", 0.0, 100.0)
+    return preview_distances_m(settings) - v * settings.preview_latency_applied_s

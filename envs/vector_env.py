@@ -117,6 +117,7 @@ class BusAirSuspensionVectorEnv(VectorEnv):
         self._ctrl, self._act = b.bind("ctrl"), b.bind("act")
         self._userdata, self._time = b.bind("userdata"), b.bind("time")
         self._nominal = self.bus.nominal_ctrl()
+        self._rest_act = self.bus.rest_act()  # the lagged actuators' values at rest
         self._rngs: list[np.random.Generator] = [seeding.np_random(None)[0] for _ in range(n)]
         self._needs_reset = np.zeros(n, dtype=bool)
         self._started = False
@@ -125,7 +126,8 @@ class BusAirSuspensionVectorEnv(VectorEnv):
         self._warn_ids = np.array([int(w) for w in RESET_WARNINGS])
         # step buffers and the addresses the native core writes to (the bound batch arrays
         # are live views of the batch's state, which lives as long as the batch)
-        for name, arr in (("ctrl", self._ctrl), ("qpos", self._qpos), ("qvel", self._qvel)):
+        for name, arr in (("ctrl", self._ctrl), ("qpos", self._qpos), ("qvel", self._qvel),
+                          ("act", self._act)):
             if arr.dtype != np.float64 or arr.strides[1] != 8:  # pragma: no cover - MuJoCo
                 raise TypeError(f"the batch's {name} rows are not contiguous float64; the "
                                 "native core cannot address them")
@@ -138,7 +140,8 @@ class BusAirSuspensionVectorEnv(VectorEnv):
         self._ctrl_args = (_addr(self._a), _addr(self._ctrl), ctrl_stride, None, n,
                            _addr(self._q1))
         self._obs_args = (_addr(self._qpos), self._qpos.strides[0] // 8, _addr(self._qvel),
-                          self._qvel.strides[0] // 8, _addr(self._q1), _addr(self._a),
+                          self._qvel.strides[0] // 8, _addr(self._act),
+                          self._act.strides[0] // 8, _addr(self._q1), _addr(self._a),
                           _addr(self._obs), _addr(self._flags[0]), _addr(self._flags[1]))
 
     @property
@@ -160,6 +163,8 @@ class BusAirSuspensionVectorEnv(VectorEnv):
         b.set_const(rows)
         b.reset(rows, stage=mujoco.mjtStage.mjSTAGE_NONE.value)
         self._ctrl[rows] = self._nominal
+        if self.bus.lag is not None:
+            self._act[rows] = self._rest_act
         b.forward(rows)
 
     def reset(self, *, seed: int | list[int | None] | None = None,

@@ -292,10 +292,12 @@ def test_reset_seeds_stay_in_the_training_range():
 
 @pytest.mark.parametrize("preview", ["lookahead", "wheelbase"])
 def test_road_features_are_the_road_each_wheel_meets(preview):
-    """The policy's road grid against the road under each wheel (the env's own profile)."""
+    """The policy's road grid against the road under each wheel (the env's own profile;
+    the rear wheels in the front tracks, where the front road is the rear wheels' road)."""
     q, step = 12, 0.03
     kw = {"action_mode": "semi_active", "preview": preview, "preview_points": 60,
-          "preview_distance_m": 6.0, "episode_duration_s": 2.0, "road_classes": ("C",)}
+          "preview_distance_m": 6.0, "episode_duration_s": 2.0, "road_classes": ("C",),
+          "rear_track_offset_m": 0.0}
     pol = LearnedPolicy(policy_config(kw, FeatureSpec(sensor_history=1, action_history=0,
                                                       road_points=q, road_step_s=step)))
     assert not set(pol.layout) & set(PRIVILEGED_ENTRIES)

@@ -13,6 +13,9 @@ from busuq.envs.vector_env import BusAirSuspensionVectorEnv
 
 
 def _road_ahead(mode, points, steps, seeds=(3, 4), **kw):
+    # the rear wheels in the front tracks: then the road the front wheels crossed is exactly
+    # the road the rear wheels meet (with the rear tracks offset it is a correlated guess)
+    kw.setdefault("rear_track_offset_m", 0.0)
     env = BusAirSuspensionVectorEnv(len(seeds), action_mode="active", observe_full_state=True,
                                     preview=mode, preview_points=points, **kw)
     a = float(np.exp(-ROAD_LEAK_RAD_PER_S * env.settings.control_period_s))

@@ -10,10 +10,11 @@ import warnings
 import mujoco
 import numpy as np
 import pytest
+from scipy import signal
 
 import busuq.envs  # noqa: F401
 from busuq.envs.bus_env import INFO_KEYS, REWARD_TERMS, BusAirSuspensionEnv
-from busuq.envs.iso2631 import wk_filter
+from busuq.envs.iso2631 import wk_analogue_state_space
 from busuq.envs.model import SimulationDiverged
 from busuq.envs.simulate import simulate
 
@@ -103,8 +104,13 @@ def test_native_core_rejects_arrays_it_cannot_address():
         core.controls(np.zeros((1, 4)), np.zeros((1, nu), np.float32))
     with pytest.raises(ValueError, match="rows"):
         core.controls(np.zeros((1, 4)), ctrl, rows=np.array([1]))
+    na = env.model.na
     with pytest.raises(TypeError, match="qpos"):
-        core.observe(np.zeros((1, 6)), np.zeros((1, 7)), np.zeros((1, 4)), None)
+        core.observe(np.zeros((1, 6)), np.zeros((1, 7)), np.zeros((1, na)), np.zeros((1, 4)),
+                     None)
+    with pytest.raises(TypeError, match="act"):
+        core.observe(np.zeros((1, 7)), np.zeros((1, 7)), np.zeros((1, na - 1)),
+                     np.zeros((1, 4)), None)
     with pytest.raises(ValueError, match="action"):
         core.controls(np.full((1, 4), 2.0), ctrl)
     np.testing.assert_array_equal(ctrl, 0.0)  # a rejected action writes nothing
@@ -216,26 +222,33 @@ def test_passive_episode_matches_simulate_and_offline_wk():
     obs, info = env.reset(seed=11, options={"road_class": "C", "speed_mps": 15.0})
     c0, c1 = env.settings.damping_range_n_s_per_m
     a = np.full(4, 2 * (11_085.0 - c0) / (c1 - c0) - 1, np.float32)
-    defl, wk, vz = [obs[4:8]], [], [0.0]
+    defl, wk = [obs[4:8]], []
     for _ in range(env.core.horizon):
         obs, r, term, trunc, info = env.step(a)
         defl.append(obs[4:8])
         wk.append(info["wk_accel_mps2"])
-        vz.append(env.data.qvel[0])
         assert not term
     assert trunc
     c = env.data.ctrl[env.bus.index.damper].copy()
     np.testing.assert_allclose(c, 11_085.0, rtol=1e-8)  # float32 action
     dt, fs = env.dt, env.frame_skip
     res = simulate([info["mass_kg"]], _TableRoad(env.core.road[0], dt), 3.0,
-                   params=env.settings.bus_params(), channels=["deflection_m"],
-                   damping_n_s_per_m=c)
+                   params=env.settings.bus_params(),
+                   channels=["deflection_m", "cg_accel_mps2"], damping_n_s_per_m=c)
     ref = res["deflection_m"][0, ::fs]
     assert np.abs(ref).max() > 1e-3  # a real excitation
     np.testing.assert_allclose(np.array(defl), ref, atol=1e-7)
-    # comfort: the env's streaming W_k equals the offline filter of the mean accelerations
-    acc = np.diff(vz) / dt
-    np.testing.assert_allclose(wk, wk_filter(acc, 1.0 / dt), rtol=1e-9, atol=1e-12)
+    # comfort: the env's W_k (at the physics step, in MuJoCo's activations) equals scipy's
+    # zero-order-hold discretisation of the analogue W_k run offline over the simulator's
+    # acceleration of every physics step
+    A, B, C, D = wk_analogue_state_space()
+    h = env.model.opt.timestep
+    acc = res["cg_accel_mps2"][0]
+    sys_d = signal.cont2discrete((A, B[:, None], C[None], [[D]]), h, method="zoh")
+    _, y, _ = signal.dlsim(sys_d[:4] + (h,), np.append(acc[:-1], 0.0))
+    offline = y[fs::fs, 0]
+    assert np.sqrt(np.mean(offline**2)) > 0.05
+    np.testing.assert_allclose(wk, offline, rtol=0, atol=2e-6)
 
 
 def test_semi_active_maps_actions_to_damping_and_active_to_force():

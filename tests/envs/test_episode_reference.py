@@ -1,21 +1,27 @@
 """The native episode core equals the plain NumPy reference step, step by step.
 
 The env's per-step arithmetic runs in C (``envs/_episode.c``: one linear map ``Y = S M``
-per step, the W_k filter as a state space); :mod:`busuq.envs.episode_reference` computes
-the same step from the documented formulas (named quantities, the W_k filter as its
-cascade of biquads). Both are driven by the same MuJoCo states here, over whole episodes,
-in both action modes, across resets, terminations and truncations.
+per step; the W_k filter, the actuator lags in MuJoCo's activations through a C callback);
+:mod:`busuq.envs.episode_reference` computes the same step from the documented formulas
+(named quantities, the W_k filter discretised by scipy from the heave velocity of every
+physics step, which the tests get by replaying the step one physics step at a time, the
+lag in closed form at the control instants, the leaky integrators as recursions). Both are
+driven by the same MuJoCo states here, over whole episodes, in both action modes, ideal
+and as built, across resets, terminations and truncations.
 """
 
 from __future__ import annotations
 
+import copy
 import doctest
 
+import mujoco
 import numpy as np
 import pytest
 
 import busuq.envs.episode_reference as reference_module
 from busuq.envs.bus_env import REWARD_TERMS, BusAirSuspensionEnv
+from busuq.envs.episode import make_bus
 from busuq.envs.episode_reference import ReferenceEpisode
 from busuq.envs.vector_env import BusAirSuspensionVectorEnv
 
@@ -24,6 +30,10 @@ WEIGHTS = {"comfort_weight": 3.0, "road_holding_weight": 5.0, "travel_weight": 0
 PREVIEW = {"preview": "lookahead", "preview_points": 8, "preview_distance_m": 9.0,
            "preview_noise_std_m": 0.002}
 PREVIEW_WB = {"preview": "wheelbase", "preview_points": 5}
+#: the bus as built, every imperfection on (biases too), a slew-limited active force
+AS_BUILT = {"realism": "as_built", "accel_bias_std_mps2": 0.05, "deflection_bias_std_m": 0.001,
+            "wheel_accel_bias_std_mps2": 0.2}
+CAMERA = {"preview": "lookahead", "preview_points": 8, "preview_bias_std_m": 0.002}
 
 
 def _reference(env, row: int = 0) -> ReferenceEpisode:
@@ -34,7 +44,7 @@ def _reference(env, row: int = 0) -> ReferenceEpisode:
     """
     core = env.core
     iso, bump = core.roads[row]
-    noise = core.preview_noise_m
+    noise, bias, sensors = core.preview_noise_m, core.preview_bias_m, core.sensor_noise_raw
 
     def road_heights(t):
         q = iso.heights(t)
@@ -44,7 +54,24 @@ def _reference(env, row: int = 0) -> ReferenceEpisode:
                             road_m=core.road[row].copy(),
                             mass_estimate_kg=float(core.mass_estimate_kg[row]),
                             speed_mps=float(core.speed_mps[row]), road_heights=road_heights,
-                            preview_noise_m=None if noise is None else noise[row].copy())
+                            preview_noise_m=None if noise is None else noise[row].copy(),
+                            preview_bias_m=None if bias is None else bias[row].copy(),
+                            sensor_noise_raw=None if sensors is None else sensors[row].copy())
+
+
+def _heave_velocities(model, before, ctrl, frame_skip: int, after) -> np.ndarray:
+    """The heave velocity at the end of each physics step of a control step, by replaying it
+    one physics step at a time from a copy of the state before it (bit for bit the same
+    physics: checked against the state after it)."""
+    d = copy.copy(before)
+    d.ctrl[:] = ctrl
+    v = []
+    for _ in range(frame_skip):
+        mujoco.mj_step(model, d)
+        v.append(d.qvel[0])
+    np.testing.assert_array_equal(d.qpos, after.qpos)
+    np.testing.assert_array_equal(d.qvel, after.qvel)
+    return np.array(v)
 
 
 def _assert_step_equal(obs, reward, terminated, truncated, info, step) -> None:
@@ -60,8 +87,13 @@ def _assert_step_equal(obs, reward, terminated, truncated, info, step) -> None:
     np.testing.assert_allclose(info["deflection_m"], step.deflection_m, rtol=1e-9, atol=1e-13)
 
 
-@pytest.mark.parametrize("mode, preview", [("semi_active", {}), ("active", {}),
-                                           ("semi_active", PREVIEW), ("active", PREVIEW_WB)])
+@pytest.mark.parametrize("mode, preview", [
+    ("semi_active", {}), ("active", {}), ("semi_active", PREVIEW), ("active", PREVIEW_WB),
+    ("semi_active", {**AS_BUILT, **CAMERA}),
+    ("active", {**AS_BUILT, **CAMERA, "max_force_rate_n_per_s": 2e5,
+                "actuator_delay_steps": 3}),
+    ("active", {**AS_BUILT, "actuator_time_constant_s": 0.0, "max_force_rate_n_per_s": 1e5}),
+])
 def test_single_env_equals_the_reference_over_whole_episodes(mode, preview):
     env = BusAirSuspensionEnv(action_mode=mode, observe_full_state=True, observe_mass=True,
                               mass_noise_std_kg=400.0, bump_probability=0.5,
@@ -81,8 +113,13 @@ def test_single_env_equals_the_reference_over_whole_episodes(mode, preview):
             if episode == 5 and k == 40:  # unload the FL tyre beyond its static load
                 env.data.qpos[ix.wheel_dofs[0]] = 0.08
             controls = ref.controls(a)
+            before = copy.copy(env.data)
             obs, reward, term, trunc, info = env.step(a)
-            step = ref.step(a, qpos=env.data.qpos, qvel=env.data.qvel)
+            v = _heave_velocities(env.model, before, env.data.ctrl, env.frame_skip, env.data)
+            step = ref.step(a, qpos=env.data.qpos, qvel=env.data.qvel, heave_velocity_mps=v)
+            if ix.lag_act.size:  # the lag: the closed form at the control instants
+                np.testing.assert_allclose(env.data.act[ix.lag_act], controls["applied_end"],
+                                           rtol=1e-9, atol=1e-9)
             if mode == "semi_active":
                 np.testing.assert_allclose(env.data.ctrl[ix.damper],
                                            controls["damping_n_s_per_m"], rtol=1e-14)
@@ -104,12 +141,15 @@ def test_single_env_equals_the_reference_over_whole_episodes(mode, preview):
     assert step.terms["termination"] == -7.0
 
 
-@pytest.mark.parametrize("preview", [{}, PREVIEW])
+@pytest.mark.parametrize("preview", [{}, PREVIEW, {**AS_BUILT, **CAMERA}])
 def test_vector_env_rows_equal_the_reference_across_autoresets(preview):
     n = 3
     venv = BusAirSuspensionVectorEnv(n, action_mode="active", stroke_limit_m=0.04,
                                      episode_duration_s=0.5, road_classes=("C", "E"),
                                      **WEIGHTS, **preview)
+    # one bus of the batch replayed alone (its mass set on a model of its own)
+    solo = make_bus(venv.settings, visual=False)
+    solo_data = mujoco.MjData(solo.model)
     obs, _ = venv.reset(seed=60)
     refs = [_reference(venv, i) for i in range(n)]
     for i in range(n):
@@ -119,6 +159,8 @@ def test_vector_env_rows_equal_the_reference_across_autoresets(preview):
     counts = {"reset": 0, "terminated": 0, "truncated": 0}
     for _ in range(160):
         a = rng.uniform(-1, 1, (n, 4)).astype(np.float32)
+        state = {name: np.array(getattr(venv, f"_{name}")) for name in ("qpos", "qvel", "act")}
+        masses = venv.core.mass_kg.copy()
         obs, reward, term, trunc, info = venv.step(a)
         for i in range(n):
             row_info = {key: info[key][i] for key in info if not key.startswith("_")}
@@ -128,7 +170,14 @@ def test_vector_env_rows_equal_the_reference_across_autoresets(preview):
                 assert reward[i] == 0.0 and not (term[i] or trunc[i])
                 counts["reset"] += 1
                 continue
-            step = refs[i].step(a[i], qpos=venv._qpos[i], qvel=venv._qvel[i])
+            solo.set_mass(masses[i])
+            for name in ("qpos", "qvel", "act"):
+                getattr(solo_data, name)[:] = state[name][i]
+            after = copy.copy(solo_data)
+            after.qpos[:], after.qvel[:] = venv._qpos[i], venv._qvel[i]
+            v = _heave_velocities(solo.model, solo_data, venv._ctrl[i], venv.frame_skip, after)
+            step = refs[i].step(a[i], qpos=venv._qpos[i], qvel=venv._qvel[i],
+                                heave_velocity_mps=v)
             _assert_step_equal(obs[i], reward[i], term[i], trunc[i], row_info, step)
             counts["terminated"] += int(step.terminated)
             counts["truncated"] += int(step.truncated)

@@ -8,11 +8,13 @@ from scipy import signal
 
 from busuq.envs.iso2631 import (
     WkFilter,
+    wk_analogue_state_space,
     wk_filter,
     wk_response,
     wk_sos,
     wk_state_space,
     wk_weighted_rms,
+    wk_zoh,
 )
 
 # ISO 2631-1:1997 Table 3, W_k column (factor / 1000), at the nominal 1/3-octave frequencies.
@@ -138,3 +140,35 @@ def test_wk_state_space_equals_streaming_filter():
         z = z @ at + xi * b
         yr.append(float(f.step(xi)))
     np.testing.assert_allclose(ys, yr, rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("timestep_s", [0.001, 0.002])
+def test_physics_step_weighting_matches_the_iso_table_to_80_hz(timestep_s):
+    """The env's W_k (the analogue W_k held over each physics step) against ISO 2631-1
+    Table 3 at every one-third-octave centre from 0.5 to 80 Hz: within 0.5 dB, half the
+    +-1 dB ISO 8041 allows a vibration meter's weighting. The 100 Hz control-rate filter
+    the env used before cannot: 0.67x at 31.5 Hz, nothing above its Nyquist 50 Hz."""
+    f = np.array([fc for fc in ISO_TABLE_WK if 0.5 <= fc <= 80.0])
+    table = np.array([ISO_TABLE_WK[fc] for fc in f]) / 1000.0
+    phi, gamma, c = wk_zoh(timestep_s)
+    z = np.exp(2j * np.pi * f * timestep_s)
+    response = np.array([c @ np.linalg.solve(zi * np.eye(8) - phi, gamma) for zi in z])
+    db = 20 * np.log10(np.abs(response) / table)
+    assert np.abs(db).max() < 0.5
+    # the held input: the error is the hold's sinc(f h) (plus the table's rounding)
+    hold = 20 * np.log10(np.sinc(f * timestep_s))
+    np.testing.assert_allclose(db, hold, atol=0.03)
+    # the control-rate filter fails the same check (so this one can fail)
+    _, old = signal.sosfreqz(wk_sos(100.0), worN=f[f < 50.0], fs=100.0)
+    old_db = 20 * np.log10(np.abs(old) / table[f < 50.0])
+    assert old_db.min() < -3.0
+
+
+def test_analogue_state_space_is_the_product_of_the_sections():
+    A, B, C, D = wk_analogue_state_space()
+    f = np.geomspace(0.05, 500.0, 60)
+    h = np.array([C @ np.linalg.solve(2j * np.pi * fi * np.eye(8) - A, B) + D for fi in f])
+    np.testing.assert_allclose(h, wk_response(f), rtol=1e-9, atol=1e-12)
+    assert D == 0.0
+    with pytest.raises(ValueError, match="timestep_s=0.0 s"):
+        wk_zoh(0.0)

@@ -52,7 +52,7 @@ def test_preview_is_the_road_the_tyres_get_when_the_wheels_arrive(mode, steps_pe
     env = BusAirSuspensionEnv(preview=mode, preview_points=points,
                               preview_distance_m=4 * points * v * DT_S,  # x_j = 4 j v dt
                               episode_duration_s=3.0, bump_probability=1.0,
-                              road_classes=("C",))
+                              road_classes=("C",), rear_track_offset_m=0.0)
     obs, road_in = _run(env, seed=m, options={"speed_mps": v})
     lay = env.obs_slices
     x = env.unwrapped.preview_distances_m
@@ -86,7 +86,7 @@ def test_preview_is_the_road_objects_heights_at_the_arrival_times(mode):
     """At any speed (arrivals between control instants) and beyond the horizon."""
     env = BusAirSuspensionEnv(preview=mode, preview_points=7, preview_distance_m=13.3,
                               episode_duration_s=2.0, bump_probability=1.0,
-                              speed_range_mps=(5.0, 25.0))
+                              speed_range_mps=(5.0, 25.0), rear_track_offset_m=0.0)
     core = env.unwrapped.core
     x = env.unwrapped.preview_distances_m
     lay = env.obs_slices
