@@ -10,6 +10,10 @@ Example:
     Traceback (most recent call last):
     ...
     ValueError: speed_mps=-1.0 m/s is outside the allowed range (0, 100] m/s
+    >>> check_number("preview_distance_m", "6", "m", 0.0, 50.0)
+    Traceback (most recent call last):
+    ...
+    ValueError: preview_distance_m='6' m is not a number (a str); allowed range [0, 50] m
     >>> check_count("episodes", 32)
     32
     >>> check_count("episodes", 2.5)
@@ -43,26 +47,47 @@ def check_number(field: str, value: Any, unit: str, lo: float, hi: float, *,
 
     Args:
         field: the parameter's name as the user wrote it (e.g. ``"amplitude_m"``).
-        value: the value (a bool or a non-number is refused).
+        value: the value: an int, a float or a NumPy number (a string such as ``"6"``,
+            a bool, None or any other object is refused, so a number typed as text in a
+            JSON file or a keyword argument is an error naming the field, not a
+            ``TypeError`` later).
         unit: unit for the message (may be empty).
         lo, hi: the range; ``lo_open`` / ``hi_open`` exclude the ends.
     """
     lb = "(" if lo_open else "["
     rb = ")" if hi_open else "]"
     allowed = f"{lb}{lo:g}, {hi:g}{rb} {unit}".rstrip()
-    if isinstance(value, bool):
-        raise ValueError(f"{field}={value!r} {unit} is not a number; allowed range {allowed}")
+    if not _is_number(value):
+        raise ValueError(f"{field}={value!r} {unit} is not a number "
+                         f"({_kind(value)}); allowed range {allowed}")
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise ValueError(
-            f"{field}={value!r} {unit} is not a number; allowed range {allowed}") from None
+        raise ValueError(f"{field}={value!r} {unit} is not a number "
+                         f"({_kind(value)}); allowed range {allowed}") from None
     if not math.isfinite(v):
         raise ValueError(f"{field}={v!r} {unit} is not finite; allowed range {allowed}")
     ok = (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
     if not ok:
         raise ValueError(f"{field}={v!r} {unit} is outside the allowed range {allowed}")
     return v
+
+
+def _is_number(value: Any) -> bool:
+    """True for a real number (int, float, a NumPy number or 0-d array); False for a bool,
+    a string, bytes, None and anything else."""
+    if isinstance(value, (bool, str, bytes)) or value is None:
+        return False
+    if isinstance(value, numbers.Real):
+        return True
+    # a 0-d array or another numeric scalar type (not a sequence: a list is not a number)
+    kind = getattr(getattr(value, "dtype", None), "kind", None)
+    return getattr(value, "ndim", None) == 0 and kind in ("i", "u", "f")
+
+
+def _kind(value: Any) -> str:
+    """The type of ``value`` for a message (``a str``, ``None``)."""
+    return "None" if value is None else f"a {type(value).__name__}"
 
 
 def check_count(field: str, value: Any, lo: int = 1, hi: int | None = None) -> int:

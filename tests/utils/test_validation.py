@@ -20,8 +20,13 @@ def test_doctests(module) -> None:
 
 @pytest.mark.parametrize(("value", "kwargs", "needle"), [
     (float("nan"), {}, "x_m=nan m is not finite; allowed range [0, 1] m"),
-    (True, {}, "x_m=True m is not a number; allowed range [0, 1] m"),
-    ("abc", {}, "x_m='abc' m is not a number"),
+    (True, {}, "x_m=True m is not a number (a bool); allowed range [0, 1] m"),
+    ("abc", {}, "x_m='abc' m is not a number (a str)"),
+    # a number written as text (a JSON string, a keyword argument) is not a number
+    ("1", {}, "x_m='1' m is not a number (a str); allowed range [0, 1] m"),
+    ("0.5", {}, "x_m='0.5' m is not a number (a str)"),
+    (None, {}, "x_m=None m is not a number (None)"),
+    ([0.5], {}, "x_m=[0.5] m is not a number (a list)"),
     (0.0, {"lo_open": True}, "outside the allowed range (0, 1] m"),
     (1.0, {"hi_open": True}, "outside the allowed range [0, 1) m"),
 ])
@@ -31,9 +36,16 @@ def test_check_number_errors(value, kwargs, needle) -> None:
     assert needle in str(info.value)
 
 
-def test_check_number_accepts_the_closed_ends() -> None:
+def test_check_number_accepts_the_closed_ends_and_numpy_numbers() -> None:
+    import numpy as np
+
     assert check_number("x_m", 0, "m", 0.0, 1.0) == 0.0
-    assert check_number("x_m", "1", "m", 0.0, 1.0) == 1.0
+    assert check_number("x_m", 1, "m", 0.0, 1.0) == 1.0
+    assert check_number("x_m", np.float32(0.5), "m", 0.0, 1.0) == 0.5
+    assert check_number("x_m", np.int64(1), "m", 0.0, 1.0) == 1.0
+    assert check_number("x_m", np.array(0.25), "m", 0.0, 1.0) == 0.25
+    with pytest.raises(ValueError, match="not a number"):
+        check_number("x_m", np.bool_(True), "m", 0.0, 1.0)
 
 
 @pytest.mark.parametrize(("value", "kwargs", "needle"), [
@@ -41,6 +53,7 @@ def test_check_number_accepts_the_closed_ends() -> None:
     (True, {}, "n=True is not an integer"),
     (3.0, {}, "n=3.0 is not an integer"),
     ("3", {}, "n='3' is not an integer"),
+    (None, {}, "n=None is not an integer"),
     (11, {"lo": 0, "hi": 10}, "n=11 is outside the allowed range [0, 10]"),
     (-1, {"lo": 0}, "n=-1 is outside the allowed range [0, inf)"),
 ])
@@ -74,6 +87,7 @@ def test_check_choice() -> None:
     ("ab", {}, "must be a pair (min, max) in m"),
     ((1, 2, 3), {}, "must be a pair"),
     (3.0, {}, "must be a pair"),
+    (("8", 20), {}, "r_m[0]='8' m is not a number (a str)"),
 ])
 def test_check_pair_errors(value, kwargs, needle) -> None:
     with pytest.raises(ValueError) as info:
