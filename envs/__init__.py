@@ -13,7 +13,33 @@ work in a fresh interpreter (Gymnasium 1.x imports the module before the colon).
 
 from __future__ import annotations
 
+import os as _os
+import sys as _sys
+
 import gymnasium as _gym
+
+
+def _headless_gl() -> None:
+    """Offscreen rendering on a machine without a display.
+
+    MuJoCo's default OpenGL backend (GLFW) needs a display, and MuJoCo reads its choice
+    (``MUJOCO_GL``) when it is imported. On Linux without ``DISPLAY`` or
+    ``WAYLAND_DISPLAY``, where the user has chosen no backend, mujoco is not imported yet
+    and libEGL is installed, busuq selects EGL (``MUJOCO_GL=egl``), so that
+    ``render_mode="rgb_array"`` works headless (``"human"`` is not offered there:
+    :func:`busuq.envs.bus_env.render_modes`).
+    """
+    if (not _sys.platform.startswith("linux") or "MUJOCO_GL" in _os.environ
+            or "mujoco" in _sys.modules
+            or _os.environ.get("DISPLAY") or _os.environ.get("WAYLAND_DISPLAY")):
+        return
+    import ctypes.util
+
+    if ctypes.util.find_library("EGL"):
+        _os.environ["MUJOCO_GL"] = "egl"
+
+
+_headless_gl()
 
 ENV_ID = "BusAirSuspension-v0"
 """The registered, versioned environment id."""
@@ -27,6 +53,8 @@ def _register() -> None:
         entry_point="busuq.envs.bus_env:BusAirSuspensionEnv",
         vector_entry_point="busuq.envs.vector_env:BusAirSuspensionVectorEnv",
         # The env truncates at its own horizon (episode_duration_s); no TimeLimit wrapper.
+        # Its spec states that horizon as max_episode_steps (BusAirSuspensionEnv.spec): a
+        # registered number would be wrong for every other episode_duration_s.
         max_episode_steps=None,
     )
 

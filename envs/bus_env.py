@@ -58,6 +58,23 @@ INFO_KEYS: tuple[str, ...] = ("mass_kg", "road_class", "speed_mps", "wk_accel_mp
                               *(f"reward_{t}" for t in REWARD_TERMS))
 
 
+def render_modes() -> list[str]:
+    """The render modes this machine supports: ``"rgb_array"`` always (offscreen; headless
+    with ``MUJOCO_GL=egl``), ``"human"`` (MuJoCo's passive viewer) only with a display.
+
+    Without a display the viewer cannot start and MuJoCo ends the interpreter, so a mode
+    that cannot work is not offered (Gymnasium's ``check_env`` makes an env for every
+    listed mode). On Linux a display is ``DISPLAY`` or ``WAYLAND_DISPLAY``; macOS and
+    Windows always have one.
+    """
+    import os
+    import sys
+
+    has_display = (not sys.platform.startswith("linux")
+                   or bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")))
+    return ["human", "rgb_array"] if has_display else ["rgb_array"]
+
+
 class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     """## Description
 
@@ -221,7 +238,8 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     | ``preview_noise_std_m`` | 0.0 | std of the preview's white noise per point and step |
     | | | (m, [0, 0.1]) |
     | ``params`` | Table 1 | :class:`busuq.envs.params.BusParams` |
-    | ``render_mode`` | None | ``"rgb_array"`` or ``"human"`` (``MUJOCO_GL=egl`` headless) |
+    | ``render_mode`` | None | ``"rgb_array"`` (``MUJOCO_GL=egl`` headless) or ``"human"`` |
+    | | | (needs a display; listed in ``metadata["render_modes"]`` only where there is one) |
     | ``width``, ``height`` | 480, 270 | image size (pixels) |
 
     ``dt = timestep_s * frame_skip`` is the control period (``env.unwrapped.dt``).
@@ -237,14 +255,18 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
       (observations, rewards, random stream) unchanged.
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}
+    metadata = {"render_modes": render_modes(), "render_fps": 100}
 
     def __init__(self, *, render_mode: str | None = None, width: int = 480, height: int = 270,
                  **kwargs: Any) -> None:
         self.settings = EnvSettings.from_kwargs(**kwargs)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode={render_mode!r} is not one of "
-                             f"{self.metadata['render_modes']} or None")
+        modes = render_modes()
+        if render_mode == "human" and "human" not in modes:
+            raise ValueError("render_mode='human' needs a display (neither DISPLAY nor "
+                             "WAYLAND_DISPLAY is set); headless, use render_mode='rgb_array' "
+                             "with MUJOCO_GL=egl")
+        if render_mode is not None and render_mode not in modes:
+            raise ValueError(f"render_mode={render_mode!r} is not one of {modes} or None")
         self.render_mode = render_mode
         self.width, self.height = int(width), int(height)
         self.bus = make_bus(self.settings)
@@ -252,7 +274,8 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.data = self.bus.make_data()
         self.frame_skip = self.settings.frame_skip
         self.core = EpisodeCore(self.settings, self.bus, 1)
-        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.dt))}
+        self.metadata = {**self.metadata, "render_modes": modes,
+                         "render_fps": int(round(1.0 / self.dt))}
         self.action_space = spaces.Box(-1.0, 1.0, (4,), np.float32)
         high = self.core.obs_high.astype(np.float32)
         self.observation_space = spaces.Box(-high, high, dtype=np.float32)
@@ -273,6 +296,26 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self._renderer = None
         self._viewer = None
         self._needs_reset = True
+
+    @property
+    def spec(self) -> Any:
+        """The ``EnvSpec`` ``gym.make`` gave the env, with ``max_episode_steps`` set to the
+        env's own episode length (``episode_duration_s`` / control period, 1,000 steps by
+        default); None for an env made without ``gym.make``.
+
+        The env truncates its episodes itself, so no ``TimeLimit`` is registered (a fixed
+        registered length would cut longer episodes short); the spec still says how long
+        an episode is.
+        """
+        return self.__dict__.get("_spec")
+
+    @spec.setter
+    def spec(self, value: Any) -> None:
+        if value is not None and value.max_episode_steps is None:
+            import dataclasses
+
+            value = dataclasses.replace(value, max_episode_steps=self.settings.horizon)
+        self.__dict__["_spec"] = value
 
     #: attributes that are views of, or addresses into, this env's MjData and buffers
     _BOUND = ("_userdata", "_warn_number", "_a", "_q1", "_obs", "_flags", "_act_tyre",
@@ -368,7 +411,13 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             return None
         if self.render_mode == "rgb_array":
             if self._renderer is None:
-                self._renderer = mujoco.Renderer(self.model, self.height, self.width)
+                try:
+                    self._renderer = mujoco.Renderer(self.model, self.height, self.width)
+                except mujoco.FatalError as exc:
+                    raise RuntimeError(
+                        f"render_mode='rgb_array': no OpenGL context ({exc}); without a "
+                        f"display set MUJOCO_GL=egl (or osmesa) before mujoco is imported"
+                    ) from None
             self._renderer.update_scene(self.data, camera=N.TRACKING_CAMERA)
             return self._renderer.render()
         if self._viewer is None:  # pragma: no cover - needs a display

@@ -28,6 +28,24 @@ from busuq.envs import names as N
 from busuq.envs.airspring import StaticState, check_mass, static_state
 from busuq.envs.params import BusParams
 
+
+def _console_log_only() -> None:
+    """Keep MuJoCo's warnings and errors on stderr, out of the working folder.
+
+    By default MuJoCo also appends every warning (a diverging state) and error to
+    ``MUJOCO_LOG.TXT`` in the current folder: a file busuq users did not ask for, in
+    whatever folder they ran a command. Set once when busuq's model module is imported.
+    """
+    config_cls = getattr(mujoco, "MjLogConfig", None)
+    if config_cls is None:  # pragma: no cover - MuJoCo before the log configuration
+        return
+    config = config_cls.get()
+    config.logto_file = False
+    config.set()
+
+
+_console_log_only()
+
 __all__ = ["BusModel", "ModelIndex", "SimulationDiverged", "check_diverged_userdata"]
 
 
