@@ -6,7 +6,8 @@ if anything raises before the rename. The file gets the permissions a plain ``op
 give it (``0o666`` less the umask), not the private ``0o600`` of a temporary file.
 
 - :func:`atomic_path` / :func:`atomic_open`: one file, by name or as an open file;
-- :func:`write_text` / :func:`write_json`: one file from a string or a JSON value;
+- :func:`write_text` / :func:`write_json`: one file from a string or a JSON value (strict
+  JSON; :func:`nan_to_none` writes a missing value as ``null``);
 - :class:`PendingFile`: one file opened and finished in separate calls;
 - :func:`write_files`: several files that appear together or not at all (a report and its
   figures).
@@ -25,6 +26,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -32,8 +34,8 @@ from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["PendingFile", "atomic_open", "atomic_path", "write_files", "write_json",
-           "write_text"]
+__all__ = ["PendingFile", "atomic_open", "atomic_path", "nan_to_none", "write_files",
+           "write_json", "write_text"]
 
 
 def _umask() -> int:
@@ -180,9 +182,28 @@ def write_text(path: str | os.PathLike, text: str, *, encoding: str = "utf-8") -
     return Path(path)
 
 
+def nan_to_none(obj: Any) -> Any:
+    """``obj`` with every non-finite float (NaN, +-inf) replaced by None, recursively
+    through dicts, lists and tuples (tuples become lists): strict JSON has no NaN, and a
+    missing value is ``null``.
+
+    Example:
+        >>> nan_to_none({"loss": float("nan"), "log": [1.5, float("inf")]})
+        {'loss': None, 'log': [1.5, None]}
+    """
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: nan_to_none(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [nan_to_none(v) for v in obj]
+    return obj
+
+
 def write_json(path: str | os.PathLike, obj: Any, *, indent: int = 2) -> Path:
-    """Write ``obj`` as indented JSON (no NaN, a final newline) to ``path`` atomically;
-    returns the path."""
+    """Write ``obj`` as indented strict JSON (a NaN is a ValueError, nothing written; pass
+    :func:`nan_to_none` of it where NaN means a missing value; a final newline) to ``path``
+    atomically; returns the path."""
     return write_text(path, json.dumps(obj, indent=indent, allow_nan=False) + "\n")
 
 
