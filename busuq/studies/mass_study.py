@@ -22,9 +22,15 @@ as the benchmark's :func:`busuq.studies.benchmark.decile_groups`):
   a few exclude 0 by chance);
 - the model-based controller scheduled on the estimate against its nominal design.
 
-``busuq evaluate --study mass --runs DIR --out OUT`` runs it (``DIR/<variant>/<recipe>``:
-a trained policy folder each; the ``real`` policies default to the shipped ones);
-``OUT/mass_study.json`` and ``OUT/mass_study.md`` are written together at the end.
+``busuq evaluate --study mass --runs DIR --out OUT [--recipes semi_active]`` runs it
+(``DIR/<variant>/<recipe>``: a trained policy folder each; the ``real`` policies default to
+the shipped ones). A row is what its run's own ``config.json`` says it is: each run's
+training record must name the row's recipe and mass variant (``training.recipe``,
+``training.mass_variant``, as ``busuq train --recipe R --mass-variant V`` writes them), so a
+run in the wrong folder is refused, not reported under the folder's name.
+``OUT/mass_study.json``, ``OUT/mass_study.md`` and ``OUT/deciles.png`` (W_k change against
+passive per mass decile, every row, with its intervals: the benchmark's figure) are
+written together at the end.
 """
 
 from __future__ import annotations
@@ -38,9 +44,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from busuq.utils.textio import read_json
 from busuq.utils.validation import check_choice, check_count, check_number
 
-__all__ = ["MODEL_BASED", "mass_study", "mass_study_markdown"]
+__all__ = ["MASS_STUDY_FILES", "MODEL_BASED", "check_run", "mass_study",
+           "mass_study_markdown"]
+
+#: The study's output files, written together.
+MASS_STUDY_FILES = ("mass_study.json", "mass_study.md", "deciles.png")
 
 #: The recipe's model-based counterpart: ``(controller, its options)``.
 MODEL_BASED: dict[str, tuple[str, dict[str, Any]]] = {
@@ -70,6 +81,8 @@ def _rows(recipe: str, runs_dir: Path | None) -> list[tuple[str, Any]]:
         else:
             raise FileNotFoundError(f"no trained policy {path} (train it with busuq train "
                                     f"--recipe {recipe} --mass-variant {v} --out {path})")
+        for run in found:
+            check_run(run, recipe, v)
         rows.append((v, found[0]))
         if v == "real":  # its other training runs: the yardstick of a training seed's effect
             rows += [(f"real[{r.name}]", r) for r in found[1:]]
@@ -77,6 +90,26 @@ def _rows(recipe: str, runs_dir: Path | None) -> list[tuple[str, Any]]:
     for dm in ("nominal", "estimate"):
         rows.append((f"{name}[{dm}]", (name, {**opts, "design_mass": dm})))
     return rows
+
+
+def check_run(run: Path, recipe: str, variant: str) -> None:
+    """A run is the row it stands in: its config's training record names ``recipe`` and
+    ``variant`` (ValueError naming the file and the fields otherwise)."""
+    cfg_path = Path(run) / "config.json"
+    config = read_json(cfg_path)
+    training = config.get("training") if isinstance(config, dict) else None
+    if (not isinstance(training, dict) or "recipe" not in training
+            or "mass_variant" not in training):
+        raise ValueError(f"{cfg_path}: no training record naming its recipe and mass variant "
+                         f"(training.recipe, training.mass_variant); the study reads them "
+                         f"from each run: train it with busuq train --recipe {recipe} "
+                         f"--mass-variant {variant}")
+    if training["recipe"] != recipe or training["mass_variant"] != variant:
+        raise ValueError(f"{cfg_path}: a run of recipe {training['recipe']!r} trained with "
+                         f"mass_variant={training['mass_variant']!r}, in the folder of "
+                         f"the {variant!r} row of recipe {recipe!r}; move it to "
+                         f"{training['mass_variant']}/{training['recipe']} or train the "
+                         f"row's run")
 
 
 def _evaluate(policy: Any, seeds: list[int], batch_size: int,
@@ -111,7 +144,7 @@ def mass_study(out_dir: str | Path, *, runs_dir: str | Path | None = None,
         out_dir: output folder.
         runs_dir: folder with ``<variant>/<recipe>`` policy folders (a run, or a folder of
             training runs whose first is taken); ``real`` defaults to the shipped policy.
-        recipes: recipes of :data:`MODEL_BASED`.
+        recipes: recipes of :data:`MODEL_BASED` (one or both).
         episodes: evaluation episodes (>= 20: two per decile), the same for every row.
         seed: evaluation seed index.
         duration_s: episode duration, s (default: the env's 10 s).
@@ -122,11 +155,17 @@ def mass_study(out_dir: str | Path, *, runs_dir: str | Path | None = None,
 
     Returns:
         The contents of ``mass_study.json``.
+
+    Raises:
+        FileNotFoundError: a variant's run is missing.
+        ValueError: a bad argument, or a run whose config names another recipe or mass
+            variant than its row (:func:`check_run`), before anything is evaluated.
     """
     from busuq.evaluation import eval_seeds
     from busuq.studies.benchmark import decile_groups
-    from busuq.utils.atomic import atomic_open
 
+    if not recipes:
+        raise ValueError(f"recipes=() is empty; give one or more of {list(MODEL_BASED)}")
     for r in recipes:
         check_choice("recipe", r, tuple(MODEL_BASED))
     check_count("episodes", episodes, 20)
@@ -187,14 +226,58 @@ def mass_study(out_dir: str | Path, *, runs_dir: str | Path | None = None,
             out_rows[label] = row
         result["recipes"][recipe] = out_rows
     result["wall_s"] = round(time.perf_counter() - t0, 1)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    md = mass_study_markdown(result)
-    with atomic_open(out / "mass_study.json") as fh:
-        json.dump(result, fh, indent=1)
-    with atomic_open(out / "mass_study.md") as fh:
-        fh.write(md)
+    _write_outputs(Path(out_dir), result)
     return result
+
+
+def _write_outputs(out: Path, result: dict[str, Any]) -> None:
+    """:data:`MASS_STUDY_FILES`, all of them or none (:func:`busuq.utils.atomic.write_files`)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from busuq.utils.atomic import nan_to_none, write_files
+
+    blob = json.dumps(nan_to_none(result), indent=1, allow_nan=False)
+    md = mass_study_markdown(result)
+
+    def figure(path: Path) -> None:
+        fig = plot_deciles(result, plt)
+        try:
+            fig.savefig(path, dpi=90)
+        finally:
+            plt.close(fig)
+
+    write_files(out, {"mass_study.json": lambda p: p.write_text(blob, encoding="utf-8"),
+                      "mass_study.md": lambda p: p.write_text(md, encoding="utf-8"),
+                      "deciles.png": figure})
+
+
+def plot_deciles(result: dict[str, Any], plt: Any) -> Any:
+    """The W_k change against passive per mass decile of every row, one panel per recipe,
+    with the rows' paired intervals (the benchmark's ``deciles.png`` for this study)."""
+    recipes = list(result["recipes"])
+    fig, axes = plt.subplots(1, len(recipes), figsize=(6.5 * len(recipes), 4.2),
+                             squeeze=False, sharey=True)
+    x = np.arange(1, len(result["decile_mass_kg"]) + 1)
+    for ax, recipe in zip(axes[0], recipes, strict=True):
+        for label, r in result["recipes"][recipe].items():
+            dec = r["wk_change_deciles"]
+            v = np.array([d["value"] for d in dec])
+            lo = np.array([d["low"] for d in dec])
+            hi = np.array([d["high"] for d in dec])
+            line, = ax.plot(x, v, marker="o", ms=2.5, lw=1.2, label=label)
+            ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.15, lw=0)
+        ax.axhline(0, color="grey", lw=0.8)
+        ax.set(title=recipe, xlabel="mass decile (1 = lightest)", xticks=x)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[0][0].set_ylabel("W_k RMS change vs passive (%)")
+    fig.suptitle(f"mass study: W_k change per mass decile, {result['episodes']} paired "
+                 "episodes, 95 % intervals", fontsize=9)
+    fig.tight_layout()
+    return fig
 
 
 def _f(iv: dict[str, float], d: int = 1) -> str:

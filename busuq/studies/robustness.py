@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from busuq.evaluation import EVAL_SEED_BASE, evaluate_policy, improvement, resolve_policy, summarize
-from busuq.utils.atomic import atomic_path, write_text
+from busuq.utils.atomic import atomic_path, nan_to_none, write_text
 from busuq.utils.validation import check_count
 
 __all__ = ["DEFAULT_STUDY_POLICIES", "decile_masses", "robustness_study", "study_markdown"]
@@ -185,7 +185,8 @@ def robustness_study(out_dir: str | Path, *, policies: Sequence[str] | None = No
     fig.tight_layout()
     _atomic_savefig(fig, out / "distributions.png")
     plt.close(fig)
-    write_text(out / "robustness.json", json.dumps(result, indent=2))
+    write_text(out / "robustness.json", json.dumps(nan_to_none(result), indent=2,
+                                                   allow_nan=False))
     write_text(out / "robustness.md", study_markdown(result))
     return result
 
