@@ -6,7 +6,9 @@ unwritable output file, raised anywhere below) is reported as one line on stderr
 code 2, and nothing is written. A diverging simulation
 (:class:`busuq.envs.model.SimulationDiverged`) is one line with exit code 3. A reader that
 closes the pipe early (``busuq model --json | head -1``) ends the command quietly with exit
-code 141 (128 + SIGPIPE, what a shell reports for a process ended by a closed pipe).
+code 141 (128 + SIGPIPE, what a shell reports for a process ended by a closed pipe). Ctrl-C
+(SIGINT) ends it with one line on stderr (what was kept, e.g. a training's checkpoint) and
+exit code 130 (128 + SIGINT), no traceback.
 """
 
 from __future__ import annotations
@@ -36,6 +38,8 @@ COMMANDS: tuple[str, ...] = (
 
 #: Exit code when stdout is a pipe that the reader closed: 128 + SIGPIPE, as a shell reports.
 EXIT_BROKEN_PIPE = 128 + int(signal.SIGPIPE)
+#: Exit code of a command stopped by Ctrl-C: 128 + SIGINT, as a shell reports.
+EXIT_INTERRUPTED = 128 + int(signal.SIGINT)
 
 
 class CliError(Exception):
@@ -92,6 +96,11 @@ def _dispatch(argv: Sequence[str] | None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
+    except KeyboardInterrupt as exc:  # Ctrl-C: one line (what was kept), no traceback
+        detail = str(exc).replace("\n", " ").strip()
+        print(f"busuq {args.command}: interrupted" + (f"; {detail}" if detail else ""),
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
     except BrokenPipeError:
         raise
     except (CliError, ValueError, OSError) as exc:

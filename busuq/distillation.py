@@ -51,7 +51,9 @@ from busuq.learned import (
     save_learned_policy,
     spec_dict,
 )
-from busuq.utils.atomic import atomic_open, atomic_path
+from busuq.run_folder import clear_run_folder, prepare_run_folder
+from busuq.utils.atomic import atomic_open, atomic_path, interrupts_deferred, nan_to_none
+from busuq.utils.textio import read_json
 from busuq.utils.validation import check_count, check_number
 
 __all__ = ["HELDOUT_SEED_BASE", "Distiller", "distill", "reset_seeds"]
@@ -336,15 +338,22 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
             iterations: int = 12, beta_decay: float = 0.5, stride: int = 2,
             fit_steps: int = 1500, batch_size: int = 2048, learning_rate: float = 1e-3,
             final_learning_rate: float = 1e-4, buffer_samples: int = 1_000_000,
-            heldout_episodes: int = 16, resume: bool = False,
+            heldout_episodes: int = 16, resume: bool = False, overwrite: bool = False,
             max_wall_s: float | None = None, log: Callable[[str], None] | None = None,
             tags: dict[str, Any] | None = None) -> dict[str, Any]:
     """Train a sensor policy by DAgger from a privileged teacher (module docstring).
 
+    After every iteration the run's files are written together (Ctrl-C and SIGTERM wait
+    for them, :func:`busuq.utils.atomic.interrupts_deferred`): the checkpoint,
+    ``progress.csv`` and the policy with its ``config.json`` (``training.complete`` false
+    until the last iteration), so the folder always describes the iterations done.
+
     Args:
         teacher: the teacher's controller name; ``teacher_options`` its options.
         env_kwargs: the student's env keywords and the training episodes' settings.
-        out: output folder.
+        out: output folder; it must not hold another training run
+            (:func:`busuq.run_folder.prepare_run_folder`) unless ``resume`` or
+            ``overwrite``.
         features: the student's features (default :class:`~busuq.learned.FeatureSpec`).
         hidden: the MLP's widths.
         seed: training seed in [0, 19,999] (reset seeds, torch).
@@ -355,20 +364,27 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
         stride: keep every ``stride``-th step of an episode.
         fit_steps: Adam steps per iteration; ``batch_size`` samples each.
         learning_rate, final_learning_rate: the step size of the first and the last
-            iteration (geometric in between).
+            iteration (geometric in between, over ``iterations``).
         buffer_samples: the dataset keeps the newest this many samples.
         heldout_episodes: episodes (student acting, teacher labelling) for the held-out
             imitation loss after each iteration; 0: none.
         resume: continue the run in ``out`` from ``out/checkpoints`` (the same arguments;
-            ``max_wall_s`` may differ).
+            ``max_wall_s`` may differ, and ``iterations`` may be any number not below the
+            iterations done: the run then ends there, with the learning-rate schedule of
+            ``iterations`` for the iterations still to run).
+        overwrite: replace the run in ``out`` (its files are removed once the arguments
+            are checked).
         max_wall_s: stop after the iteration that passes this wall time, s, from this call's
             start (the policy and the checkpoint are saved; ``resume`` continues it).
-        log: callback for messages.
+        log: callback for messages (the start, then one line per iteration: ``iteration i
+            of N``, the losses, the wall time and the time still to go).
         tags: JSON-able labels saved with the training record (e.g. the recipe's name).
 
     Returns:
-        The saved policy's config (also ``out/config.json``), with ``"training"``: the
-        arguments, the per-iteration log and the wall time.
+        The saved policy's config (also ``out/config.json``, strict JSON: a value that
+        does not exist, e.g. the student's W_k in iteration 0 where the teacher drives
+        every bus, is None), with ``"training"``: the arguments, the per-iteration log and
+        the wall time.
     """
     import torch
 
@@ -384,8 +400,8 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
     check_count("heldout_episodes", heldout_episodes, 0, 1000)
     if max_wall_s is not None:
         check_number("max_wall_s", max_wall_s, "s", 0.0, float("inf"))
+    out = prepare_run_folder(out, resume=resume, overwrite=overwrite)
     say = log or (lambda _m: None)
-    out = Path(out)
     ckpt_dir = out / "checkpoints"
     spec = features or FeatureSpec()
     args = {"teacher": teacher, "teacher_options": dict(teacher_options or {}),
@@ -405,50 +421,37 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
         net = d.student.net
         opt = torch.optim.Adam(net.parameters(), lr=learning_rate)
         gen = torch.Generator().manual_seed(seed)
-        rows: list[dict[str, Any]] = []
-        data_x = np.zeros((0, d.student.n_features), np.float32)
-        data_y = np.zeros((0, 4), np.float32)
-        data_w = np.zeros((0, 4), np.float32)
-        first = 0
-        wall_before = 0.0
+        run = _RunState(d.student.n_features)
         if resume:
-            state_path = ckpt_dir / "state.pt"
-            if not state_path.is_file():
-                raise FileNotFoundError(f"resume: no checkpoint {state_path}")
-            st = torch.load(state_path, map_location="cpu", weights_only=False)
-            if st["args"] != args:
-                diff = sorted(k for k in args if st["args"].get(k) != args[k])
-                raise ValueError(f"resume: the run in {out} has other arguments {diff}")
-            net.load_state_dict(st["net"])
-            opt.load_state_dict(st["opt"])
-            gen.set_state(st["gen"])
-            rows = st["rows"]
-            first = st["iteration"] + 1
-            wall_before = float(st["wall_s"])
-            buf = np.load(ckpt_dir / "buffer.npz")
-            if "iteration" in buf.files and int(buf["iteration"]) != int(st["iteration"]):
-                # the buffer is written first: a stop between the two files
-                raise ValueError(
-                    f"resume: {ckpt_dir} holds the dataset of iteration "
-                    f"{int(buf['iteration'])} and the state of iteration {st['iteration']} "
-                    f"(the run stopped while saving); remove {ckpt_dir} and train again")
-            data_x, data_y, data_w = buf["x"], buf["y"], buf["w"]
-            say(f"resuming after iteration {first - 1} ({data_x.shape[0]} samples)")
+            run = _resume(ckpt_dir, args, net, opt, gen)
+            say(f"resuming after iteration {run.first} of {iterations} "
+                f"({run.data_x.shape[0]} samples)")
+        elif overwrite:
+            removed = clear_run_folder(out)
+            if removed:
+                say(f"overwriting the run in {out} ({', '.join(removed)})")
+        say(f"training: {teacher} teaches a sensor policy, {iterations} DAgger iterations "
+            f"of {n_envs} episodes, into {out}")
         heldout = [HELDOUT_SEED_BASE + j for j in range(heldout_episodes)]
         t0 = time.perf_counter()
         teacher_wk = None
-        if first == 0 and heldout_episodes:  # the untrained student, for the record
+        if run.first == 0 and heldout_episodes:  # the untrained student, for the record
+            say(f"the untrained student on {heldout_episodes} held-out episodes")
             initial_loss = _heldout(d, heldout, seed)["student_loss"]
-        elif rows:
-            initial_loss = rows[0].get("heldout_loss_initial", float("nan"))
+        elif run.rows:
+            initial_loss = run.rows[0].get("heldout_loss_initial", float("nan"))
         else:
             initial_loss = float("nan")
-        for it in range(first, iterations):
-            if max_wall_s is not None and it > first and time.perf_counter() - t0 > max_wall_s:
-                say(f"stopping after iteration {it - 1}: {max_wall_s:g} s wall time passed")
+        for it in range(run.first, iterations):
+            if (max_wall_s is not None and it > run.first
+                    and time.perf_counter() - t0 > max_wall_s):
+                say(f"stopping after {it} of {iterations} iterations: {max_wall_s:g} s wall "
+                    f"time passed (resume the run to finish it)")
                 break
             beta = beta_decay ** it
             n_t = int(round(beta * n_envs))
+            say(f"iteration {it + 1} of {iterations}: {n_envs} episodes, {n_t} driven by "
+                f"the teacher")
             rng = np.random.default_rng([seed, it])
             teacher_rows = np.zeros(n_envs, dtype=bool)
             teacher_rows[rng.permutation(n_envs)[:n_t]] = True
@@ -461,18 +464,17 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
                 mean, std = feature_scaling(ro["x"])
                 net.feature_mean.copy_(torch.from_numpy(mean))
                 net.feature_std.copy_(torch.from_numpy(std))
-            data_x = np.concatenate([data_x, ro["x"]])[-buffer_samples:]
-            data_y = np.concatenate([data_y, ro["y"]])[-buffer_samples:]
-            data_w = np.concatenate([data_w, ro["w"]])[-buffer_samples:]
+            run.add(ro, buffer_samples)
             frac = it / max(iterations - 1, 1)
             lr = learning_rate * (final_learning_rate / learning_rate) ** frac
             for g in opt.param_groups:
                 g["lr"] = lr
             t_fit = time.perf_counter()
-            fit_loss = _fit(net, opt, data_x, data_y, data_w, fit_steps, batch_size, gen)
+            fit_loss = _fit(net, opt, run.data_x, run.data_y, run.data_w, fit_steps,
+                            batch_size, gen)
             t_fit = time.perf_counter() - t_fit
             st_rows = ~teacher_rows
-            row = {"iteration": it, "beta": beta, "samples": int(data_x.shape[0]),
+            row = {"iteration": it, "beta": beta, "samples": int(run.data_x.shape[0]),
                    "fit_loss": fit_loss,
                    "student_wk_rms_mps2": (float(ro["wk_rms"][st_rows].mean())
                                            if st_rows.any() else float("nan")),
@@ -480,11 +482,10 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
                                            if teacher_rows.any() else float("nan")),
                    "student_terminated": int(ro["terminated"][st_rows].sum())}
             if heldout_episodes:
-                hs = heldout
-                hd = _heldout(d, hs, seed)
+                hd = _heldout(d, heldout, seed)
                 row["heldout_loss"] = hd["student_loss"]
                 if teacher_wk is None:
-                    teacher_wk = _heldout(d, hs, seed, teacher=True)["wk_rms"].mean()
+                    teacher_wk = _heldout(d, heldout, seed, teacher=True)["wk_rms"].mean()
                 row["heldout_student_wk_rms_mps2"] = float(hd["wk_rms"].mean())
                 row["heldout_teacher_wk_rms_mps2"] = float(teacher_wk)
             else:
@@ -498,29 +499,108 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
                         "teacher_s": round(spent["teacher_s"], 3),
                         "student_s": round(spent["student_s"], 3),
                         "bus_steps": int(spent["bus_steps"])})
-            row["wall_s"] = round(wall_before + time.perf_counter() - t0, 1)
-            rows.append(row)
-            say(f"iteration {it}: beta {beta:.3f}, {row['samples']} samples, fit loss "
-                f"{fit_loss:.5f}, held-out loss {row['heldout_loss']:.5f}, student W_k "
+            row["wall_s"] = round(run.wall_before + time.perf_counter() - t0, 1)
+            run.rows.append(row)
+            config = _config(d, args, run.rows, tags)
+            with interrupts_deferred():  # the iteration's files, all of them or none
+                _checkpoint(ckpt_dir, net, opt, gen, run.rows, it, args, row["wall_s"],
+                            run.data_x, run.data_y, run.data_w)
+                _write_progress(out / "progress.csv", run.rows)
+                d.student.config = config
+                save_learned_policy(d.student, out)
+            elapsed = time.perf_counter() - t0
+            left = elapsed / (it + 1 - run.first) * (iterations - it - 1)
+            say(f"iteration {it + 1} of {iterations} done: {row['samples']} samples, fit "
+                f"loss {fit_loss:.5f}, held-out loss {row['heldout_loss']:.5f}, student W_k "
                 f"{row['student_wk_rms_mps2']:.4f} (teacher "
-                f"{row['teacher_wk_rms_mps2']:.4f}), {row['wall_s']:.0f} s")
-            _write_progress(out / "progress.csv", rows)
-            _checkpoint(ckpt_dir, net, opt, gen, rows, it, args, row["wall_s"], data_x,
-                        data_y, data_w)
-        wall = rows[-1]["wall_s"] if rows else 0.0
-        done = rows[-1]["iteration"] + 1 if rows else 0
-        training = {"method": "dagger", **(tags or {}), **args, "log": rows, "wall_s": wall,
-                    "iterations_done": done, "complete": done == iterations,
-                    "torch_version": torch.__version__,
-                    "teacher_env_kwargs": {k: v for k, v in d.env_kwargs.items()
-                                           if k != "params"}}
-        config = {**d.config, "training": json.loads(json.dumps(training, default=str))}
-        d.student.config = config
-        save_learned_policy(d.student, out)
+                f"{row['teacher_wk_rms_mps2']:.4f}); {row['wall_s']:.0f} s, "
+                + ("finished" if it + 1 == iterations else f"about {_duration(left)} to go"))
+        config = _config(d, args, run.rows, tags)
+        with interrupts_deferred():
+            d.student.config = config
+            save_learned_policy(d.student, out)
         d.close()
-        return config
+        return read_json(out / "config.json")
     finally:
         torch.set_num_threads(threads)
+
+
+class _RunState:
+    """What a distillation run carries from one iteration to the next: the log rows, the
+    dataset (newest samples last) and where it starts."""
+
+    def __init__(self, n_features: int) -> None:
+        self.rows: list[dict[str, Any]] = []
+        self.data_x = np.zeros((0, n_features), np.float32)
+        self.data_y = np.zeros((0, 4), np.float32)
+        self.data_w = np.zeros((0, 4), np.float32)
+        self.first = 0
+        self.wall_before = 0.0
+
+    def add(self, ro: dict[str, Any], keep: int) -> None:
+        """Append a rollout's samples, keeping the newest ``keep``."""
+        self.data_x = np.concatenate([self.data_x, ro["x"]])[-keep:]
+        self.data_y = np.concatenate([self.data_y, ro["y"]])[-keep:]
+        self.data_w = np.concatenate([self.data_w, ro["w"]])[-keep:]
+
+
+def _resume(ckpt_dir: Path, args: dict[str, Any], net: Any, opt: Any, gen: Any
+            ) -> _RunState:
+    """The state of the run checkpointed in ``ckpt_dir`` (its weights, optimiser and
+    generator loaded into ``net``, ``opt``, ``gen``)."""
+    import torch
+
+    state_path = ckpt_dir / "state.pt"
+    if not state_path.is_file():
+        raise FileNotFoundError(f"resume: no checkpoint {state_path}")
+    st = torch.load(state_path, map_location="cpu", weights_only=False)
+    done = int(st["iteration"]) + 1
+    diff = sorted(k for k in args if k != "iterations" and st["args"].get(k) != args[k])
+    if diff:
+        raise ValueError(f"resume: the run in {ckpt_dir.parent} has other arguments {diff}")
+    if args["iterations"] < done:
+        raise ValueError(f"resume: iterations={args['iterations']} is below the "
+                         f"{done} iterations the run in {ckpt_dir.parent} has done; allowed "
+                         f"range [{done}, 99]")
+    net.load_state_dict(st["net"])
+    opt.load_state_dict(st["opt"])
+    gen.set_state(st["gen"])
+    buf = np.load(ckpt_dir / "buffer.npz")
+    if "iteration" in buf.files and int(buf["iteration"]) != int(st["iteration"]):
+        # the buffer is written first: a stop between the two files
+        raise ValueError(
+            f"resume: {ckpt_dir} holds the dataset of iteration "
+            f"{int(buf['iteration'])} and the state of iteration {st['iteration']} "
+            f"(the run stopped while saving); remove {ckpt_dir} and train again")
+    run = _RunState(0)
+    run.rows, run.first, run.wall_before = st["rows"], done, float(st["wall_s"])
+    run.data_x, run.data_y, run.data_w = buf["x"], buf["y"], buf["w"]
+    return run
+
+
+def _config(d: Distiller, args: dict[str, Any], rows: list[dict[str, Any]],
+            tags: dict[str, Any] | None) -> dict[str, Any]:
+    """The policy's config with its training record after the iterations of ``rows``."""
+    import torch
+
+    wall = rows[-1]["wall_s"] if rows else 0.0
+    done = rows[-1]["iteration"] + 1 if rows else 0
+    training = {"method": "dagger", **(tags or {}), **args, "log": rows, "wall_s": wall,
+                "iterations_done": done, "complete": done == args["iterations"],
+                "torch_version": torch.__version__,
+                "teacher_env_kwargs": {k: v for k, v in d.env_kwargs.items()
+                                       if k != "params"}}
+    return {**d.config, "training": nan_to_none(json.loads(json.dumps(training, default=str)))}
+
+
+def _duration(seconds: float) -> str:
+    """``"45 s"``, ``"9 min 30 s"``, ``"1 h 05 min"``."""
+    s = int(round(max(seconds, 0.0)))
+    if s < 60:
+        return f"{s} s"
+    if s < 3600:
+        return f"{s // 60} min {s % 60:02d} s"
+    return f"{s // 3600} h {s % 3600 // 60:02d} min"
 
 
 def _heldout(d: Distiller, seeds: list[int], seed: int, teacher: bool = False

@@ -33,25 +33,24 @@ control benchmark :mod:`busuq.studies.benchmark`.
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import inspect
-import sys
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from busuq.learned import one_torch_thread
 from busuq.utils.validation import check_choice, check_count, check_number
 
 __all__ = ["CONTROLLER_OPTIONS", "DESIGN_MASSES", "EVAL_SEED_BASE", "EXTRA_METRICS", "METRICS",
            "PREVIEW_MODES", "check_options", "controller_options", "eval_seeds",
            "evaluate_policy", "improvement", "load_policy", "load_policy_run", "policy_path",
-           "policy_runs",
-           "record_policy_episodes", "resolve_policy", "shipped_policies", "summarize"]
+           "policy_runs", "record_policy_episodes", "resolve_policy", "shipped_policies",
+           "summarize", "training_status"]
 
 #: First evaluation seed; every training reset seed is below ``2**31``
 #: (:data:`busuq.training.TRAIN_SEED_LIMIT`).
@@ -153,10 +152,23 @@ def policy_path(name: str, shipped: dict[str, Path] | None = None) -> Path | Non
 
 def _is_run(p: Path) -> bool:
     """A saved policy run: an SB3 ``.zip``, or a folder with ``model.zip`` (SB3) or
-    ``policy.pt`` + ``config.json`` (learned)."""
+    ``policy.pt`` + ``config.json`` (learned).
+
+    Raises:
+        ValueError: ``p`` is another file (a learned policy's ``policy.pt`` or
+            ``config.json``: its folder is the policy).
+    """
     from busuq.learned import is_learned_policy
 
-    return p.is_file() or (p / "model.zip").is_file() or is_learned_policy(p)
+    if p.is_file():
+        if p.suffix == ".zip":
+            return True
+        if is_learned_policy(p.parent) and p.name in ("policy.pt", "config.json"):
+            raise ValueError(f"{p}: a file of the learned policy in {p.parent}; give the "
+                             f"folder (config.json + policy.pt), --policy {p.parent}")
+        raise ValueError(f"{p}: not a saved policy; expected a folder with config.json and "
+                         f"policy.pt (learned) or model.zip (SB3), or an SB3 .zip")
+    return (p / "model.zip").is_file() or is_learned_policy(p)
 
 
 def policy_runs(path: str | Path) -> list[Path]:
@@ -177,17 +189,36 @@ def policy_runs(path: str | Path) -> list[Path]:
     return runs
 
 
-def load_policy_run(path: str | Path) -> Any:
+def load_policy_run(path: str | Path, *, allow_incomplete: bool = False) -> Any:
     """One saved run: a :class:`~busuq.learned.LearnedPolicy` or an
-    :class:`~busuq.controllers.SB3Policy`."""
+    :class:`~busuq.controllers.SB3Policy` (``allow_incomplete``: also a run whose training
+    did not finish)."""
     from busuq.controllers import SB3Policy
     from busuq.learned import is_learned_policy, load_learned_policy
 
     p = Path(path)
-    return load_learned_policy(p) if is_learned_policy(p) else SB3Policy.load(p)
+    if is_learned_policy(p):
+        return load_learned_policy(p, allow_incomplete=allow_incomplete)
+    return SB3Policy.load(p, allow_incomplete=allow_incomplete)
 
 
-def resolve_policy(name: str, **options: Any) -> tuple[Any, dict[str, Any]]:
+def training_status(policy: Any) -> dict[str, Any] | None:
+    """``None`` for a finished training run (or a controller); for a run whose training did
+    not finish, how far it got: ``{"iterations_done", "iterations"}`` (learned) or
+    ``{"timesteps_done", "timesteps_requested"}`` (SB3)."""
+    config = getattr(policy, "config", None)
+    if not isinstance(config, dict):
+        return None
+    training = config.get("training", config)
+    if not isinstance(training, dict) or training.get("complete") is not False:
+        return None
+    keys = (("iterations_done", "iterations") if "iterations_done" in training else
+            ("timesteps_done", "timesteps_requested"))
+    return {k: training.get(k) for k in keys}
+
+
+def resolve_policy(name: str, *, allow_incomplete: bool = False,
+                   **options: Any) -> tuple[Any, dict[str, Any]]:
     """A policy by name and the env keywords it needs, loading a saved policy once.
 
     Args:
@@ -197,6 +228,8 @@ def resolve_policy(name: str, **options: Any) -> tuple[Any, dict[str, Any]]:
             a trained policy; a policy of several training runs (sub-folders
             ``seed_0``, ``seed_1``, ...) is its first run here (the benchmark evaluates them
             all).
+        allow_incomplete: load a trained policy whose training did not finish (stopped by
+            ``max_wall_s`` or an interrupt; :func:`training_status` says how far it got).
         **options: the controller's options (:data:`CONTROLLER_OPTIONS`: ``preview``,
             ``preview_distance_m``, ``preview_points``, ``design_mass``), validated here
             and passed to ``env_requirements`` and to the controller; a controller that
@@ -236,7 +269,7 @@ def resolve_policy(name: str, **options: Any) -> tuple[Any, dict[str, Any]]:
         raise ValueError(f"policy={name!r} is a trained policy and takes no options "
                          f"{sorted(options)} (its env settings are its training config's)")
     runs = policy_runs(p)
-    pol = load_policy_run(runs[0])
+    pol = load_policy_run(runs[0], allow_incomplete=allow_incomplete)
     kw = pol.env_kwargs
     for key in ("mass_dist", *_REWARD_KEYS):
         kw.pop(key, None)
@@ -258,26 +291,6 @@ def eval_seeds(seed: int, episodes: int) -> list[int]:
     check_count("seed", seed, 0)
     check_count("episodes", episodes)
     return [EVAL_SEED_BASE + 1000 * int(seed) + j for j in range(episodes)]
-
-
-@contextlib.contextmanager
-def _torch_single_thread() -> Iterator[None]:
-    """One torch thread while the vector env's batch runs on the cores.
-
-    The env steps its buses on every core; torch's intra-op threads would compete with
-    them (a 256-observation MLP call measured 20x slower with two threads than with one on
-    a 2-core machine). Restored afterwards; nothing is imported if torch is not loaded.
-    """
-    torch = sys.modules.get("torch")
-    if torch is None:
-        yield
-        return
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(before)
 
 
 def evaluate_policy(policy: Any | str, *, episodes: int = 32, seed: int = 0,
@@ -336,7 +349,7 @@ def evaluate_policy(policy: Any | str, *, episodes: int = 32, seed: int = 0,
     venv = None
     ctrl = None
     clock = time.perf_counter
-    with _torch_single_thread():
+    with one_torch_thread():  # the env steps its buses on every core
         for start in range(0, episodes, batch_size):
             rows = slice(start, min(episodes, start + batch_size))
             n = rows.stop - rows.start
@@ -447,15 +460,16 @@ def record_policy_episodes(policy: Any | str, path: str | Path, *, seeds: Sequen
     try:
         ctrl = _resolve(policy, env)
         options = None if mass_kg is None else {"mass_kg": float(mass_kg)}
-        for s in seeds:
-            obs, _ = env.reset(seed=int(s), options=options)
-            done = False
-            first = np.ones(1, dtype=bool)
-            while not done:
-                act, _ = ctrl.predict(obs, episode_start=first, deterministic=True)
-                obs, _, term, trunc, _ = env.step(np.asarray(act, np.float32))
-                done = bool(term or trunc)
-                first = np.zeros(1, dtype=bool)
+        with one_torch_thread():  # a small network: one thread is many times faster
+            for s in seeds:
+                obs, _ = env.reset(seed=int(s), options=options)
+                done = False
+                first = np.ones(1, dtype=bool)
+                while not done:
+                    act, _ = ctrl.predict(obs, episode_start=first, deterministic=True)
+                    obs, _, term, trunc, _ = env.step(np.asarray(act, np.float32))
+                    done = bool(term or trunc)
+                    first = np.zeros(1, dtype=bool)
         ok = True
     finally:
         if ok:

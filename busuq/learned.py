@@ -25,6 +25,14 @@ training data (stored with the weights; a std is at least 5 % of the feature's R
 feature nearly constant in that data is not blown up), clamped to ``+-Z_LIMIT`` and fed to
 an MLP with a linear skip connection, ``a = clip(W z + b + MLP(z), -1, 1)``.
 
+A lost reading (a CAN frame that did not arrive: NaN or an infinite value in an entry of
+the observation) does not reach the network or the state: the policy holds the entry's last
+finite value of the episode (0 before the first, the reading of the bus at rest), as an ECU
+holds the last good frame, and recovers with the next good one.
+
+``predict`` runs its network on one torch thread (restoring the caller's setting after):
+on a 2-core machine a small batch ran 8.5 times slower at torch's default thread count.
+
 A saved policy is a folder with ``config.json`` (format ``busuq.learned``: the env keywords
 of its observation and action, the feature definition, the network's sizes, the training
 record) and ``policy.pt`` (a torch ``state_dict``: tensors only, loaded with
@@ -33,8 +41,10 @@ record) and ``policy.pt`` (a torch ``state_dict``: tensors only, loaded with
 
 from __future__ import annotations
 
-import json
+import contextlib
 import math
+import sys
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -47,8 +57,8 @@ from busuq.utils.validation import check_count, check_number
 
 __all__ = ["FORMAT", "PRIVILEGED_ENTRIES", "SENSOR_ENTRIES", "Z_LIMIT", "FeatureSpec",
            "HeaveObserver", "LearnedPolicy", "RoadMemory", "feature_scaling",
-           "is_learned_policy", "load_learned_policy", "policy_config", "policy_env_kwargs",
-           "save_learned_policy", "spec_dict"]
+           "is_learned_policy", "load_learned_policy", "one_torch_thread", "policy_config",
+           "policy_env_kwargs", "save_learned_policy", "spec_dict"]
 
 #: ``config.json``'s ``format`` of a learned policy.
 FORMAT = "busuq.learned"
@@ -67,6 +77,27 @@ _POLICY_ENV_KEYS = ("action_mode", "control_period_s", "timestep_s",
                     "damping_range_n_s_per_m", "max_active_force_n", "stroke_limit_m",
                     "preview", "preview_distance_m", "preview_points", "preview_noise_std_m",
                     "observe_mass", "mass_noise_std_kg")
+
+
+@contextlib.contextmanager
+def one_torch_thread() -> Iterator[None]:
+    """Run the block on one torch thread, then restore the caller's thread count.
+
+    A policy's network is small: with torch's default thread count (one per core) the
+    threads' start-up costs more than the product, and they compete with the env's batch
+    for the same cores (a 256-observation MLP call took 20 times longer with two threads
+    than with one on a loaded 2-core machine). Nothing is imported if torch is not loaded.
+    """
+    torch = sys.modules.get("torch")
+    before = torch.get_num_threads() if torch is not None else 1
+    if before == 1:
+        yield
+        return
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 def policy_env_kwargs(env_kwargs: dict[str, Any]) -> dict[str, Any]:
@@ -422,9 +453,18 @@ class LearnedPolicy:
         high = core.obs_high.astype(np.float32)
         return spaces.Box(-high, high, dtype=np.float32)
 
+    @property
+    def action_space(self) -> Any:
+        """The ``Box`` of its actions: the env's normalised ``[-1, 1]^4`` (FL, FR, RL, RR;
+        semi-active: the damper coefficients, active: the forces)."""
+        from gymnasium import spaces
+
+        return spaces.Box(-1.0, 1.0, (4,), np.float32)
+
     # ----------------------------------------------------------------- state
     def _resize(self, n: int) -> None:
         sp = self.spec
+        self._last_obs = np.zeros((n, self.obs_dim))
         self._frames = np.zeros((n, sp.sensor_history, 20), np.float32)
         self._actions = np.zeros((n, max(sp.action_history, 1), 4), np.float32)
         if self.memory is not None:
@@ -435,6 +475,7 @@ class LearnedPolicy:
 
     def reset_rows(self, rows: NDArray[np.bool_]) -> None:
         """Forget the history of ``rows`` ``(n,)`` (a new episode)."""
+        self._last_obs[rows] = 0.0
         self._frames[rows] = 0.0
         self._actions[rows] = 0.0
         if self.memory is not None:
@@ -450,7 +491,9 @@ class LearnedPolicy:
     def features(self, obs: NDArray, episode_start: NDArray | None = None) -> NDArray:
         """Advance the history with ``obs`` ``(n, obs_dim)`` and return the ``(n, F)`` features.
 
-        Call once per env step, before :meth:`remember_actions`.
+        Call once per env step, before :meth:`remember_actions`. A non-finite entry (a lost
+        reading) is replaced by that entry's last finite value in the row's episode (0
+        before the first): the last good frame is held.
         """
         o = np.asarray(obs, np.float64)
         if o.ndim != 2 or o.shape[1] != self.obs_dim:
@@ -465,6 +508,10 @@ class LearnedPolicy:
             starts[:] = True
         if starts.any():
             self.reset_rows(starts)
+        lost = ~np.isfinite(o)
+        if lost.any():  # hold the last good value of every lost entry
+            o = np.where(lost, self._last_obs, o)
+        self._last_obs = o
         sp = self.spec
         self._frames = np.roll(self._frames, 1, axis=1)
         self._frames[:, 0] = o[:, self._sensors]
@@ -503,7 +550,7 @@ class LearnedPolicy:
         """Actions ``(n, 4)`` in [-1, 1] for features ``(n, F)`` (no state change)."""
         import torch
 
-        with torch.no_grad():
+        with torch.no_grad(), one_torch_thread():
             y = self.net(torch.as_tensor(feats, dtype=torch.float32))
         return np.clip(y.numpy(), -1.0, 1.0).astype(np.float32)
 
@@ -571,7 +618,7 @@ def save_learned_policy(policy: LearnedPolicy, out: str | Path,
     """Write ``out/config.json`` and ``out/policy.pt`` (atomically); returns ``out``."""
     import torch
 
-    from busuq.utils.atomic import atomic_open, atomic_path
+    from busuq.utils.atomic import atomic_path, nan_to_none, write_json
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -582,8 +629,7 @@ def save_learned_policy(policy: LearnedPolicy, out: str | Path,
         torch.save({k: v.detach().clone() for k, v in policy.net.state_dict().items()}, tmp)
         # the config names its weights: a stop between the two files is detected on load
         config["policy_sha256"] = _sha256(Path(tmp))
-    with atomic_open(out / "config.json") as fh:
-        json.dump(config, fh, indent=2)
+    write_json(out / "config.json", nan_to_none(config))  # strict JSON: NaN as null
     return out
 
 
@@ -593,41 +639,118 @@ def is_learned_policy(path: str | Path) -> bool:
     return p.is_dir() and (p / "policy.pt").is_file() and (p / "config.json").is_file()
 
 
-def load_learned_policy(path: str | Path) -> LearnedPolicy:
+def load_learned_policy(path: str | Path, *, allow_incomplete: bool = False) -> LearnedPolicy:
     """Load a learned policy folder (``config.json`` + ``policy.pt``).
 
+    Args:
+        path: the folder.
+        allow_incomplete: load a run whose training stopped before its last iteration
+            (``--max-wall-s``, an interrupt); its config's ``training.complete`` is false
+            (the caller should say so).
+
     Raises:
-        FileNotFoundError: either file is missing.
-        ValueError: the config is not a ``busuq.learned`` policy.
+        FileNotFoundError: the folder or either file is missing.
+        ValueError: a file that is not what a learned policy's is (each message names the
+            file, the field and what was expected): ``config.json`` not a JSON object of
+            format ``busuq.learned``, a missing or malformed field (``env_kwargs``,
+            ``features``, ``hidden``, ``geometry``, ``n_features``), weights that are not a
+            torch ``state_dict`` or do not fit the network the config describes, weights
+            the config does not name (``policy_sha256``), or an incomplete training run.
     """
     import torch
 
     p = Path(path)
+    if p.is_file():
+        raise ValueError(f"{p}: a file; a learned policy is its folder ({p.parent}, with "
+                         f"config.json and policy.pt)")
     for name in ("config.json", "policy.pt"):
         if not (p / name).is_file():
             raise FileNotFoundError(f"no {name} in {p} (a learned policy folder)")
-    config = read_json(p / "config.json")
-    if config.get("format") != FORMAT:
-        raise ValueError(f"{p / 'config.json'}: format={config.get('format')!r} is not "
-                         f"{FORMAT!r}")
-    digest = _sha256(p / "policy.pt")
+    cfg_path, pt_path = p / "config.json", p / "policy.pt"
+    config = read_json(cfg_path)
+    _check_config(config, cfg_path)
+    digest = _sha256(pt_path)
     if config.get("policy_sha256") != digest:
-        raise ValueError(f"{p / 'policy.pt'} (sha256 {digest[:12]}...) is not the weights "
-                         f"{p / 'config.json'} names (policy_sha256="
+        raise ValueError(f"{pt_path} (sha256 {digest[:12]}...) is not the weights "
+                         f"{cfg_path} names (policy_sha256="
                          f"{str(config.get('policy_sha256'))[:12]}...): an interrupted save "
                          f"or files from two runs")
     training = config.get("training", {})
-    if training.get("complete") is False:
+    if training.get("complete") is False and not allow_incomplete:
         raise ValueError(f"{p} is an incomplete training run (iterations_done="
                          f"{training.get('iterations_done')} of {training.get('iterations')}); "
-                         f"finish it with busuq train ... --resume")
-    state = torch.load(p / "policy.pt", map_location="cpu", weights_only=True)
-    policy = LearnedPolicy(config)
-    if int(config.get("n_features", -1)) != policy.n_features:
-        raise ValueError(f"{p / 'config.json'}: n_features={config.get('n_features')} but its "
+                         f"finish it with busuq train ... --resume, or evaluate it as it is "
+                         f"with --allow-incomplete")
+    try:
+        state = torch.load(pt_path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # a truncated or corrupt file: zip, pickle or torch errors
+        raise ValueError(f"{pt_path}: not a readable torch state_dict "
+                         f"({type(exc).__name__}: {str(exc).splitlines()[0][:200]})") from None
+    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor)
+                                              for v in state.values()):
+        raise ValueError(f"{pt_path}: holds a {type(state).__name__}; expected a torch "
+                         f"state_dict (tensors by name)")
+    try:
+        policy = LearnedPolicy(config)
+    except (KeyError, TypeError, IndexError) as exc:
+        raise ValueError(f"{cfg_path}: does not describe a learned policy "
+                         f"({type(exc).__name__}: {exc})") from None
+    except ValueError as exc:
+        raise ValueError(f"{cfg_path}: {exc}") from None
+    if int(config["n_features"]) != policy.n_features:
+        raise ValueError(f"{cfg_path}: n_features={config['n_features']} but its "
                          f"features give {policy.n_features}")
-    policy.net.load_state_dict(state)
+    try:
+        policy.net.load_state_dict(state)
+    except RuntimeError as exc:  # missing, unexpected or differently shaped tensors
+        first = "; ".join(line.strip() for line in str(exc).splitlines()[1:3])
+        raise ValueError(f"{pt_path}: the weights do not fit the network {cfg_path} "
+                         f"describes (hidden={config['hidden']}, n_features="
+                         f"{config['n_features']}): {first[:300]}") from None
     return policy
+
+
+def _check_config(config: Any, path: Path) -> None:
+    """The fields of a learned policy's config, each with what it must be (ValueError naming
+    the file and the field)."""
+    if not isinstance(config, dict):
+        raise ValueError(f"{path}: a JSON {type(config).__name__}; expected a JSON object "
+                         f"with format {FORMAT!r}")
+    if config.get("format") != FORMAT:
+        raise ValueError(f"{path}: format={config.get('format')!r} is not {FORMAT!r}")
+    for field in ("env_kwargs", "features", "geometry"):
+        if not isinstance(config.get(field), dict):
+            what = "missing" if field not in config else f"a {type(config[field]).__name__}"
+            raise ValueError(f"{path}: field {field!r} is {what}; expected a JSON object "
+                             f"(the policy's {_FIELDS[field]})")
+    hidden = config.get("hidden")
+    if not isinstance(hidden, list) or not hidden:
+        raise ValueError(f"{path}: field 'hidden'={hidden!r}; expected a non-empty list of "
+                         f"layer widths (integers >= 1)")
+    try:
+        for i, h in enumerate(hidden):
+            check_count(f"hidden[{i}]", h, 1, 100_000)
+        check_count("n_features", config.get("n_features"), 1)
+        FeatureSpec(**config["features"])
+    except TypeError as exc:  # a feature field FeatureSpec does not have
+        raise ValueError(f"{path}: field 'features': {exc}; allowed fields "
+                         f"{sorted(FeatureSpec.__dataclass_fields__)}") from None
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
+    from busuq.envs.settings import EnvSettings
+
+    try:
+        EnvSettings.from_kwargs(**{k: tuple(v) if isinstance(v, list) else v
+                                   for k, v in config["env_kwargs"].items()})
+    except (TypeError, ValueError) as exc:  # TypeError: a keyword the env does not have
+        raise ValueError(f"{path}: field 'env_kwargs': {exc}") from None
+    if not isinstance(config.get("policy_sha256"), str):
+        raise ValueError(f"{path}: field 'policy_sha256' is missing; expected the sha256 of "
+                         f"policy.pt (a saved policy names its weights)")
+
+
+_FIELDS = {"env_kwargs": "env keywords", "features": "feature definition",
+           "geometry": "bus geometry"}
 
 
 def _sha256(path: Path) -> str:

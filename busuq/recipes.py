@@ -94,14 +94,16 @@ def recipe_arguments(name: str, mass_variant: str = "real") -> dict[str, Any]:
 
 
 def train_recipe(name: str, *, out: str | Path, seed: int = 0, mass_variant: str = "real",
-                 resume: bool = False, max_wall_s: float | None = None,
+                 resume: bool = False, overwrite: bool = False,
+                 max_wall_s: float | None = None,
                  log: Callable[[str], None] | None = None,
                  **overrides: Any) -> dict[str, Any]:
     """Train recipe ``name`` (:data:`RECIPES`) with training seed ``seed`` into ``out``.
 
-    ``overrides`` replace recipe arguments (e.g. ``iterations`` for a short run);
-    ``max_wall_s`` stops after the iteration that passes it (an incomplete run, resumable).
-    Returns the saved policy's config.
+    ``overrides`` replace recipe arguments (e.g. ``iterations`` for a short run, or with
+    ``resume`` to end a run at the iterations it has done); ``max_wall_s`` stops after the
+    iteration that passes it (an incomplete run, resumable); ``overwrite`` replaces a run
+    in ``out``. Returns the saved policy's config.
     """
     from busuq.distillation import distill
 
@@ -110,5 +112,6 @@ def train_recipe(name: str, *, out: str | Path, seed: int = 0, mass_variant: str
     if unknown:
         raise ValueError(f"unknown recipe argument(s) {unknown}; allowed: {sorted(args)}")
     args.update(overrides)
-    return distill(out=out, seed=seed, resume=resume, max_wall_s=max_wall_s, log=log,
+    return distill(out=out, seed=seed, resume=resume, overwrite=overwrite,
+                   max_wall_s=max_wall_s, log=log,
                    tags={"recipe": name, "mass_variant": mass_variant}, **args)

@@ -5,9 +5,13 @@ API over :class:`~busuq.envs.vector_env.BusAirSuspensionVectorEnv` (one batched 
 call per step, same-step autoreset). :func:`train` trains SAC, PPO or TD3 on it with
 a fixed observation scaling (:data:`OBS_SCALE`: SI observations divided by typical
 magnitudes, stored with the policy, so no running normaliser has to be pickled), and
-writes ``DIR/model.zip`` (SB3 save format), ``DIR/config.json`` (algorithm,
-hyper-parameters, env keywords, seeds, scaling, time), checkpoints
-``DIR/checkpoints/step_N.zip`` and a CSV progress log. Training seeds are below 2**31;
+writes ``DIR/model.zip`` (SB3 save format; the scaling folded into its first layers, so
+``PPO.load(DIR/model.zip).predict(obs)`` takes the env's SI observations:
+:func:`busuq.controllers.sb3.fold_obs_scale`), ``DIR/config.json`` (algorithm,
+hyper-parameters, env keywords, seeds, scaling, time, ``complete``), checkpoints
+``DIR/checkpoints/step_N.zip`` (scaled observations, for ``resume``) and a CSV progress log.
+At every checkpoint the four are written together (Ctrl-C and SIGTERM wait for them), so
+the folder always describes the steps done. Training seeds are below 2**31;
 evaluation seeds (:data:`busuq.evaluation.EVAL_SEED_BASE`) are above, so evaluation roads
 are disjoint from training roads.
 """
@@ -28,9 +32,16 @@ from numpy.typing import NDArray
 from stable_baselines3.common.vec_env import VecEnv
 
 from busuq.envs.vector_env import BusAirSuspensionVectorEnv
-from busuq.utils.atomic import atomic_open, atomic_path
-from busuq.utils.textio import read_text
-from busuq.utils.validation import check_choice, check_count
+from busuq.run_folder import clear_run_folder, prepare_run_folder
+from busuq.utils.atomic import (
+    atomic_open,
+    atomic_path,
+    interrupts_deferred,
+    nan_to_none,
+    write_json,
+)
+from busuq.utils.textio import read_json, read_text
+from busuq.utils.validation import check_choice, check_count, check_number
 
 __all__ = ["ALGOS", "DEFAULT_TRAIN_ENV_KWARGS", "OBS_SCALE", "SB3VecEnv", "TRAIN_SEED_LIMIT",
            "make_sb3_vec_env", "obs_scale_for", "train"]
@@ -153,13 +164,27 @@ def make_sb3_vec_env(num_envs: int = 1, *, seed: int | None = None,
 
 
 def _atomic_json(path: Path, obj: Any) -> None:
-    with atomic_open(path) as fh:
-        json.dump(obj, fh, indent=2)
+    write_json(path, nan_to_none(obj))  # strict JSON: a missing value as null
 
 
 def _atomic_save(model: Any, path: Path) -> None:
     with atomic_path(path, suffix=".zip") as tmp:
         model.save(tmp)
+
+
+def _save_for_si(model: Any, path: Path, scale: NDArray) -> None:
+    """Save ``model`` with the observation scaling folded in (it takes SI observations);
+    the training model itself is left exactly as it was."""
+    from busuq.controllers.sb3 import fold_obs_scale
+
+    state = {k: v.clone() for k, v in model.policy.state_dict().items()}
+    space = model.observation_space
+    fold_obs_scale(model, scale)
+    try:
+        _atomic_save(model, path)
+    finally:
+        model.policy.load_state_dict(state)
+        model.observation_space = model.policy.observation_space = space
 
 
 def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int = 200_000,
@@ -169,6 +194,7 @@ def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int
           hyperparams: dict[str, Any] | None = None, init_from: str | None = None,
           init_steps: int = 1000, init_epochs: int = 30,
           init_model: str | Path | None = None, resume: bool = False,
+          overwrite: bool = False,
           log: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Train a policy and save it in ``out``.
 
@@ -176,7 +202,9 @@ def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int
         algo: ``"sac"``, ``"ppo"`` or ``"td3"``.
         action_mode: the env's action mode.
         timesteps: total env steps (all buses together), >= 1.
-        out: output folder.
+        out: output folder; it must not hold another training run
+            (:func:`busuq.run_folder.prepare_run_folder`) unless ``resume`` or
+            ``overwrite``.
         seed: training seed >= 0 (env reset seeds ``seed * 1000 + i``, all below
             :data:`TRAIN_SEED_LIMIT`; torch).
         n_envs: buses in the vector env.
@@ -191,11 +219,15 @@ def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int
         init_steps: vector-env steps of baseline data for ``init_from``.
         init_epochs: passes over that data (Adam, mini-batches of 1,024).
         init_model: a saved SB3 model (``.zip``) of the same algorithm and network whose
-            parameters start the training (fine-tuning, e.g. with other reward weights).
+            parameters start the training (fine-tuning, e.g. with other reward weights); a
+            model that takes SI observations (its ``config.json`` beside it says
+            ``obs_scale_folded``) is unfolded first.
         resume: continue the run in ``out`` from its latest checkpoint
             (``out/checkpoints/step_N.zip``) up to ``timesteps`` in total; the other
             arguments must describe the same run (the env and algorithm settings are
             taken from the checkpoint's model).
+        overwrite: replace the run in ``out`` (its files are removed once the arguments
+            are checked).
         log: callback for messages.
 
     Returns:
@@ -214,6 +246,9 @@ def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int
     check_count("init_steps", init_steps)
     if sum(x is not None and x is not False for x in (init_from, init_model, resume)) > 1:
         raise ValueError("init_from, init_model and resume exclude each other")
+    if max_wall_s is not None:
+        check_number("max_wall_s", max_wall_s, "s", 0.0, float("inf"), lo_open=True)
+    prepare_run_folder(out, resume=resume, overwrite=overwrite)
     resume_from = _latest_checkpoint(Path(out)) if resume else None
     if resume and resume_from is None:
         raise FileNotFoundError(f"resume: no checkpoint in {Path(out) / 'checkpoints'}")
@@ -229,7 +264,6 @@ def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int
     say = log or (lambda _m: None)
     torch.set_num_threads(1)
     out = Path(out)
-    (out / "checkpoints").mkdir(parents=True, exist_ok=True)
     kw = dict(DEFAULT_TRAIN_ENV_KWARGS if env_kwargs is None else env_kwargs)
     kw["action_mode"] = action_mode
     settings = EnvSettings.from_kwargs(**kw)
@@ -278,6 +312,15 @@ def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int
             first = "; ".join(str(exc).split("\n\t")[:2])  # torch lists every tensor
             raise ValueError(f"init_model={str(init_model)!r} does not fit a {algo} model "
                              f"with these hyper-parameters: {first}") from exc
+        if _takes_si(Path(init_model)):  # back to the scaled observations it trains on
+            from busuq.controllers.sb3 import fold_obs_scale
+
+            fold_obs_scale(model, scale, inverse=True)
+            model.observation_space = model.policy.observation_space = venv.observation_space
+    if overwrite:
+        removed = clear_run_folder(out)
+        if removed:
+            say(f"overwriting the run in {out} ({', '.join(removed)})")
     init_report = None
     if init_from is not None:
         if algo != "ppo":
@@ -306,40 +349,68 @@ def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int
                     self.recent.append(info["episode"]["r"])
             if self.num_timesteps >= self.next_ckpt:
                 self.next_ckpt += checkpoint_every
-                _atomic_save(self.model, out / "checkpoints" / f"step_{self.num_timesteps}.zip")
                 r = float(np.mean(self.recent[-50:])) if self.recent else float("nan")
                 self.rows.append((self.num_timesteps, round(time.time() - t0, 1), r))
-                with atomic_open(log_path, newline="") as fh:
-                    w = csv.writer(fh)
-                    w.writerow(["timesteps", "wall_s", "mean_return_last50"])
-                    w.writerows(self.rows)
-                say(f"step {self.num_timesteps}: mean return {r:.2f} "
-                    f"({time.time() - t0:.0f} s)")
+                with interrupts_deferred():  # the checkpoint's files, all of them or none
+                    _atomic_save(self.model,
+                                 out / "checkpoints" / f"step_{self.num_timesteps}.zip")
+                    with atomic_open(log_path, newline="") as fh:
+                        w = csv.writer(fh)
+                        w.writerow(["timesteps", "wall_s", "mean_return_last50"])
+                        w.writerows(self.rows)
+                    _save_for_si(self.model, out / "model.zip", scale)
+                    _atomic_json(out / "config.json",
+                                 make_config(int(self.num_timesteps), complete=False))
+                elapsed = time.time() - t0
+                done = self.num_timesteps - done_before
+                left = elapsed / max(done, 1) * max(timesteps - self.num_timesteps, 0)
+                say(f"step {self.num_timesteps} of {timesteps}: mean return {r:.2f} "
+                    f"({elapsed:.0f} s, about {left:.0f} s to go)")
             return max_wall_s is None or time.time() - t0 < max_wall_s
 
+    hp_json = json.loads(json.dumps(hp, default=str))
+
+    def make_config(steps: int, complete: bool) -> dict[str, Any]:
+        return {
+            "format": "busuq.policy", "version": 1, "algo": algo, "action_mode": action_mode,
+            "env_id": "BusAirSuspension-v0", "env_kwargs": settings.to_kwargs(),
+            "n_envs": n_envs, "seed": seed, "reset_seed_base": seed * 1000,
+            "timesteps_requested": timesteps, "timesteps_done": steps,
+            "complete": complete,
+            "wall_s": round(time.time() - t0, 1), "max_wall_s": max_wall_s,
+            "hyperparams": hp_json, "obs_scale": scale.tolist(), "obs_scale_folded": True,
+            "torch_threads": 1,
+            "init_from": init_from, "init_steps": init_steps if init_from else 0,
+            "init_epochs": init_epochs if init_from else 0,
+            "init_report": init_report,
+            "init_model": None if init_model is None else str(init_model),
+            "resumed_from_step": None if resume_from is None else resume_from[0],
+            "sb3_version": __import__("stable_baselines3").__version__,
+        }
+
     cb = _Cb()
+    say(f"training: {algo} on {n_envs} buses, {timesteps} steps in total, into {out}")
     model.learn(total_timesteps=max(timesteps - done_before, 0), callback=cb,
                 progress_bar=progress_bar, reset_num_timesteps=resume_from is None)
-    wall = time.time() - t0
-    _atomic_save(model, out / "model.zip")
-    hp_json = json.loads(json.dumps(hp, default=str))
-    config = {
-        "format": "busuq.policy", "version": 1, "algo": algo, "action_mode": action_mode,
-        "env_id": "BusAirSuspension-v0", "env_kwargs": settings.to_kwargs(),
-        "n_envs": n_envs, "seed": seed, "reset_seed_base": seed * 1000,
-        "timesteps_requested": timesteps, "timesteps_done": int(model.num_timesteps),
-        "wall_s": round(wall, 1), "max_wall_s": max_wall_s, "hyperparams": hp_json,
-        "obs_scale": scale.tolist(), "torch_threads": 1,
-        "init_from": init_from, "init_steps": init_steps if init_from else 0,
-        "init_epochs": init_epochs if init_from else 0,
-        "init_report": init_report,
-        "init_model": None if init_model is None else str(init_model),
-        "resumed_from_step": None if resume_from is None else resume_from[0],
-        "sb3_version": __import__("stable_baselines3").__version__,
-    }
-    _atomic_json(out / "config.json", config)
+    # a run ends at its step count or at max_wall_s (the limit it was given): complete
+    config = nan_to_none(make_config(int(model.num_timesteps), complete=True))
+    with interrupts_deferred():
+        _save_for_si(model, out / "model.zip", scale)
+        _atomic_json(out / "config.json", config)
     venv.close()
     return config
+
+
+def _takes_si(model_zip: Path) -> bool:
+    """Whether a saved model takes SI observations (its config beside it says so)."""
+    cfg = model_zip.with_name("config.json")
+    if not cfg.is_file():
+        return False
+    try:
+        config = read_json(cfg)
+    except ValueError:
+        return False
+    return isinstance(config, dict) and bool(config.get("obs_scale_folded"))
 
 
 def _latest_checkpoint(out: Path) -> tuple[int, Path] | None:

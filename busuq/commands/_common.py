@@ -207,26 +207,34 @@ def json_object(option: str, text: str) -> dict[str, Any]:
 
 
 def check_writable(path: str | Path, option: str) -> Path:
-    """Fail early (before any work) if ``path``'s folder cannot be created or written."""
-    p = Path(path)
-    parent = p.parent if str(p.parent) else Path(".")
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ValueError(f"{option} {p}: cannot create folder {parent}: {exc.strerror}") from exc
-    import os
+    """Fail early (before any work, creating nothing) if the file ``path`` cannot be
+    written: it is a folder, a file stands where its folder would be, or that folder (or
+    its nearest existing ancestor) does not take a new file
+    (:func:`busuq.utils.atomic.check_writable`)."""
+    from busuq.utils.atomic import check_writable as check
 
-    if not os.access(parent, os.W_OK):
-        raise ValueError(f"{option} {p}: folder {parent} is not writable")
-    if p.is_dir():
-        raise ValueError(f"{option} {p}: is a directory")
-    return p
+    return check(path, option)
+
+
+def check_out_folder(path: str | Path, option: str) -> Path:
+    """Fail early (before any work, creating nothing) if the output folder ``path`` cannot
+    be written: a file of that name exists, or it (or its nearest existing ancestor) does
+    not take a new file."""
+    from busuq.utils.atomic import check_writable as check
+
+    return check(path, option, folder=True)
 
 
 def emit_json(obj: Any) -> None:
-    """Print one JSON object on stdout."""
-    json.dump(obj, sys.stdout, indent=2, allow_nan=False)
-    sys.stdout.write("\n")
+    """Print one strict JSON object on stdout (a missing value, NaN, as ``null``).
+
+    The text is made before anything is printed: an object that cannot be written prints
+    nothing (a ValueError), never half an object.
+    """
+    from busuq.utils.atomic import nan_to_none
+
+    text = json.dumps(nan_to_none(obj), indent=2, allow_nan=False)
+    sys.stdout.write(text + "\n")
 
 
 def parse_pair(option: str, text: str, unit: str = "", *, example: str = "0.1:40",

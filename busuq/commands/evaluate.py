@@ -1,13 +1,20 @@
 """``busuq evaluate``: metrics of a controller on evaluation roads, the control benchmark, or
-the robustness study."""
+the robustness study.
+
+``--policy`` shows its progress in episodes on stderr (unless ``--json``); Ctrl-C ends it
+with one line and exit code 130.
+"""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import shlex
+import sys
+from collections.abc import Callable, Iterator
 from typing import Any
 
-from busuq.commands._common import check_writable, emit_json, positive
+from busuq.commands._common import check_out_folder, check_writable, emit_json, positive
 from busuq.utils.validation import check_count
 
 #: Controller option flags: flag -> option name.
@@ -47,6 +54,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="fix the sprung mass, kg (default: drawn from --mass-dist)")
     p.add_argument("--mass-dist", default=None,
                    help="mass distribution: real (default), ass1, ass2 or a file")
+    p.add_argument("--recipes", default=None,
+                   help="mass study: comma-separated recipes (default semi_active,active)")
     p.add_argument("--study", choices=("benchmark", "robustness", "mass"), default=None,
                    help="run a study instead (needs --out): the control benchmark, the "
                         "robustness study, or the learned policies' mass study")
@@ -73,8 +82,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default=None, help="study output folder")
     p.add_argument("--rrd", default=None,
                    help="also record the first --rrd-episodes evaluation episodes to rerun")
-    p.add_argument("--rrd-episodes", type=int, default=4,
-                   help="episodes in the recording (default 4)")
+    p.add_argument("--rrd-episodes", type=int, default=None,
+                   help="--rrd: episodes in the recording (default 4)")
+    p.add_argument("--allow-incomplete", action="store_true",
+                   help="--policy: evaluate a trained policy whose training did not finish "
+                        "(stopped by --max-wall-s or Ctrl-C); the output says so")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -112,7 +124,11 @@ def run(args: argparse.Namespace) -> int:
         positive("--duration-s", args.duration_s, "s")
         overrides["episode_duration_s"] = args.duration_s
     if args.study != "mass":
-        _refuse(args, {"--runs": args.runs}, "--policy or --study benchmark / robustness")
+        _refuse(args, {"--runs": args.runs, "--recipes": args.recipes},
+                "--policy or --study benchmark / robustness")
+    if args.study is not None:
+        _refuse(args, {"--allow-incomplete": args.allow_incomplete,
+                       "--rrd-episodes": args.rrd_episodes}, f"--study {args.study}")
     if args.study == "benchmark":
         return _run_benchmark(args)
     if args.study == "robustness":
@@ -127,12 +143,56 @@ def run(args: argparse.Namespace) -> int:
     return _run_policy(args, overrides)
 
 
+class _EpisodeBar:
+    """A progress bar on stderr in whole episodes, fed with :func:`evaluate_policy`'s
+    fractions of episodes."""
+
+    def __init__(self, bar: Any) -> None:
+        self.bar, self.done, self.sent = bar, 0.0, 0
+
+    def __call__(self, episodes: float) -> None:
+        self.done += episodes
+        whole = int(self.done + 1e-9) - self.sent
+        if whole > 0:
+            self.bar.update(whole)
+            self.sent += whole
+
+
+@contextlib.contextmanager
+def _progress(total: int, desc: str, enabled: bool) -> Iterator[Callable[[float], None] | None]:
+    """``evaluate_policy``'s ``progress`` callback behind a bar of ``total`` episodes (None,
+    and no bar, unless ``enabled``)."""
+    if not enabled:
+        yield None
+        return
+    from tqdm.auto import tqdm
+
+    with tqdm(total=total, desc=desc, unit="episode", file=sys.stderr,
+              dynamic_ncols=True) as bar:
+        yield _EpisodeBar(bar)
+
+
+def _refuse_unused_preview_options(options: dict[str, Any], env_kw: dict[str, Any]) -> None:
+    """The preview's distance and points apply only where the controller runs with that
+    preview (``env_kw``: the env it asked for)."""
+    mode = env_kw.get("preview", "none")
+    if "preview_distance_m" in options and mode != "lookahead":
+        raise ValueError(f"--preview-distance-m={options['preview_distance_m']:g} m applies to "
+                         f"the lookahead preview only; the controller runs with "
+                         f"preview={mode!r} (--preview lookahead to use it)")
+    if "preview_points" in options and mode == "none":
+        raise ValueError(f"--preview-points={options['preview_points']} applies to a road "
+                         f"preview only; the controller runs with preview='none' "
+                         f"(--preview lookahead or wheelbase to use it)")
+
+
 def _run_policy(args: argparse.Namespace, overrides: dict[str, Any]) -> int:
     from busuq.evaluation import (
         evaluate_policy,
         record_policy_episodes,
         resolve_policy,
         summarize,
+        training_status,
     )
 
     episodes = check_count("--episodes", 32 if args.episodes is None else args.episodes)
@@ -142,16 +202,30 @@ def _run_policy(args: argparse.Namespace, overrides: dict[str, Any]) -> int:
         from busuq.envs.airspring import check_mass
 
         check_mass(args.mass_kg)
+    if args.rrd:
+        rrd_episodes = check_count("--rrd-episodes",
+                                   4 if args.rrd_episodes is None else args.rrd_episodes)
+        check_writable(args.rrd, "--rrd")
+    elif args.rrd_episodes is not None:
+        raise ValueError(f"--rrd-episodes={args.rrd_episodes} applies to a recording only; "
+                         f"give --rrd FILE")
     name = "default" if args.policy is None else args.policy
-    policy, policy_kw = resolve_policy(name, **options)  # loaded once
+    policy, policy_kw = resolve_policy(name, allow_incomplete=args.allow_incomplete,
+                                       **options)  # loaded once
+    _refuse_unused_preview_options(options, policy_kw)
+    incomplete = training_status(policy)
     kw = {**policy_kw, **overrides}
     if args.mass_dist is not None:
         kw["mass_dist"] = args.mass_dist
-    if args.rrd:
-        check_count("--rrd-episodes", args.rrd_episodes)
-        check_writable(args.rrd, "--rrd")
-    res = evaluate_policy(policy, episodes=episodes, seed=seed, mass_kg=args.mass_kg,
-                          env_kwargs=kw)
+    paired = name != "passive"
+    with _progress(episodes * (2 if paired else 1), f"evaluate {name}",
+                   not args.json) as prog:
+        res = evaluate_policy(policy, episodes=episodes, seed=seed, mass_kg=args.mass_kg,
+                              env_kwargs=kw, progress=prog)
+        if paired:  # the passive damper on the same roads, masses and env
+            ref = summarize(evaluate_policy("passive", episodes=episodes, seed=seed,
+                                            mass_kg=args.mass_kg, env_kwargs=kw,
+                                            progress=prog))
     metrics = summarize(res)
     report = {"policy": name, "options": options, "episodes": res["episodes"],
               "seed": seed, "mass_kg": args.mass_kg,
@@ -159,15 +233,14 @@ def _run_policy(args: argparse.Namespace, overrides: dict[str, Any]) -> int:
               "mean_mass_kg": float(res["mass_kg"].mean()),
               "terminated_episodes": int(res["terminated"].sum()),
               "eval_seeds": [int(res["seeds"][0]), int(res["seeds"][-1])]}
-    if name != "passive":
-        # the passive damper on the same roads, masses and env: the paired comparison
-        ref = summarize(evaluate_policy("passive", episodes=episodes, seed=seed,
-                                        mass_kg=args.mass_kg, env_kwargs=kw))
+    if incomplete is not None:
+        report["incomplete_training"] = incomplete
+    if paired:
         report["relative_to_passive"] = {
             k: metrics[k] / ref[k] - 1.0
             for k in ("wk_accel_rms_mps2", "wheel_load_rms_n", "deflection_rms_m")}
     if args.rrd:
-        k = min(args.rrd_episodes, len(res["seeds"]))
+        k = min(rrd_episodes, len(res["seeds"]))
         record_policy_episodes(policy, args.rrd, seeds=list(res["seeds"][:k]),
                                mass_kg=args.mass_kg, env_kwargs=kw, label=name)
         report["rrd"] = {"path": str(args.rrd), "episodes": k}
@@ -177,6 +250,10 @@ def _run_policy(args: argparse.Namespace, overrides: dict[str, Any]) -> int:
     opts = "".join(f" {k}={v}" for k, v in options.items())
     print(f"policy {name}{opts}: {res['episodes']} episodes (eval seeds "
           f"{report['eval_seeds'][0]}..{report['eval_seeds'][1]})")
+    if incomplete is not None:
+        done, total = incomplete.values()
+        print(f"  an incomplete training run: {done} of {total} "
+              f"{'iterations' if 'iterations' in incomplete else 'steps'} (--allow-incomplete)")
     rel = report.get("relative_to_passive", {})
     for k, v in metrics.items():
         vs = f"  ({100 * rel[k]:+.1f} % vs passive)" if k in rel else ""
@@ -192,19 +269,26 @@ def _run_mass(args: argparse.Namespace) -> int:
                    "--mass-dist": args.mass_dist, "--rrd": args.rrd, "--policy": args.policy,
                    "--per-decile": args.per_decile, "--policies": args.policies,
                    "--episodes-per-dist": args.episodes_per_dist}, "--study mass")
-    from busuq.studies.mass_study import mass_study
+    from busuq.studies.mass_study import MODEL_BASED, mass_study
+
+    recipes = _comma_list("--recipes", args.recipes) or list(MODEL_BASED)
+    for r in recipes:
+        if r not in MODEL_BASED:
+            raise ValueError(f"--recipes: {r!r} is not one of {list(MODEL_BASED)}")
+    check_out_folder(args.out, "--out")
 
     episodes = check_count("--episodes", 512 if args.episodes is None else args.episodes, 20)
     seed = check_count("--seed", 1 if args.seed is None else args.seed, 0)
     resamples = check_count("--resamples", 10_000 if args.resamples is None else
                             args.resamples, 100)
-    res = mass_study(args.out, runs_dir=args.runs, episodes=episodes, seed=seed,
-                     duration_s=args.duration_s, n_resamples=resamples,
-                     log=None if args.json else print)
+    res = mass_study(args.out, runs_dir=args.runs, recipes=tuple(recipes),
+                     episodes=episodes, seed=seed, duration_s=args.duration_s,
+                     n_resamples=resamples, log=None if args.json else print)
     if args.json:
         emit_json({"study": "mass", "out": args.out, **res})
     else:
-        print(f"wrote {args.out}/mass_study.md and mass_study.json ({res['wall_s']:.0f} s)")
+        print(f"wrote {args.out}/mass_study.md, mass_study.json and deciles.png "
+              f"({res['wall_s']:.0f} s)")
     return 0
 
 
@@ -263,6 +347,13 @@ def _run_benchmark(args: argparse.Namespace) -> int:
     given = {k: v for k, v in _given_options(args).items()
              if k in ("preview_distance_m", "preview_points")}
     checked = _check_options(given)
+    if previews is not None:  # the distance and the points need a row with that preview
+        _refuse_unused_preview_options(
+            {k: v for k, v in checked.items() if k == "preview_distance_m"},
+            {"preview": "lookahead" if "lookahead" in previews else previews[0]})
+        _refuse_unused_preview_options(
+            {k: v for k, v in checked.items() if k == "preview_points"},
+            {"preview": next((v for v in previews if v != "none"), "none")})
     rows = {"policies": _comma_list("--policies", args.policies), "previews": previews,
             "preview_distance_m": checked.get("preview_distance_m"),
             "preview_points": checked.get("preview_points"), "design_masses": masses}

@@ -2,12 +2,15 @@
 
 ``--recipe NAME`` trains a shipped learned policy's recipe (:data:`busuq.recipes.RECIPES`:
 DAgger distillation of a privileged controller into a sensor policy); otherwise SB3
-(``--algo sac|ppo|td3``).
+(``--algo sac|ppo|td3``). ``--out`` must not hold another training run unless ``--resume``
+continues it or ``--overwrite`` replaces it. Ctrl-C stops a run with one line (exit code
+130); the last checkpoint is kept and ``--resume`` continues from it.
 """
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from busuq.commands._common import emit_json, json_object, positive
 from busuq.utils.validation import check_count
@@ -33,12 +36,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "on BusAirSuspension-v0", description=__doc__)
     p.add_argument("--recipe", choices=sorted(RECIPES), default=None,
                    help="train a shipped learned policy's recipe (DAgger distillation); "
-                        "uses --out, --seed, --mass-variant, --iterations, --resume, --json")
+                        "uses --out, --seed, --mass-variant, --iterations, --max-wall-s, "
+                        "--resume, --overwrite, --json")
     p.add_argument("--mass-variant", choices=sorted(MASS_VARIANTS), default="real",
                    help="--recipe: the training load assumption (default real: the measured "
                         "fleet; nominal, ass1, estimate: with the mass estimate observed)")
     p.add_argument("--iterations", type=int, default=None,
-                   help="--recipe: DAgger iterations (default: the recipe's)")
+                   help="--recipe: DAgger iterations (default: the recipe's; with --resume "
+                        "any number from the iterations done: the run ends there)")
     p.add_argument("--algo", choices=("sac", "ppo", "td3"), default=_SB3_DEFAULTS["algo"],
                    help="SB3 algorithm (default sac)")
     p.add_argument("--action-mode", choices=("semi_active", "active"),
@@ -53,7 +58,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--mass-dist", default=_SB3_DEFAULTS["mass_dist"],
                    help="mass distribution: real, ass1, ass2, a file or a mass in kg")
     p.add_argument("--max-wall-s", type=float, default=None,
-                   help="stop after this wall time, s (default: no limit)")
+                   help="stop after this wall time, s (default: no limit); --recipe: after "
+                        "the iteration that passes it, an incomplete run that --resume "
+                        "continues (evaluate it as it is with evaluate --allow-incomplete)")
     p.add_argument("--checkpoint-every", type=int, default=_SB3_DEFAULTS["checkpoint_every"],
                    help="env steps between checkpoints (default 50,000)")
     p.add_argument("--env-kwargs", default=None,
@@ -69,7 +76,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "algorithm and network): fine-tuning")
     p.add_argument("--resume", action="store_true",
                    help="continue the run in --out from its latest checkpoint up to "
-                        "--timesteps in total")
+                        "--timesteps (--recipe: --iterations) in total")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the training run in --out (its config.json, model, "
+                        "progress.csv and checkpoints/) instead of refusing the folder")
     p.add_argument("--hyperparams", default=None,
                    help="JSON object of algorithm keyword overrides")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -82,6 +92,25 @@ def _mass_dist(text: str) -> str | float:
         return float(text)
     except ValueError:
         return text
+
+
+def _check_out(args: argparse.Namespace) -> None:
+    """``--out`` may take the run: a writable folder without another run, or the run that
+    ``--resume`` continues / ``--overwrite`` replaces (checked before any work)."""
+    from busuq.run_folder import prepare_run_folder
+
+    prepare_run_folder(args.out, resume=args.resume, overwrite=args.overwrite,
+                       names={"out": "--out", "resume": "--resume",
+                              "overwrite": "--overwrite"})
+
+
+def _interrupted(out: str) -> KeyboardInterrupt:
+    """The one line a Ctrl-C ends a training with (:func:`busuq.cli.main`: exit 130)."""
+    ckpt = Path(out) / "checkpoints"
+    if ckpt.is_dir() and any(ckpt.iterdir()):
+        return KeyboardInterrupt(f"the last checkpoint is kept in {ckpt}; continue with the "
+                                 f"same command and --resume")
+    return KeyboardInterrupt(f"no checkpoint was written yet ({out}); start again")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -114,19 +143,24 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--init-from={args.init_from!r} is not one of {sorted(BASELINES)}")
         if args.algo != "ppo":
             raise ValueError("--init-from needs --algo ppo")
-    # validate the env arguments before any work
+    # validate the env arguments and the output folder before any work
     from busuq.envs.settings import EnvSettings
 
     EnvSettings.from_kwargs(**{**kw, "action_mode": args.action_mode})
+    _check_out(args)
     quiet = args.json
-    config = train(algo=args.algo, action_mode=args.action_mode, timesteps=args.timesteps,
-                   out=args.out, seed=args.seed, n_envs=args.n_envs, env_kwargs=kw,
-                   max_wall_s=args.max_wall_s, checkpoint_every=args.checkpoint_every,
-                   progress_bar=not (args.no_progress or quiet), hyperparams=hp,
-                   init_from=args.init_from, init_steps=args.init_steps,
-                   init_epochs=args.init_epochs,
-                   init_model=args.init_model, resume=args.resume,
-                   log=None if quiet else print)
+    try:
+        config = train(algo=args.algo, action_mode=args.action_mode,
+                       timesteps=args.timesteps, out=args.out, seed=args.seed,
+                       n_envs=args.n_envs, env_kwargs=kw, max_wall_s=args.max_wall_s,
+                       checkpoint_every=args.checkpoint_every,
+                       progress_bar=not (args.no_progress or quiet), hyperparams=hp,
+                       init_from=args.init_from, init_steps=args.init_steps,
+                       init_epochs=args.init_epochs, init_model=args.init_model,
+                       resume=args.resume, overwrite=args.overwrite,
+                       log=None if quiet else print)
+    except KeyboardInterrupt:
+        raise _interrupted(args.out) from None
     if args.json:
         emit_json(config)
     else:
@@ -145,12 +179,21 @@ def _run_recipe(args: argparse.Namespace) -> int:
         over["iterations"] = check_count("--iterations", args.iterations, 1, 99)
     if args.max_wall_s is not None:
         positive("--max-wall-s", args.max_wall_s, "s")
+    _check_out(args)
     quiet = args.json
-    config = train_recipe(args.recipe, out=args.out, seed=args.seed,
-                          mass_variant=args.mass_variant, resume=args.resume,
-                          max_wall_s=args.max_wall_s, log=None if quiet else print, **over)
+    try:
+        config = train_recipe(args.recipe, out=args.out, seed=args.seed,
+                              mass_variant=args.mass_variant, resume=args.resume,
+                              overwrite=args.overwrite, max_wall_s=args.max_wall_s,
+                              log=None if quiet else print, **over)
+    except KeyboardInterrupt:
+        raise _interrupted(args.out) from None
     if args.json:
         emit_json(config)
-    else:
-        print(f"saved {args.out}/policy.pt ({config['training']['wall_s']:.0f} s)")
+        return 0
+    tr = config["training"]
+    state = ("" if tr["complete"] else
+             f", incomplete: {tr['iterations_done']} of {tr['iterations']} iterations; "
+             f"continue it with --resume")
+    print(f"saved {args.out}/policy.pt ({tr['wall_s']:.0f} s{state})")
     return 0

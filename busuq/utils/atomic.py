@@ -10,7 +10,10 @@ give it (``0o666`` less the umask), not the private ``0o600`` of a temporary fil
   JSON; :func:`nan_to_none` writes a missing value as ``null``);
 - :class:`PendingFile`: one file opened and finished in separate calls;
 - :func:`write_files`: several files that appear together or not at all (a report and its
-  figures).
+  figures);
+- :func:`interrupts_deferred`: files in several folders written as one step (a training
+  run's checkpoint, log and policy) that Ctrl-C or SIGTERM cannot cut between two files;
+- :func:`check_writable`: an output path checked before any work, nothing created.
 
 Example:
     >>> import json, tempfile, pathlib
@@ -29,13 +32,15 @@ import json
 import math
 import os
 import shutil
+import signal
 import tempfile
+import threading
 from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["PendingFile", "atomic_open", "atomic_path", "nan_to_none", "write_files",
-           "write_json", "write_text"]
+__all__ = ["PendingFile", "atomic_open", "atomic_path", "check_writable", "interrupts_deferred",
+           "nan_to_none", "write_files", "write_json", "write_text"]
 
 
 def _umask() -> int:
@@ -256,3 +261,89 @@ def write_files(folder: str | os.PathLike,
     finally:
         shutil.rmtree(stage, ignore_errors=True)
     return list(writers)
+
+
+def _nearest_existing(path: Path) -> Path:
+    """``path`` or its nearest ancestor that exists (``.`` for a relative path's start)."""
+    p = path
+    while not p.exists():
+        if p.parent == p:
+            break
+        p = p.parent if str(p.parent) else Path(".")
+        if str(p) == ".":
+            break
+    return p
+
+
+def check_writable(path: str | os.PathLike, name: str, *, folder: bool = False) -> Path:
+    """Check, before any work, that ``path`` can be written; nothing is created.
+
+    ``path`` is a file to write (``folder=False``: it must not be a folder) or a folder to
+    write into (``folder=True``: it must not be a file). Its nearest existing ancestor must
+    be a folder in which a file can be created: a temporary file is made and deleted
+    there, so a read-only file system or a folder the user may not write is found even
+    where the permission bits say otherwise (root on a read-only mount, ``/proc``).
+
+    Args:
+        path: the output file or folder.
+        name: the argument or option that gave it, for the message (``out``, ``--out``).
+
+    Raises:
+        ValueError: ``"{name} {path}: ..."`` naming what is in the way.
+    """
+    p = Path(path)
+    if folder and p.exists() and not p.is_dir():
+        raise ValueError(f"{name} {p}: is a file, not a folder")
+    if not folder and p.is_dir():
+        raise ValueError(f"{name} {p}: is a folder, not a file")
+    base = p if folder else (p.parent if str(p.parent) else Path("."))
+    here = _nearest_existing(base)
+    if not here.is_dir():
+        raise ValueError(f"{name} {p}: {here} is a file, not a folder")
+    try:
+        fd, probe = tempfile.mkstemp(dir=here, prefix=".busuq-probe-")
+    except OSError as exc:
+        raise ValueError(f"{name} {p}: folder {here} is not writable "
+                         f"({exc.strerror or exc})") from None
+    os.close(fd)
+    os.unlink(probe)
+    return p
+
+
+#: The signals :func:`interrupts_deferred` holds: Ctrl-C and a polite kill.
+_DEFERRED_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextlib.contextmanager
+def interrupts_deferred() -> Iterator[None]:
+    """Hold SIGINT (Ctrl-C) and SIGTERM until the block has finished, then deliver them.
+
+    For several files that must agree (a training run's checkpoint, its progress log, its
+    policy and config): each is written atomically, and an interrupt between two of them
+    would leave them telling different stories. A signal that arrives in the block is
+    delivered when it ends, to the handler the process had (``KeyboardInterrupt`` for
+    Ctrl-C, the default action of SIGTERM: the process ends, its files complete). Outside
+    the main thread (where Python sets no handlers) the block runs as it is.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending: list[int] = []
+
+    def hold(signum: int, _frame: Any) -> None:
+        pending.append(signum)
+
+    previous = {}
+    for sig in _DEFERRED_SIGNALS:
+        handler = signal.getsignal(sig)
+        if handler is None:  # set outside Python: cannot be restored, leave it
+            continue
+        previous[sig] = handler
+        signal.signal(sig, hold)
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        for sig in dict.fromkeys(pending):
+            signal.raise_signal(sig)

@@ -110,7 +110,7 @@ def test_train_resume_continues_and_init_model_fine_tunes(tmp_path, capsys):
     assert all(torch.equal(a[k], b[k]) for k in a)  # learning rate 0: unchanged
     # another network: a clear error, exit 2
     assert main(["train", "--algo", "ppo", "--n-envs", "2", "--out", str(ft), "--timesteps",
-                 "64", "--init-model", str(d / "model.zip"), "--json"]) == 2
+                 "64", "--init-model", str(d / "model.zip"), "--overwrite", "--json"]) == 2
     assert "init_model" in capsys.readouterr().err
 
 
