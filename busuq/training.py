@@ -22,6 +22,7 @@ import csv
 import io
 import json
 import time
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -390,8 +391,10 @@ def train(*, algo: str = "sac", action_mode: str = "semi_active", timesteps: int
 
     cb = _Cb()
     say(f"training: {algo} on {n_envs} buses, {timesteps} steps in total, into {out}")
-    model.learn(total_timesteps=max(timesteps - done_before, 0), callback=cb,
-                progress_bar=progress_bar, reset_num_timesteps=resume_from is None)
+    with warnings.catch_warnings():  # SB3's bar is tqdm.rich, which calls itself alpha
+        warnings.filterwarnings("ignore", message="rich is experimental")
+        model.learn(total_timesteps=max(timesteps - done_before, 0), callback=cb,
+                    progress_bar=progress_bar, reset_num_timesteps=resume_from is None)
     # a run ends at its step count or at max_wall_s (the limit it was given): complete
     config = nan_to_none(make_config(int(model.num_timesteps), complete=True))
     with interrupts_deferred():

@@ -207,10 +207,27 @@ def json_object(option: str, text: str) -> dict[str, Any]:
 
 
 def check_writable(path: str | Path, option: str) -> Path:
+    """Fail early (before any work) if ``path``'s folder cannot be created or written."""
+    p = Path(path)
+    parent = p.parent if str(p.parent) else Path(".")
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"{option} {p}: cannot create folder {parent}: {exc.strerror}") from exc
+    import os
+
+    if not os.access(parent, os.W_OK):
+        raise ValueError(f"{option} {p}: folder {parent} is not writable")
+    if p.is_dir():
+        raise ValueError(f"{option} {p}: is a directory")
+    return p
+
+
+def check_new_file(path: str | Path, option: str) -> Path:
     """Fail early (before any work, creating nothing) if the file ``path`` cannot be
-    written: it is a folder, a file stands where its folder would be, or that folder (or
-    its nearest existing ancestor) does not take a new file
-    (:func:`busuq.utils.atomic.check_writable`)."""
+    written: it is a folder, a file stands where its folder would be, or that folder (or its
+    nearest existing ancestor) does not take a new file; a file is created and deleted
+    there to know (:func:`busuq.utils.atomic.check_writable`)."""
     from busuq.utils.atomic import check_writable as check
 
     return check(path, option)

@@ -14,7 +14,13 @@ import sys
 from collections.abc import Callable, Iterator
 from typing import Any
 
-from busuq.commands._common import check_out_folder, check_writable, emit_json, positive
+from busuq.commands._common import (
+    check_new_file,
+    check_out_folder,
+    check_writable,
+    emit_json,
+    positive,
+)
 from busuq.utils.validation import check_count
 
 #: Controller option flags: flag -> option name.
@@ -205,7 +211,7 @@ def _run_policy(args: argparse.Namespace, overrides: dict[str, Any]) -> int:
     if args.rrd:
         rrd_episodes = check_count("--rrd-episodes",
                                    4 if args.rrd_episodes is None else args.rrd_episodes)
-        check_writable(args.rrd, "--rrd")
+        check_new_file(args.rrd, "--rrd")
     elif args.rrd_episodes is not None:
         raise ValueError(f"--rrd-episodes={args.rrd_episodes} applies to a recording only; "
                          f"give --rrd FILE")

@@ -118,7 +118,8 @@ def no_work(monkeypatch):
 
     monkeypatch.setattr("busuq.distillation.Distiller.rollout", refuse)
     monkeypatch.setattr("busuq.training.train", refuse)
-    monkeypatch.setattr("busuq.evaluation.evaluate_policy", refuse)
+    # the env every evaluation steps (a class attribute: no module keeps the patched name)
+    monkeypatch.setattr("busuq.envs.vector_env.BusAirSuspensionVectorEnv.reset", refuse)
 
 
 @pytest.mark.parametrize("where, words", [
