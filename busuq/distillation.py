@@ -56,7 +56,8 @@ from busuq.utils.atomic import atomic_open, atomic_path, interrupts_deferred, na
 from busuq.utils.textio import read_json
 from busuq.utils.validation import check_count, check_number
 
-__all__ = ["HELDOUT_SEED_BASE", "Distiller", "distill", "reset_seeds"]
+__all__ = ["HELDOUT_SEED_BASE", "RANDOMISED", "Distiller", "check_randomise", "distill",
+           "draw_realism", "reset_seeds"]
 
 #: First reset seed of the held-out episodes (below ``2**31``, above every
 #: ``100,000 seed + 1,000 i + j`` of a training seed below 20,000).
@@ -85,6 +86,12 @@ TEACHER_OPTIONS = ("q_tyre_mass_exponent",)
 def _teacher_class(teacher: str, options: dict[str, Any]) -> tuple[type, dict[str, Any]]:
     """The teacher's controller class and its own options (:data:`TEACHER_OPTIONS` applied).
 
+    A full-state model-based teacher reads the as-built bus's actuator state and true road
+    ahead from the full state (:func:`busuq.controllers.privileged.reading_true_state`): the
+    student's actions drive the actuators of the buses it drives, so the teacher's own
+    commands do not tell their state. On the ideal bus (no such entries) it is the
+    controller itself.
+
     ``q_tyre_mass_exponent`` ``p`` schedules the tyre-load weight of a model-based
     controller's design on its design mass, ``q_tyre(m) = q_tyre (m / m_nom)^p``: the cost
     weighs the dynamic wheel load relative to the static tyre load ``F_t0(m)``, which
@@ -105,6 +112,11 @@ def _teacher_class(teacher: str, options: dict[str, Any]) -> tuple[type, dict[st
             raise ValueError(f"q_tyre_mass_exponent: teacher={teacher!r} is not a "
                              "model-based controller with a design mass")
         cls = _tyre_scheduled(cls, p)
+    from busuq.controllers.lq import ModelBasedController
+    from busuq.controllers.privileged import reading_true_state
+
+    if issubclass(cls, ModelBasedController) and cls.observes_full_state:
+        cls = reading_true_state(cls)
     return cls, opts
 
 
@@ -182,18 +194,13 @@ class Distiller:
         self.env_kwargs = priv
         self.n_envs = check_count("n_envs", n_envs, 1, 1000)
         self.venv = BusAirSuspensionVectorEnv(self.n_envs, **priv)
-        cls, opts = _teacher_class(teacher, self.teacher_options)
-        self.teacher = cls(self.venv, **opts)
+        self._teacher_cls, self._teacher_opts = _teacher_class(teacher, self.teacher_options)
+        self.teacher = self._teacher_cls(self.venv, **self._teacher_opts)
         u = self.venv
         self.config = policy_config(student_kw, features, hidden, init_seed)
         self.student = LearnedPolicy(self.config)
         # where the student's entries lie in the privileged observation
-        priv_layout = u.obs_slices
-        idx = np.zeros(self.student.obs_dim, dtype=np.int64)
-        for name, sl in self.student.layout.items():
-            src = priv_layout[name]
-            idx[sl] = np.arange(src.start, src.stop)
-        self._gather = idx
+        self._gather = self._gather_index(u.obs_slices)
         self._mass_col = (self.student.layout["mass_estimate_kg"].start
                           if "mass_estimate_kg" in self.student.layout else None)
         self.horizon = u.settings.horizon
@@ -203,9 +210,20 @@ class Distiller:
         #: the student's predictions (features and network); ``bus_steps`` the steps made
         self.timing = {"env_s": 0.0, "teacher_s": 0.0, "student_s": 0.0, "bus_steps": 0}
 
+    def _gather_index(self, priv_layout: dict[str, slice]) -> NDArray[np.int64]:
+        idx = np.zeros(self.student.obs_dim, dtype=np.int64)
+        for name, sl in self.student.layout.items():
+            src = priv_layout[name]
+            idx[sl] = np.arange(src.start, src.stop)
+        return idx
+
     def student_obs(self, obs: NDArray, mass_noise_kg: NDArray | None) -> NDArray:
         """The student's observation ``(n, d)`` from the privileged one ``(n, D)``."""
-        o = obs[:, self._gather]
+        return self._student_obs(obs, self._gather, mass_noise_kg)
+
+    def _student_obs(self, obs: NDArray, gather: NDArray, mass_noise_kg: NDArray | None
+                     ) -> NDArray:
+        o = obs[:, gather]
         if self._mass_col is not None and mass_noise_kg is not None:
             o = o.copy()
             o[:, self._mass_col] += mass_noise_kg
@@ -221,22 +239,49 @@ class Distiller:
             self._extra[n] = BusAirSuspensionVectorEnv(n, **self.env_kwargs)
         return self._extra[n]
 
+    def _parts(self, n: int, realism: list[dict[str, Any]] | None) -> list[_Part]:
+        """The envs of a rollout of ``n`` buses: the run's own env and teacher, or one env
+        per entry of ``realism`` (its realism arguments on top of the run's) with its own
+        teacher, the buses split between them in order (:func:`numpy.array_split`)."""
+        if not realism:
+            venv = self.env(n)
+            return [_Part(venv, self.teacher, self._gather, slice(0, n), False)]
+        from busuq.envs.vector_env import BusAirSuspensionVectorEnv
+
+        parts, start = [], 0
+        for draw, rows in zip(realism, np.array_split(np.arange(n), len(realism)),
+                              strict=True):
+            if rows.size == 0:
+                continue
+            venv = BusAirSuspensionVectorEnv(int(rows.size), **{**self.env_kwargs, **draw})
+            teacher = self._teacher_cls(venv, **self._teacher_opts)
+            parts.append(_Part(venv, teacher, self._gather_index(venv.obs_slices),
+                               slice(start, start + rows.size), True))
+            start += rows.size
+        return parts
+
     def close(self) -> None:
         for v in (self.venv, *self._extra.values()):
             v.close()
 
     def rollout(self, seeds: list[int], teacher_rows: NDArray[np.bool_], *,
-                stride: int = 1, rng: np.random.Generator | None = None
-                ) -> dict[str, Any]:
+                stride: int = 1, rng: np.random.Generator | None = None,
+                realism: list[dict[str, Any]] | None = None) -> dict[str, Any]:
         """One episode per bus; the rows ``teacher_rows`` driven by the teacher.
+
+        ``realism``: the buses split into groups, each on an env with these realism
+        arguments (domain randomisation; None: the run's env).
 
         Returns the student's features and the teacher's actions of every ``stride``-th
         step (``"x"``, ``"y"``), the per-episode W_k RMS (``"wk_rms"``), which rows
         terminated (``"terminated"``) and the loss of the student's own actions on the
-        steps it drove (``"student_loss"``, weighted as in the fit).
+        steps it drove (``"student_loss"``, weighted as in the fit). In semi-active mode
+        the weights are the squared extension rates the teacher realises its forces with
+        (its ``extension_rate``: the true one where the observed rate is a leaky integral).
         """
         n = len(seeds)
-        venv, student, teacher = self.env(n), self.student, self.teacher
+        parts = self._parts(n, realism)
+        student = self.student
         noise = None
         if self._mass_col is not None:
             g = rng if rng is not None else np.random.default_rng(seeds[0])
@@ -244,7 +289,7 @@ class Distiller:
         clock = time.perf_counter
         tm = self.timing
         t0 = clock()
-        obs, _ = venv.reset(seed=list(seeds))
+        obs = [p.venv.reset(seed=list(seeds[p.rows]))[0] for p in parts]
         tm["env_s"] += clock() - t0
         start = np.ones(n, dtype=bool)
         alive = np.ones(n, dtype=bool)
@@ -253,43 +298,75 @@ class Distiller:
         term_any = np.zeros(n, dtype=bool)
         xs, ys, ws = [], [], []
         errs, errw = [], []
-        rate = self.venv.obs_slices["deflection_rate_mps"]
         for k in range(self.horizon):
             t0 = clock()
-            feats = student.features(self.student_obs(obs, noise), start)
+            so = [p_obs[:, p.gather] for p, p_obs in zip(parts, obs, strict=True)]
+            so = self._student_obs(so[0] if len(so) == 1 else np.concatenate(so),
+                                   np.arange(student.obs_dim), noise)
+            feats = student.features(so, start)
             a_s = student.forward(feats)
             t1 = clock()
-            a_t, _ = teacher.predict(obs, episode_start=start, deterministic=True)
-            a_t = np.asarray(a_t, np.float32)
+            a_t = [np.asarray(p.teacher.predict(p_obs, episode_start=start[p.rows],
+                                                deterministic=True)[0], np.float32)
+                   for p, p_obs in zip(parts, obs, strict=True)]
+            a_t = a_t[0] if len(a_t) == 1 else np.concatenate(a_t)
             t2 = clock()
             tm["student_s"] += t1 - t0
             tm["teacher_s"] += t2 - t1
             act = np.where(teacher_rows[:, None], a_t, a_s)
             student.remember_actions(act)
+            if self.semi:
+                rate = [p.rate(p_obs) for p, p_obs in zip(parts, obs, strict=True)]
+                rate = rate[0] if len(rate) == 1 else np.concatenate(rate)
             if k % stride == 0:
                 xs.append(feats[alive])
                 ys.append(a_t[alive])
-                ws.append(obs[alive][:, rate] ** 2 if self.semi else
+                ws.append(rate[alive] ** 2 if self.semi else
                           np.ones((int(alive.sum()), 4), np.float32))
             drv = alive & ~teacher_rows
             if drv.any():
                 errs.append((a_s[drv] - a_t[drv]) ** 2)
-                errw.append(obs[drv][:, rate] ** 2 if self.semi else np.ones_like(errs[-1]))
+                errw.append(rate[drv] ** 2 if self.semi else np.ones_like(errs[-1]))
             t0 = clock()
-            obs, _, term, trunc, info = venv.step(act)
+            term, trunc, wk = (np.zeros(n, dtype=bool), np.zeros(n, dtype=bool),
+                               np.zeros(n))
+            for i, p in enumerate(parts):
+                obs[i], _, term[p.rows], trunc[p.rows], info = p.venv.step(act[p.rows])
+                wk[p.rows] = info["wk_accel_mps2"]
             tm["env_s"] += clock() - t0
             tm["bus_steps"] += n
-            wk2 += alive * info["wk_accel_mps2"] ** 2
+            wk2 += alive * wk ** 2
             steps += alive
             term_any |= alive & term
             alive &= ~(term | trunc)
             start = np.zeros(n, dtype=bool)
             if not alive.any():
                 break
+        for p in parts:
+            if p.own:
+                p.venv.close()
         return {"x": np.concatenate(xs), "y": np.concatenate(ys),
                 "w": np.concatenate(ws).astype(np.float32),
                 "wk_rms": np.sqrt(wk2 / np.maximum(steps, 1)), "terminated": term_any,
                 "student_loss": _weighted_loss(errs, errw)}
+
+
+class _Part:
+    """One env of a rollout, its teacher, where the student's entries lie in its
+    observation (``gather``) and its buses' rows in the batch; ``own``: the rollout built
+    it (and closes it)."""
+
+    def __init__(self, venv: Any, teacher: Any, gather: NDArray, rows: slice,
+                 own: bool) -> None:
+        self.venv, self.teacher, self.gather, self.rows, self.own = (venv, teacher, gather,
+                                                                     rows, own)
+        self._rate = venv.obs_slices["deflection_rate_mps"]
+
+    def rate(self, obs: NDArray) -> NDArray:
+        """The extension rates the teacher realises its forces with ``(n, 4)``."""
+        if hasattr(self.teacher, "extension_rate"):
+            return self.teacher.extension_rate(obs)
+        return obs[:, self._rate]
 
 
 def _weighted_loss(errs: list[NDArray], weights: list[NDArray]) -> float:
@@ -332,13 +409,70 @@ def _fit(net: Any, opt: Any, x: NDArray, y: NDArray, w: NDArray, steps: int, bat
     return float(np.mean(tail))
 
 
+#: The realism arguments a distillation may randomise (:func:`draw_realism`).
+RANDOMISED = ("actuator_time_constant_s", "actuator_delay_steps", "accel_noise_std_mps2",
+              "wheel_accel_noise_std_mps2", "deflection_noise_std_m", "accel_bias_std_mps2",
+              "wheel_accel_bias_std_mps2", "deflection_bias_std_m",
+              "velocity_leak_time_constant_s", "preview_noise_std_m", "preview_bias_std_m",
+              "preview_latency_s")
+
+
+def check_randomise(randomise: dict[str, Any], env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The domain randomisation of :func:`distill`, checked: each name in
+    :data:`RANDOMISED`, each range ``[lo, hi]`` with ``lo <= hi`` (``actuator_delay_steps``:
+    a non-empty list of whole delays), and the env valid at both ends (ValueError naming
+    the argument). Returns it as plain lists, sorted by name."""
+    from busuq.envs.settings import EnvSettings
+
+    if not isinstance(randomise, dict) or not randomise:
+        raise ValueError(f"randomise={randomise!r}: expected a non-empty dict of realism "
+                         f"arguments {list(RANDOMISED)} -> [lo, hi]")
+    out: dict[str, Any] = {}
+    for name in sorted(randomise):
+        if name not in RANDOMISED:
+            raise ValueError(f"randomise: {name!r} is not a randomised realism argument; "
+                             f"allowed: {list(RANDOMISED)}")
+        v = randomise[name]
+        if name == "actuator_delay_steps":
+            if not isinstance(v, (list, tuple)) or not v:
+                raise ValueError(f"randomise[{name!r}]={v!r}: expected a non-empty list of "
+                                 "delays (control periods) to choose from")
+            vals = [check_count(f"randomise[{name!r}]", d, 0, 20) for d in v]
+            ends = [min(vals), max(vals)]
+        else:
+            if not isinstance(v, (list, tuple)) or len(v) != 2:
+                raise ValueError(f"randomise[{name!r}]={v!r}: expected [lo, hi]")
+            lo = check_number(f"randomise[{name!r}][0]", v[0], "", 0.0, 1e9)
+            hi = check_number(f"randomise[{name!r}][1]", v[1], "", lo, 1e9)
+            vals = ends = [lo, hi]
+        for end in ends:  # the env's own ranges (ValueError naming the argument)
+            EnvSettings.from_kwargs(**{**env_kwargs, name: end})
+        out[name] = list(vals)
+    return out
+
+
+def draw_realism(randomise: dict[str, Any], rng: np.random.Generator) -> dict[str, Any]:
+    """One draw of the realism arguments of ``randomise`` (:func:`check_randomise`'s form):
+    a uniform value in ``[lo, hi]`` per argument (a uniform choice from the list for
+    ``actuator_delay_steps``), in name order, from ``rng``."""
+    out: dict[str, Any] = {}
+    for name in sorted(randomise):
+        v = randomise[name]
+        if name == "actuator_delay_steps":
+            out[name] = int(v[int(rng.integers(len(v)))])
+        else:
+            out[name] = float(v[0] + (v[1] - v[0]) * rng.random())
+    return out
+
+
 def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
             env_kwargs: dict[str, Any], out: str | Path, features: FeatureSpec | None = None,
             hidden: tuple[int, ...] = (256, 256), seed: int = 0, n_envs: int = 64,
             iterations: int = 12, beta_decay: float = 0.5, stride: int = 2,
             fit_steps: int = 1500, batch_size: int = 2048, learning_rate: float = 1e-3,
             final_learning_rate: float = 1e-4, buffer_samples: int = 1_000_000,
-            heldout_episodes: int = 16, resume: bool = False, overwrite: bool = False,
+            heldout_episodes: int = 16, randomise: dict[str, Any] | None = None,
+            randomise_groups: int = 4, resume: bool = False, overwrite: bool = False,
             max_wall_s: float | None = None, log: Callable[[str], None] | None = None,
             tags: dict[str, Any] | None = None) -> dict[str, Any]:
     """Train a sensor policy by DAgger from a privileged teacher (module docstring).
@@ -368,6 +502,14 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
         buffer_samples: the dataset keeps the newest this many samples.
         heldout_episodes: episodes (student acting, teacher labelling) for the held-out
             imitation loss after each iteration; 0: none.
+        randomise: domain randomisation (:func:`draw_realism`): realism arguments of the
+            env (:data:`RANDOMISED`) -> ``[lo, hi]`` (drawn uniformly; for
+            ``actuator_delay_steps`` a list of the delays to choose from, uniformly). Each
+            iteration splits its buses into ``randomise_groups`` groups, each with its own
+            draw (generator ``[seed, iteration, 1]``) on top of ``env_kwargs`` and a teacher
+            designed for it; the held-out episodes keep ``env_kwargs`` (comparable
+            losses). None: every bus on ``env_kwargs``.
+        randomise_groups: groups per iteration, in [1, n_envs].
         resume: continue the run in ``out`` from ``out/checkpoints`` (the same arguments;
             ``max_wall_s`` may differ, and ``iterations`` may be any number not below the
             iterations done: the run then ends there, with the learning-rate schedule of
@@ -400,6 +542,9 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
     check_count("heldout_episodes", heldout_episodes, 0, 1000)
     if max_wall_s is not None:
         check_number("max_wall_s", max_wall_s, "s", 0.0, float("inf"))
+    if randomise is not None:
+        randomise = check_randomise(randomise, env_kwargs)
+        check_count("randomise_groups", randomise_groups, 1, n_envs)
     out = prepare_run_folder(out, resume=resume, overwrite=overwrite)
     say = log or (lambda _m: None)
     ckpt_dir = out / "checkpoints"
@@ -411,6 +556,8 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
             "fit_steps": fit_steps, "batch_size": batch_size,
             "learning_rate": learning_rate, "final_learning_rate": final_learning_rate,
             "buffer_samples": buffer_samples, "heldout_episodes": heldout_episodes}
+    if randomise is not None:  # (absent otherwise: the records of earlier runs hold)
+        args.update(randomise=randomise, randomise_groups=randomise_groups)
     args = json.loads(json.dumps(args))  # JSON-able and as it is saved
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # the env's batch runs on the cores
@@ -457,8 +604,12 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
             teacher_rows[rng.permutation(n_envs)[:n_t]] = True
             t_it = time.perf_counter()
             before = dict(d.timing)
+            draws = None
+            if randomise is not None:
+                g_dr = np.random.default_rng([seed, it, 1])
+                draws = [draw_realism(randomise, g_dr) for _ in range(randomise_groups)]
             ro = d.rollout(reset_seeds(seed, it, n_envs), teacher_rows, stride=stride,
-                           rng=rng)
+                           rng=rng, realism=draws)
             t_roll = time.perf_counter() - t_it
             if it == 0 and not resume:  # the standardisation of the features, once
                 mean, std = feature_scaling(ro["x"])
@@ -492,6 +643,8 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
                 row["heldout_loss"] = float("nan")
             if it == 0:
                 row["heldout_loss_initial"] = initial_loss
+            if draws is not None:  # one JSON text (a column of progress.csv)
+                row["realism_draws"] = json.dumps(draws, separators=(",", ":"))
             spent = {k: d.timing[k] - before[k] for k in before}
             row.update({"rollout_s": round(t_roll, 3), "fit_s": round(t_fit, 3),
                         "iteration_s": round(time.perf_counter() - t_it, 3),

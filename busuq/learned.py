@@ -56,7 +56,7 @@ from busuq.utils.textio import read_json
 from busuq.utils.validation import check_count, check_number
 
 __all__ = ["FORMAT", "PRIVILEGED_ENTRIES", "SENSOR_ENTRIES", "Z_LIMIT", "FeatureSpec",
-           "HeaveObserver", "LearnedPolicy", "RoadMemory", "feature_scaling",
+           "HeaveObserver", "LearnedPolicy", "RoadMap", "RoadMemory", "feature_scaling",
            "is_learned_policy", "load_learned_policy", "one_torch_thread", "policy_config",
            "policy_env_kwargs", "save_learned_policy", "spec_dict"]
 
@@ -79,7 +79,14 @@ PRIVILEGED_ENTRIES = ("body_qpos", "wheel_qpos_m", "body_qvel", "wheel_qvel_mps"
 _POLICY_ENV_KEYS = ("action_mode", "control_period_s", "timestep_s",
                     "damping_range_n_s_per_m", "max_active_force_n", "stroke_limit_m",
                     "preview", "preview_distance_m", "preview_points", "preview_noise_std_m",
-                    "observe_mass", "mass_noise_std_kg")
+                    "observe_mass", "mass_noise_std_kg", "realism",
+                    "actuator_time_constant_s", "actuator_delay_steps",
+                    "max_force_rate_n_per_s", "accel_noise_std_mps2",
+                    "wheel_accel_noise_std_mps2", "deflection_noise_std_m",
+                    "accel_bias_std_mps2", "wheel_accel_bias_std_mps2",
+                    "deflection_bias_std_m", "velocity_leak_time_constant_s",
+                    "preview_range_m", "preview_bias_std_m", "preview_latency_s",
+                    "rear_track_offset_m")
 
 
 @contextlib.contextmanager
@@ -143,6 +150,9 @@ class FeatureSpec:
         mass_observer: feed the policy's own online estimate of the body's heave dynamics
             (:class:`HeaveObserver`: ``m_nominal / m`` and the spring terms, from the
             sensors and its own actions).
+        road_map: remember the road as a map averaged along the road (:class:`RoadMap`:
+            for a camera, with noise, a latency and a window that starts ahead of the
+            bumper); False: the tape of the nearest point (:class:`RoadMemory`).
     """
 
     sensor_history: int = 4
@@ -151,6 +161,7 @@ class FeatureSpec:
     road_step_s: float = 0.02
     mass_estimate: bool = False
     mass_observer: bool = False
+    road_map: bool = False
 
     def __post_init__(self) -> None:
         check_count("sensor_history", self.sensor_history, 1, 100)
@@ -248,6 +259,139 @@ class RoadMemory:
 
         behind = old(m0) * (1.0 - g) + old(m0 + 1) * g
         return np.where(x_rel >= self.x1, ahead, behind)
+
+
+class RoadMap:
+    """The road a preview camera has shown, per row and track, averaged along the road.
+
+    For a camera (``preview_range_m = (near, far)`` with ``near > 0``, white noise, a
+    latency ``tau``): the value ``j`` reported at step ``k`` is the road ``x_j - v tau``
+    ahead of the front axle now (:func:`busuq.envs.settings.preview_positions_now_m`). Each
+    row keeps a map of its two tracks on a grid of one cell per control step along the road
+    (cell ``i`` lies under the front axle at the row's step ``i``, the cell ``v dt`` long;
+    the speed is constant over an episode, as the env's): every reading is added to the two
+    cells around its position with linear weights, and a cell's height is the mean of what
+    it received, so the noise averages over the ``P`` points that sweep over each cell, and
+    the road between the bumper and the window (``near`` m, which the camera no longer
+    sees) is the road it measured before. Where the map has no reading yet: linear between
+    the nearest cells that have one, 0 before the first (the road before the episode and,
+    in its first ``near / v`` seconds, the near field the generated roads ramp in from 0),
+    the farthest reading's value beyond it.
+
+    Args:
+        distances_m: ``(P,)`` increasing preview positions ``x_j`` relative to the front
+            axle at the time of the measurement, m (the env's ``preview_distances_m``).
+        wheelbase_m: ``L``, m.
+        dt_s: control period, s.
+        min_speed_mps: the slowest speed the map must cover ``L`` behind and ``x_P`` ahead
+            at, m/s.
+        latency_s: ``tau``, s.
+    """
+
+    def __init__(self, distances_m: NDArray, wheelbase_m: float, dt_s: float,
+                 min_speed_mps: float, latency_s: float = 0.0) -> None:
+        x = np.asarray(distances_m, float)
+        if x.ndim != 1 or x.size < 1 or np.any(np.diff(x) <= 0):
+            raise ValueError(f"distances_m has shape {x.shape}; expected (P,) increasing, "
+                             f"P >= 1")
+        self.x = x
+        self.L = float(wheelbase_m)
+        self.dt = float(dt_s)
+        self.min_speed_mps = check_number("min_speed_mps", min_speed_mps, "m/s", 0.0, 100.0,
+                                          lo_open=True)
+        self.latency_s = check_number("latency_s", latency_s, "s", 0.0, 1.0)
+        cell = self.min_speed_mps * self.dt
+        self.back = int(math.ceil(self.L / cell)) + 2  # cells kept behind the front axle
+        self.ahead = int(math.ceil(max(float(x[-1]), 0.0) / cell)) + 2  # and ahead of it
+        self.size = self.back + self.ahead + 4  # the ring
+        self.w = np.zeros((0, self.size, 2))
+        self.wy = np.zeros((0, self.size, 2))
+        self.k = np.zeros(0, dtype=np.int64)  # the row's step (-1 before its first push)
+
+    def resize(self, n: int) -> None:
+        self.w = np.zeros((n, self.size, 2))
+        self.wy = np.zeros((n, self.size, 2))
+        self.k = np.full(n, -1, dtype=np.int64)
+
+    def reset_rows(self, rows: NDArray[np.bool_]) -> None:
+        self.w[rows] = 0.0
+        self.wy[rows] = 0.0
+        self.k[rows] = -1
+
+    def _check_speed(self, speed: NDArray) -> None:
+        slow = speed < self.min_speed_mps * (1.0 - 1e-9)
+        if np.any(slow):
+            raise ValueError(
+                f"speed_mps={float(np.min(speed[slow])):g} m/s is below the slowest speed "
+                f"this policy's road memory covers, {self.min_speed_mps:g} m/s (the lower "
+                f"end of its training env's speed_range_mps); allowed range "
+                f"[{self.min_speed_mps:g}, inf) m/s")
+
+    def push(self, preview: NDArray, speed: NDArray) -> None:
+        """Record the step's preview ``(n, 2, P)`` (left, right track) at speeds ``(n,)``."""
+        self._check_speed(speed)
+        n = preview.shape[0]
+        rows = np.arange(n)
+        self.k += 1
+        k = self.k
+        cell = np.maximum(speed, 1e-6) * self.dt
+        # the cell about to come into reach holds an old one: clear it
+        reach = np.minimum(np.ceil(float(self.x[-1]) / cell).astype(np.int64) + 2,
+                           self.ahead)
+        clear = (k + reach) % self.size
+        self.w[rows, clear] = 0.0
+        self.wy[rows, clear] = 0.0
+        g = k[:, None] + (self.x[None, :] - speed[:, None] * self.latency_s) / cell[:, None]
+        g = np.maximum(g, k[:, None].astype(float))  # not behind the front axle
+        i0 = np.floor(g).astype(np.int64)
+        f = g - i0
+        meas = np.moveaxis(preview, 1, -1)  # (n, P, 2)
+        r2 = np.broadcast_to(rows[:, None], i0.shape)
+        for idx, wt in ((i0, 1.0 - f), (i0 + 1, f)):
+            np.add.at(self.w, (r2, idx % self.size), np.repeat(wt[..., None], 2, axis=-1))
+            np.add.at(self.wy, (r2, idx % self.size), wt[..., None] * meas)
+
+    def heights(self, preview: NDArray, speed: NDArray, x_rel: NDArray) -> NDArray:
+        """Track heights at positions ``x_rel`` ``(n, 2, Q)`` relative to the front axle
+        (``preview`` is unused: this step's was pushed)."""
+        del preview
+        self._check_speed(speed)
+        n = x_rel.shape[0]
+        rows = np.arange(n)
+        k = self.k
+        cell = np.maximum(speed, 1e-6) * self.dt
+        reach = np.minimum(np.ceil(float(self.x[-1]) / cell).astype(np.int64) + 2,
+                           self.ahead)
+        off = np.arange(-self.back, self.ahead + 1)
+        cells = k[:, None] + off[None, :]  # (n, C)
+        ring = cells % self.size
+        w = self.w[rows[:, None], ring]  # (n, C, 2)
+        wy = self.wy[rows[:, None], ring]
+        known = ((w > 0.0) & (cells[..., None] >= 0)
+                 & (off[None, :, None] <= reach[:, None, None]))
+        vals = np.where(known, wy / np.where(known, w, 1.0), 0.0)
+        filled = _fill_hold(np.moveaxis(vals, 1, -1), np.moveaxis(known, 1, -1))  # (n, 2, C)
+        u = np.clip(self.back + x_rel / cell[:, None, None], 0.0, off.size - 1.0)
+        j0 = np.minimum(np.floor(u).astype(np.int64), off.size - 2)
+        g = u - j0
+        lo = np.take_along_axis(filled, j0, axis=2)
+        hi = np.take_along_axis(filled, j0 + 1, axis=2)
+        return lo + g * (hi - lo)
+
+
+def _fill_hold(vals: NDArray, known: NDArray) -> NDArray:
+    """``vals (..., C)`` with the unknown entries filled: linearly between the known ones
+    around them, 0 before the first, the last known value after it."""
+    C = vals.shape[-1]
+    idx = np.arange(C)
+    prev = np.maximum.accumulate(np.where(known, idx, -1), axis=-1)
+    nxt = np.flip(np.minimum.accumulate(np.flip(np.where(known, idx, C), -1), axis=-1), -1)
+    pv = np.take_along_axis(vals, np.maximum(prev, 0), -1)
+    nv = np.take_along_axis(vals, np.minimum(nxt, C - 1), -1)
+    lin = pv + (nv - pv) * (idx - prev) / np.maximum(nxt - prev, 1)
+    out = np.where(nxt >= C, pv, lin)
+    out = np.where(prev < 0, 0.0, out)
+    return np.where(known, vals, out)
 
 
 class HeaveObserver:
@@ -395,12 +539,14 @@ class LearnedPolicy:
         self._sensors = np.r_[tuple(np.arange(self.layout[k].start, self.layout[k].stop)
                                     for k in SENSOR_ENTRIES)]
         geo = config.get("geometry", {})
-        self.memory: RoadMemory | None = None
+        self.memory: RoadMemory | RoadMap | None = None
         if preview != "none" and self.spec.road_points:
-            self.memory = RoadMemory(np.asarray(geo["preview_distances_m"], float),
-                                     float(geo["wheelbase_m"]),
-                                     float(kw.get("control_period_s", 0.01)),
-                                     float(geo["min_speed_mps"]))
+            args = (np.asarray(geo["preview_distances_m"], float), float(geo["wheelbase_m"]),
+                    float(kw.get("control_period_s", 0.01)), float(geo["min_speed_mps"]))
+            if self.spec.road_map:
+                self.memory = RoadMap(*args, float(geo.get("preview_latency_s", 0.0)))
+            else:
+                self.memory = RoadMemory(*args)
             n_pts = self.spec.road_points
             s = np.arange(n_pts) * self.spec.road_step_s
             self._road_t = s
@@ -539,7 +685,10 @@ class LearnedPolicy:
                        o[:, self.layout["preview_right_m"]]], axis=1)  # (n, 2, P)
         assert pv.shape[2] == p
         v = o[:, self.layout["speed_mps"]][:, 0]
-        mem.push(pv)
+        if isinstance(mem, RoadMap):
+            mem.push(pv, v)
+        else:
+            mem.push(pv)
         xs = v[:, None] * self._road_t[None, :]  # (n, Q) distance covered by then
         x_rel = np.stack([xs, xs], axis=1)  # front wheels of the left, right track
         front = mem.heights(pv, v, x_rel)
@@ -611,6 +760,8 @@ def policy_config(env_kwargs: dict[str, Any], features: FeatureSpec,
         "nominal_mass_kg": NOMINAL_MASS_KG, "min_speed_mps": float(s.speed_range_mps[0]),
         "preview_distances_m": dist,
     }
+    if s.preview_latency_applied_s > 0.0:  # (earlier configs have none: no latency)
+        geometry["preview_latency_s"] = float(s.preview_latency_applied_s)
     return {"env_kwargs": kw, "features": spec_dict(features),
             "hidden": [int(h) for h in hidden], "init_seed": int(init_seed),
             "geometry": geometry}

@@ -8,7 +8,13 @@ import numpy as np
 import pytest
 import torch
 
-from busuq.distillation import Distiller, distill, reset_seeds
+from busuq.distillation import (
+    Distiller,
+    check_randomise,
+    distill,
+    draw_realism,
+    reset_seeds,
+)
 from busuq.envs.bus_env import BusAirSuspensionEnv
 from busuq.envs.vector_env import BusAirSuspensionVectorEnv
 from busuq.learned import (
@@ -16,6 +22,7 @@ from busuq.learned import (
     FeatureSpec,
     HeaveObserver,
     LearnedPolicy,
+    RoadMap,
     RoadMemory,
     load_learned_policy,
     policy_config,
@@ -238,6 +245,56 @@ def test_road_memory_gives_each_wheel_its_road():
                                pv[0, :, -1])  # beyond the preview: held
 
 
+@pytest.mark.parametrize("noise", [0.0, 0.003])
+def test_road_map_places_a_late_camera_and_remembers_the_near_field(noise):
+    """A camera 4.5-15 m ahead, 50 ms late (reading j at step k is the road x_j - v tau
+    ahead of the front axle now): the map returns the profile where the camera has shown
+    it, the near field it no longer sees included, the noise averaged over the points."""
+    L, dt, v, tau = 8.85, 0.01, 12.0, 0.05
+    xj = 4.5 + np.arange(1, 11) * 1.05
+
+    def h(x):
+        return np.where(x >= 0, 0.01 * np.sin(0.7 * x) + 0.004 * np.cos(2.1 * x), 0.0)
+
+    mem = RoadMap(xj, L, dt, min_speed_mps=3.0, latency_s=tau)
+    mem.resize(1)
+    speed = np.array([v])
+    q = np.linspace(-L, 15.0 - v * tau, 80)
+    rng = np.random.default_rng(0)
+    errs = []
+    for k in range(300):
+        s = v * dt * k
+        pos = s + xj - v * tau
+        pv = np.stack([h(pos), 2 * h(pos)])[None] + noise * rng.normal(size=(1, 2, xj.size))
+        mem.push(pv, speed)
+        got = mem.heights(pv, speed, np.broadcast_to(q, (1, 2, q.size)))[0]
+        want = np.stack([h(s + q), 2 * h(s + q)])
+        if k == 0:  # before the road and the near field the camera has not seen: 0
+            np.testing.assert_array_equal(got[:, q < xj[0] - v * tau], 0.0)
+        if k >= 150:  # the road from L behind the front axle to the window's end seen
+            errs.append(got - want)
+    err = np.array(errs)
+    rms = np.sqrt(np.mean(err ** 2, axis=(0, 1)))  # per position
+    near = q < xj[0] - v * tau  # seen by all 10 points before it left the window
+    if noise == 0:
+        # a cell's mean of readings within a cell (v dt = 0.12 m) of it, then linear
+        # between cells: twice max|h''| (v dt)^2 / 8, twice that on the right track (2 h),
+        # where every point has passed the cell (the near field); within the window, a
+        # cell a point is crossing holds part of its reading: within a cell's slope
+        bound = 2 * 2 * (0.01 * 0.7 ** 2 + 0.004 * 2.1 ** 2) * (v * dt) ** 2 / 8
+        assert np.abs(err[:, :, near]).max() <= bound
+        assert np.abs(err).max() <= 2 * (0.01 * 0.7 + 0.004 * 2.1) * v * dt / 4
+    else:  # 3 mm per reading; a near cell averages 10 readings (the right track 2 h)
+        assert np.sqrt(np.mean(rms[near] ** 2)) < 1.2 * noise / np.sqrt(10)
+    far = mem.heights(pv, speed, np.full((1, 2, 1), 20.0))[0, :, 0]  # beyond: held
+    np.testing.assert_allclose(far, mem.heights(pv, speed, np.full((1, 2, 1), 15.0 - v * tau)
+                                                 )[0, :, 0], atol=3 * noise + 1e-12)
+    with pytest.raises(ValueError, match="speed_mps=2"):
+        mem.push(pv, np.array([2.0]))
+    mem.reset_rows(np.ones(1, bool))
+    assert np.all(mem.w == 0.0) and mem.k[0] == -1
+
+
 def test_distillation_lowers_the_heldout_loss_and_resumes_exactly(tmp_path):
     kw = dict(teacher="lqr", env_kwargs={"action_mode": "active", "episode_duration_s": 2.0},
               features=FeatureSpec(sensor_history=2, action_history=1, mass_observer=True),
@@ -277,6 +334,81 @@ def test_distiller_saves_the_student_with_the_env_its_teacher_needs():
                   env_kwargs={"action_mode": "active", "observe_mass": True,
                               "mass_noise_std_kg": 190.0, **SHORT},
                   features=FeatureSpec(mass_estimate=True), hidden=(8,), n_envs=2)
+
+
+def test_randomise_is_checked_and_drawn_in_its_ranges():
+    env = {"action_mode": "active", "realism": "as_built", "preview": "lookahead"}
+    spec = {"actuator_time_constant_s": [0.01, 0.03], "actuator_delay_steps": [0, 1, 1, 2],
+            "preview_latency_s": (0.03, 0.07)}
+    checked = check_randomise(spec, env)
+    assert list(checked) == sorted(spec) and checked["preview_latency_s"] == [0.03, 0.07]
+    draws = [draw_realism(checked, np.random.default_rng([3, i, 1])) for i in range(200)]
+    assert draws[5] == draw_realism(checked, np.random.default_rng([3, 5, 1]))
+    tau = np.array([d["actuator_time_constant_s"] for d in draws])
+    assert tau.min() >= 0.01 and tau.max() <= 0.03 and np.ptp(tau) > 0.015
+    delays = [d["actuator_delay_steps"] for d in draws]
+    assert set(delays) == {0, 1, 2} and 70 < delays.count(1) < 130  # half of them
+    for bad, match in (({"stroke_limit_m": [0.1, 0.2]}, "not a randomised"),
+                       ({"actuator_time_constant_s": [0.03, 0.01]}, "allowed range"),
+                       ({"actuator_time_constant_s": [0.01]}, r"expected \[lo, hi\]"),
+                       ({"actuator_delay_steps": []}, "non-empty list"),
+                       ({"accel_noise_std_mps2": [0.0, 9.0]}, "accel_noise_std_mps2=9"),
+                       ({}, "non-empty dict")):
+        with pytest.raises(ValueError, match=match):
+            check_randomise(bad, env)
+    with pytest.raises(ValueError, match="needs preview='lookahead'"):  # the env's own check
+        check_randomise(spec, {"action_mode": "active", "realism": "as_built"})
+
+
+def test_distiller_rollout_groups_run_on_their_draws():
+    """Each group of a randomised rollout runs on an env with its draw and a teacher
+    designed for it that reads that env's actuators (busuq.controllers.privileged)."""
+    d = Distiller(teacher="lqr", teacher_options={}, features=FeatureSpec(sensor_history=2),
+                  env_kwargs={"action_mode": "active", "realism": "as_built", **SHORT},
+                  hidden=(8,), n_envs=4)
+    assert type(d.teacher).__name__ == "LQRReadsTrueState"
+    assert d.config["env_kwargs"] == {"action_mode": "active", "realism": "as_built"}
+    draws = [{"actuator_delay_steps": 0, "actuator_time_constant_s": 0.01},
+             {"actuator_delay_steps": 2, "actuator_time_constant_s": 0.03}]
+    parts = d._parts(5, draws)
+    assert [(p.rows.start, p.rows.stop) for p in parts] == [(0, 3), (3, 5)]
+    for p, draw in zip(parts, draws, strict=True):
+        assert p.venv.settings.actuator_delay_steps == draw["actuator_delay_steps"]
+        assert p.venv.settings.actuator_time_constant_s == draw["actuator_time_constant_s"]
+        assert p.teacher.tracker.n_states == 4 + 4 * draw["actuator_delay_steps"]
+        assert p.venv.settings.realism == "as_built"
+        p.venv.close()
+    ro = d.rollout([1, 2, 3, 4, 5], np.array([True, False, True, False, True]), realism=draws)
+    assert ro["x"].shape[1] == d.student.n_features and ro["wk_rms"].shape == (5,)
+    assert np.isfinite(ro["student_loss"])
+    d.close()
+
+
+def test_randomised_distillation_records_its_draws_and_resumes_exactly(tmp_path):
+    kw = dict(teacher="lqr", env_kwargs={"action_mode": "active", "realism": "as_built",
+                                         "episode_duration_s": 0.3},
+              features=FeatureSpec(sensor_history=2, action_history=2), hidden=(16,),
+              n_envs=4, iterations=2, fit_steps=20, batch_size=64, heldout_episodes=2,
+              seed=5, randomise={"actuator_delay_steps": [0, 1, 2],
+                                 "accel_noise_std_mps2": [0.01, 0.1]}, randomise_groups=2)
+    cfg = distill(out=tmp_path / "a", **kw)
+    log = cfg["training"]["log"]
+    for it, row in enumerate(log):
+        g = np.random.default_rng([5, it, 1])
+        want = [draw_realism(check_randomise(kw["randomise"], kw["env_kwargs"]), g)
+                for _ in range(2)]
+        assert json.loads(row["realism_draws"]) == want
+    assert cfg["training"]["randomise_groups"] == 2
+    part = distill(out=tmp_path / "b", max_wall_s=0.0, **kw)
+    assert part["training"]["iterations_done"] == 1
+    distill(out=tmp_path / "b", resume=True, **kw)
+    a = torch.load(tmp_path / "a" / "policy.pt", weights_only=True)
+    b = torch.load(tmp_path / "b" / "policy.pt", weights_only=True)
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=0)
+    # the deployed policy's env is the profile's bus (no draw)
+    assert load_learned_policy(tmp_path / "a").env_kwargs == {"action_mode": "active",
+                                                              "realism": "as_built"}
 
 
 def test_reset_seeds_stay_in_the_training_range():
