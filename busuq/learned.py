@@ -56,7 +56,8 @@ from busuq.utils.textio import read_json
 from busuq.utils.validation import check_count, check_number
 
 __all__ = ["FORMAT", "PRIVILEGED_ENTRIES", "SENSOR_ENTRIES", "Z_LIMIT", "FeatureSpec",
-           "HeaveObserver", "LearnedPolicy", "RoadMap", "RoadMemory", "feature_scaling",
+           "HeaveObserver", "LearnedPolicy", "RoadMap", "RoadMemory", "StateObserver",
+           "feature_scaling",
            "is_learned_policy", "load_learned_policy", "one_torch_thread", "policy_config",
            "policy_env_kwargs", "save_learned_policy", "spec_dict"]
 
@@ -153,6 +154,8 @@ class FeatureSpec:
         road_map: remember the road as a map averaged along the road (:class:`RoadMap`:
             for a camera, with noise, a latency and a window that starts ahead of the
             bumper); False: the tape of the nearest point (:class:`RoadMemory`).
+        state_observer: feed the state estimate of a Kalman filter of the sensors
+            (:class:`StateObserver`: 22 values; for noisy sensors).
     """
 
     sensor_history: int = 4
@@ -162,6 +165,7 @@ class FeatureSpec:
     mass_estimate: bool = False
     mass_observer: bool = False
     road_map: bool = False
+    state_observer: bool = False
 
     def __post_init__(self) -> None:
         check_count("sensor_history", self.sensor_history, 1, 100)
@@ -394,6 +398,99 @@ def _fill_hold(vals: NDArray, known: NDArray) -> NDArray:
     return np.where(known, vals, out)
 
 
+class StateObserver:
+    """The steady-state Kalman filter of the bus's sensors, per row (a state estimate).
+
+    The filter of the as-built LQG (:class:`busuq.controllers.lq.LQG`,
+    :func:`busuq.controllers.linear.kalman_filter`) for the policy's bus
+    (:func:`busuq.controllers.realism.design_bus`: its actuator lag and delay, each
+    sensor's noise; with leaky corner velocities the 12 sensors without them), designed at
+    the nominal mass: ``z_post = z + L (y - C z)``, ``z' = F z_post + B [s, u]`` with the
+    actuator's states ``s`` tracked from the policy's own commands
+    (:class:`busuq.controllers.linear.ActuatorTracker`; the rest command at an episode's
+    start) and ``u`` the force they ask for: active the command ``a F_max``; semi-active the
+    force beyond the softest damper the commanded coefficient gives at the estimated
+    extension rates (the model's dampers at ``c_min``, the lagged state that force at
+    the tracked coefficient). The posterior ``z_post`` (22 values: the bus's state and the
+    road under the wheels relative to the road's plane) is the feature: what the sensors'
+    history says of the state the teacher acts on, filtered by the model, which a few
+    noisy frames do not give.
+
+    Args:
+        settings: the policy's :class:`~busuq.envs.settings.EnvSettings`.
+        nominal_mass_kg: the design mass of the filter.
+    """
+
+    def __init__(self, settings: Any, nominal_mass_kg: float) -> None:
+        from busuq.controllers.linear import ActuatorTracker, discrete_model, kalman_filter
+        from busuq.controllers.lq import LQG
+        from busuq.controllers.realism import design_bus
+        from busuq.envs.episode import rest_command
+        from busuq.envs.mjcf import corner_geometry
+
+        _, bus = design_bus(settings, None)
+        params = settings.bus_params()
+        self.semi = settings.action_mode == "semi_active"
+        self.c0, self.c1 = (float(c) for c in settings.damping_range_n_s_per_m)
+        self.fmax = float(settings.max_active_force_n)
+        dt = float(settings.control_period_s)
+        damping = np.full(4, self.c0) if self.semi else None
+        model = discrete_model(params, float(nominal_mass_kg), dt, damping,
+                               actuator_time_constant_s=bus.actuator_time_constant_s,
+                               actuator_delay_steps=bus.actuator_delay_steps)
+        xs, ys = corner_geometry(params)
+        jac = np.stack([np.ones(4), ys, xs], axis=1)
+        channels = (np.arange(20) if bus.velocity_leak_time_constant_s is None
+                    else LQG.UNINTEGRATED_CHANNELS)
+        floor = np.repeat(np.asarray(LQG.SENSOR_SCALE) * 0.01, 4)
+        noise = np.repeat([bus.accel_noise_std_mps2, bus.deflection_noise_std_m, 0.0,
+                           bus.wheel_accel_noise_std_mps2, 0.0], 4)
+        self.kf = kalman_filter(model, jac, road_rate_std_mps=0.05, accel_noise_std_mps2=0.5,
+                                sensor_std=np.hypot(noise, floor)[channels],
+                                channels=channels)
+        self.channels = np.asarray(channels)
+        self.rate_map = model.jacobian @ self.kf.T[7:14]  # (4, 22): z -> extension rates
+        self.tracker = ActuatorTracker(bus.actuator_time_constant_s, bus.actuator_delay_steps,
+                                       dt, rest=float(rest_command(settings)[0]))
+        self.n = self.kf.T.shape[1]
+        self.z = np.zeros((0, self.n))
+        self.post = np.zeros((0, self.n))
+
+    def resize(self, n: int) -> None:
+        self.z = np.zeros((n, self.n))
+        self.post = np.zeros((n, self.n))
+        self.tracker.reset_rows(np.ones(n, dtype=bool))
+
+    def reset_rows(self, rows: NDArray[np.bool_]) -> None:
+        self.z[rows] = 0.0
+        self.post[rows] = 0.0
+        self.tracker.reset_rows(rows)
+
+    def update(self, sensors: NDArray) -> NDArray:
+        """The posterior ``(n, 22)`` of this step's 20 sensors ``(n, 20)``."""
+        y = sensors[:, self.channels]
+        self.post = self.z + (y - self.z @ self.kf.Cy.T) @ self.kf.L.T
+        return self.post
+
+    def act(self, actions: NDArray) -> None:
+        """Predict the next step with the actions ``(n, 4)`` applied at this one."""
+        a = np.asarray(actions, np.float64)
+        st = self.tracker.state
+        if self.semi:
+            c = self.c0 + 0.5 * (a + 1.0) * (self.c1 - self.c0)
+            rate = self.post @ self.rate_map.T
+            u = -(c - self.c0) * rate
+            s = -(st - self.c0) * np.tile(rate, st.shape[1] // 4) if st.shape[1] else st
+            command = c
+        else:
+            u = a * self.fmax
+            s = st
+            command = u
+        self.z = self.post @ self.kf.F.T + np.concatenate([s, u], axis=1) @ self.kf.Bf.T
+        if self.tracker.n_states:
+            self.tracker.advance(command)
+
+
 class HeaveObserver:
     """Recursive least squares on the body's heave equation, per row (an online mass cue).
 
@@ -557,6 +654,13 @@ class LearnedPolicy:
                 self.action_mode, tuple(kw.get("damping_range_n_s_per_m", (1_000.0, 30_000.0))),
                 np.asarray(geo["passive_damping_n_s_per_m"], float),
                 float(kw.get("max_active_force_n", 5_000.0)), float(geo["nominal_mass_kg"]))
+        self.state_observer: StateObserver | None = None
+        if self.spec.state_observer:
+            from busuq.envs.settings import EnvSettings
+
+            settings = EnvSettings.from_kwargs(**{k: tuple(v) if isinstance(v, list) else v
+                                                  for k, v in kw.items()})
+            self.state_observer = StateObserver(settings, float(geo["nominal_mass_kg"]))
         self.n_features = self._feature_count()
         self.hidden = tuple(int(h) for h in config.get("hidden", (256, 256)))
         with torch.random.fork_rng(devices=[]):  # the caller's torch RNG stays as it was
@@ -575,6 +679,8 @@ class LearnedPolicy:
             n += 4 * sp.road_points + 1
         if sp.mass_observer:
             n += 3
+        if self.state_observer is not None:
+            n += self.state_observer.n
         if sp.mass_estimate:
             if "mass_estimate_kg" not in self.layout:
                 raise ValueError("features.mass_estimate needs an env with observe_mass=True")
@@ -620,6 +726,8 @@ class LearnedPolicy:
             self.memory.resize(n)
         if self.observer is not None:
             self.observer.resize(n)
+        if self.state_observer is not None:
+            self.state_observer.resize(n)
         self._n = n
 
     def reset_rows(self, rows: NDArray[np.bool_]) -> None:
@@ -631,11 +739,15 @@ class LearnedPolicy:
             self.memory.reset_rows(rows)
         if self.observer is not None:
             self.observer.reset_rows(rows)
+        if self.state_observer is not None:
+            self.state_observer.reset_rows(rows)
 
     def remember_actions(self, actions: NDArray) -> None:
         """Record the actions ``(n, 4)`` applied at this step (training: the executed ones)."""
         self._actions = np.roll(self._actions, 1, axis=1)
         self._actions[:, 0] = actions
+        if self.state_observer is not None:
+            self.state_observer.act(actions)
 
     def features(self, obs: NDArray, episode_start: NDArray | None = None) -> NDArray:
         """Advance the history with ``obs`` ``(n, obs_dim)`` and return the ``(n, F)`` features.
@@ -673,6 +785,8 @@ class LearnedPolicy:
             f0, f1 = self._frames[:, 0], self._frames[:, 1]
             parts.append(self.observer.update(f0[:, 0:4], f0[:, 4:8], f0[:, 8:12], f1[:, 4:8],
                                               f1[:, 8:12], self._actions[:, 0], starts))
+        if self.state_observer is not None:
+            parts.append(self.state_observer.update(o[:, self._sensors]))
         if sp.mass_estimate:
             parts.append(o[:, self.layout["mass_estimate_kg"]])
         return np.concatenate(parts, axis=1).astype(np.float32)

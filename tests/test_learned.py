@@ -295,6 +295,42 @@ def test_road_map_places_a_late_camera_and_remembers_the_near_field(noise):
     assert np.all(mem.w == 0.0) and mem.k[0] == -1
 
 
+@pytest.mark.parametrize("realism", ["ideal", "as_built"])
+def test_state_observer_is_the_lqg_filter_on_the_policys_own_actions(realism):
+    """Fed the actions an LQG designed at the nominal mass applies, the policy's state
+    observer's posterior is that LQG's (the same filter: as built its lag, delay, noise and
+    the 12 sensors without the leaky velocities); semi-active it stays finite and bounded."""
+    from busuq.controllers import LQG
+
+    kw = {"action_mode": "active", "realism": realism, "episode_duration_s": 1.0}
+    venv = BusAirSuspensionVectorEnv(3, **kw)
+    lqg = LQG(venv, design_mass="nominal")
+    pol = LearnedPolicy(policy_config(kw, FeatureSpec(sensor_history=1, action_history=0,
+                                                      state_observer=True)))
+    assert pol.n_features == 20 + 22
+    obs, _ = venv.reset(seed=[1, 2, 3])
+    start = np.ones(3, bool)
+    for _ in range(venv.settings.horizon):
+        a, _ = lqg.predict(obs, episode_start=start)
+        post = pol.features(obs, start)[:, 20:].astype(np.float64)
+        pol.remember_actions(a)
+        np.testing.assert_allclose(post @ pol.state_observer.kf.T.T, lqg.posterior,
+                                   rtol=1e-5, atol=1e-6 * np.abs(lqg.posterior).max())
+        obs, *_ = venv.step(a)
+        start[:] = False
+    kw = {**kw, "action_mode": "semi_active"}
+    venv = BusAirSuspensionVectorEnv(2, **kw)
+    pol = LearnedPolicy(policy_config(kw, FeatureSpec(state_observer=True)))
+    obs, _ = venv.reset(seed=[4, 5])
+    rng = np.random.default_rng(0)
+    for k in range(venv.settings.horizon):
+        f = pol.features(obs, np.full(2, k == 0))
+        a = rng.uniform(-1, 1, (2, 4)).astype(np.float32)
+        pol.remember_actions(a)
+        obs, *_ = venv.step(a)
+    assert np.all(np.isfinite(f)) and np.abs(f[:, -22:]).max() < 1.0
+
+
 def test_distillation_lowers_the_heldout_loss_and_resumes_exactly(tmp_path):
     kw = dict(teacher="lqr", env_kwargs={"action_mode": "active", "episode_duration_s": 2.0},
               features=FeatureSpec(sensor_history=2, action_history=1, mass_observer=True),
