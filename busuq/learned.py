@@ -277,10 +277,12 @@ class RoadMap:
     cells around its position with linear weights, and a cell's height is the mean of what
     it received, so the noise averages over the ``P`` points that sweep over each cell, and
     the road between the bumper and the window (``near`` m, which the camera no longer
-    sees) is the road it measured before. Where the map has no reading yet: linear between
-    the nearest cells that have one, 0 before the first (the road before the episode and,
-    in its first ``near / v`` seconds, the near field the generated roads ramp in from 0),
-    the farthest reading's value beyond it.
+    sees) is the road it measured before. Where the map has no reading yet: this step's
+    preview, linear between its points' positions now (in an episode's first steps, before
+    the points have swept over every cell), the farthest point's value beyond them, and 0
+    before the nearest point (the road before the episode and, in its first ``near / v``
+    seconds, the near field, where the generated roads ramp in from 0). A query costs
+    two cells per position (not the map).
 
     Args:
         distances_m: ``(P,)`` increasing preview positions ``x_j`` relative to the front
@@ -299,6 +301,9 @@ class RoadMap:
             raise ValueError(f"distances_m has shape {x.shape}; expected (P,) increasing, "
                              f"P >= 1")
         self.x = x
+        self.h = float(x[1] - x[0]) if x.size > 1 else 1.0
+        if x.size > 2 and not np.allclose(np.diff(x), self.h, rtol=1e-9, atol=1e-12):
+            raise ValueError("distances_m must be uniformly spaced")
         self.L = float(wheelbase_m)
         self.dt = float(dt_s)
         self.min_speed_mps = check_number("min_speed_mps", min_speed_mps, "m/s", 0.0, 100.0,
@@ -356,46 +361,43 @@ class RoadMap:
             np.add.at(self.wy, (r2, idx % self.size), wt[..., None] * meas)
 
     def heights(self, preview: NDArray, speed: NDArray, x_rel: NDArray) -> NDArray:
-        """Track heights at positions ``x_rel`` ``(n, 2, Q)`` relative to the front axle
-        (``preview`` is unused: this step's was pushed)."""
-        del preview
+        """Track heights at positions ``x_rel`` ``(n, 2, Q)`` relative to the front axle.
+
+        ``preview`` ``(n, 2, P)`` is this step's (already pushed): a cell without a reading
+        yet takes it, linear between the points' positions now, where it lies between
+        them (the points have not swept over it yet: the first steps of an episode), the
+        farthest point's beyond them, and 0 before the nearest point (the road the camera
+        has not seen: before the episode, and in its first steps the near field).
+        """
         self._check_speed(speed)
         n = x_rel.shape[0]
-        rows = np.arange(n)
-        k = self.k
-        cell = np.maximum(speed, 1e-6) * self.dt
-        reach = np.minimum(np.ceil(float(self.x[-1]) / cell).astype(np.int64) + 2,
-                           self.ahead)
-        off = np.arange(-self.back, self.ahead + 1)
-        cells = k[:, None] + off[None, :]  # (n, C)
-        ring = cells % self.size
-        w = self.w[rows[:, None], ring]  # (n, C, 2)
-        wy = self.wy[rows[:, None], ring]
-        known = ((w > 0.0) & (cells[..., None] >= 0)
-                 & (off[None, :, None] <= reach[:, None, None]))
-        vals = np.where(known, wy / np.where(known, w, 1.0), 0.0)
-        filled = _fill_hold(np.moveaxis(vals, 1, -1), np.moveaxis(known, 1, -1))  # (n, 2, C)
-        u = np.clip(self.back + x_rel / cell[:, None, None], 0.0, off.size - 1.0)
-        j0 = np.minimum(np.floor(u).astype(np.int64), off.size - 2)
+        k = self.k[:, None, None]
+        cell = (np.maximum(speed, 1e-6) * self.dt)[:, None, None]
+        u = np.clip(x_rel / cell, -self.back, self.ahead)  # cells ahead of the front axle
+        j0 = np.floor(u).astype(np.int64)
         g = u - j0
-        lo = np.take_along_axis(filled, j0, axis=2)
-        hi = np.take_along_axis(filled, j0 + 1, axis=2)
+        rows = np.arange(n)[:, None, None]
+        tracks = np.arange(2)[None, :, None]
+        p = self.x.size
+        first = (self.x[0] - speed * self.latency_s)[:, None, None]  # point 1 now
+
+        def value(j: NDArray) -> NDArray:
+            c = k + j  # the cell's index
+            slot = c % self.size
+            w = self.w[rows, slot, tracks]
+            known = (w > 0.0) & (c >= 0) & (j <= self.ahead)
+            mapped = self.wy[rows, slot, tracks] / np.where(known, w, 1.0)
+            # not read yet: the preview now, linear between its points, held beyond them
+            up = (j * cell - first) / self.h  # in preview points from the nearest
+            i0 = np.clip(np.floor(up).astype(np.int64), 0, max(p - 2, 0))
+            f = np.clip(up - i0, 0.0, 1.0)
+            i1 = np.minimum(i0 + 1, p - 1)
+            t = (np.take_along_axis(preview, i0, axis=2) * (1.0 - f)
+                 + np.take_along_axis(preview, i1, axis=2) * f)
+            return np.where(known, mapped, np.where(up < 0.0, 0.0, t))
+
+        lo, hi = value(j0), value(j0 + 1)
         return lo + g * (hi - lo)
-
-
-def _fill_hold(vals: NDArray, known: NDArray) -> NDArray:
-    """``vals (..., C)`` with the unknown entries filled: linearly between the known ones
-    around them, 0 before the first, the last known value after it."""
-    C = vals.shape[-1]
-    idx = np.arange(C)
-    prev = np.maximum.accumulate(np.where(known, idx, -1), axis=-1)
-    nxt = np.flip(np.minimum.accumulate(np.flip(np.where(known, idx, C), -1), axis=-1), -1)
-    pv = np.take_along_axis(vals, np.maximum(prev, 0), -1)
-    nv = np.take_along_axis(vals, np.minimum(nxt, C - 1), -1)
-    lin = pv + (nv - pv) * (idx - prev) / np.maximum(nxt - prev, 1)
-    out = np.where(nxt >= C, pv, lin)
-    out = np.where(prev < 0, 0.0, out)
-    return np.where(known, vals, out)
 
 
 class StateObserver:
