@@ -24,7 +24,8 @@ from busuq.controllers.scheduling import ESTIMATED_MASS_NOISE_STD_KG, NOMINAL_MA
 from busuq.learned import FeatureSpec
 from busuq.utils.validation import check_choice
 
-__all__ = ["MASS_VARIANTS", "NOMINAL_MASS_KG", "RECIPES", "recipe_arguments", "train_recipe"]
+__all__ = ["AS_BUILT_RANDOMISE", "CAMERA", "MASS_VARIANTS", "NOMINAL_MASS_KG", "RECIPES",
+           "recipe_arguments", "train_recipe"]
 
 
 _DAGGER = {"n_envs": 64, "iterations": 12, "beta_decay": 0.6, "stride": 2,
@@ -69,6 +70,78 @@ RECIPES: dict[str, dict[str, Any]] = {
         "features": _ROAD, **_DAGGER,
     },
 }
+
+#: The bus as built (``realism="as_built"``, docs/env.md "The bus as built"): the training
+#: episodes' realism arguments are drawn around the profile's values, per group of 16
+#: buses and DAgger iteration (:func:`busuq.distillation.draw_realism`), so that one
+#: policy holds over a band: the actuator's lag (0.75-1.25 times the profile's), its delay
+#: (semi-active: none in three of four draws, one period in the fourth; active: 0, 1, 1
+#: or 2 periods), each sensor's noise (0.75-1.5 times) and the camera's noise (0.75-1.5
+#: times) and latency (40-60 ms). The teachers (privileged) are designed for each group's
+#: bus and read its actuators and the true road ahead from the full state. (On tuning
+#: seeds 100-163 the active student without randomisation lost 8.5 and 20 points of W_k
+#: with no delay or two periods; with it 1-4; a band of 0.5-1.5 times the lag and 0.5-2
+#: times the noise cost 0.8 points more at the profile's values than this one.)
+AS_BUILT_NOISE = {"accel_noise_std_mps2": [0.0225, 0.045],
+                  "wheel_accel_noise_std_mps2": [0.075, 0.15],
+                  "deflection_noise_std_m": [0.000375, 0.00075]}
+AS_BUILT_RANDOMISE: dict[str, dict[str, Any]] = {
+    "semi_active": {"actuator_time_constant_s": [0.01125, 0.01875],
+                    "actuator_delay_steps": [0, 0, 0, 1], **AS_BUILT_NOISE},
+    "active": {"actuator_time_constant_s": [0.015, 0.025],
+               "actuator_delay_steps": [0, 1, 1, 2], **AS_BUILT_NOISE},
+}
+#: The camera's randomised settings (preview recipes as built).
+AS_BUILT_CAMERA_RANDOMISE = {"preview_noise_std_m": [0.00225, 0.0045],
+                             "preview_latency_s": [0.04, 0.06]}
+#: The preview of the as-built preview policies: the profile's camera (4.5-15 m, 10
+#: points per track), trained from 3 m/s (a city bus's slow driving) to 20 m/s.
+CAMERA = {"preview": "lookahead", "preview_points": 10, "speed_range_mps": (3.0, 20.0)}
+_AS_BUILT_ENV = {"realism": "as_built", **_TRAIN_ENV}
+#: the as-built students' features: the Kalman filter's estimate (noisy sensors) and three
+#: past actions (a delay of up to two periods); semi-active eight sensor frames
+_AS_BUILT_SENSORS = FeatureSpec(sensor_history=4, action_history=3, mass_observer=True,
+                                state_observer=True)
+_AS_BUILT_SEMI = FeatureSpec(sensor_history=8, action_history=3, mass_observer=True,
+                             state_observer=True)
+_AS_BUILT_ROAD = FeatureSpec(sensor_history=8, action_history=3, mass_observer=True,
+                             state_observer=True, road_points=41, road_step_s=0.025,
+                             road_map=True)
+
+RECIPES.update({
+    "semi_active_as_built": {
+        "teacher": "mpc_semi_active",
+        "teacher_options": {"preview": "none", "design_mass": "true", "r_force": 0.02},
+        "env_kwargs": {"action_mode": "semi_active", **_AS_BUILT_ENV},
+        "features": _AS_BUILT_SEMI, **_DAGGER, "iterations": 16, "fit_steps": 1000,
+        "randomise": AS_BUILT_RANDOMISE["semi_active"], "randomise_groups": 4,
+    },
+    "semi_active_preview_as_built": {
+        "teacher": "mpc_semi_active",
+        "teacher_options": {"preview": "lookahead", "design_mass": "true", "r_force": 0.05},
+        "env_kwargs": {"action_mode": "semi_active", **CAMERA, **_AS_BUILT_ENV},
+        "features": _AS_BUILT_ROAD, **_DAGGER, "iterations": 16, "fit_steps": 1000,
+        "randomise": {**AS_BUILT_RANDOMISE["semi_active"], **AS_BUILT_CAMERA_RANDOMISE},
+        "randomise_groups": 4,
+    },
+    "active_as_built": {
+        "teacher": "mpc_active",
+        "teacher_options": {"preview": "none", "design_mass": "true", "q_tyre": 1.2,
+                            "q_tyre_mass_exponent": 3.0},
+        "env_kwargs": {"action_mode": "active", **_AS_BUILT_ENV},
+        "features": _AS_BUILT_SENSORS, **_DAGGER,
+        "randomise": AS_BUILT_RANDOMISE["active"], "randomise_groups": 4,
+    },
+    "active_preview_as_built": {
+        "teacher": "mpc_active",
+        "teacher_options": {"preview": "lookahead", "design_mass": "true",
+                            "q_tyre_mass_exponent": 3.0},
+        "env_kwargs": {"action_mode": "active", **CAMERA, **_AS_BUILT_ENV},
+        "features": _AS_BUILT_ROAD, **_DAGGER,
+        "randomise": {**AS_BUILT_RANDOMISE["active"], **AS_BUILT_CAMERA_RANDOMISE},
+        "randomise_groups": 4,
+    },
+})
 
 #: Load assumption -> env keywords of the training episodes (and the student's inputs).
 MASS_VARIANTS: dict[str, dict[str, Any]] = {
