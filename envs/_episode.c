@@ -49,7 +49,7 @@
 typedef struct {
   /* sizes */
   int64_t n, ns, ny, obs_dim, nflt, horizon, semi;
-  /* S column offsets; s_pv the first of the npv preview columns (npv = 0: no preview) */
+  /* S column offsets; s_pv the first of the npv speed-and-preview columns (npv = 0: none) */
   int64_t s_qp, s_qv, s_qvp, s_rd, s_flt, s_wka, s_pv, npv;
   /* Y column offsets */
   int64_t y_flt, y_quad, y_check, y_wk;
@@ -80,10 +80,11 @@ typedef struct {
   int64_t* k;               /* (n,) */
   const double* obs_lo;     /* (obs_dim,) */
   const double* obs_hi;     /* (obs_dim,) */
-  const double* preview;    /* (n, horizon + 1, npv): the preview of each control step */
+  const double* preview;    /* (n, horizon + 1, npv): the speed and the preview of each step */
   const double* noise;      /* (n, horizon + 1, NSENSOR) sensor noise per step, or NULL */
   double* fifo;             /* (n, delay, 4) the commands on their way (delay > 0) */
   const double* preview_true; /* (n, horizon + 1, npvt) the noise-free preview, or NULL */
+  const int64_t* end_k;     /* (n,) the last step of each row's episode (truncation) */
 } busuq_core;
 
 /* Index of the first action entry that is NaN or outside [-1, 1], plus 1; 0 if none. */
@@ -136,8 +137,8 @@ int64_t busuq_core_controls(const busuq_core* c, const double* a, double* ctrl,
  * One step of all n rows from the new state: qpos, qvel (n, 7) and act (n, na) with row
  * strides, road_q (n, 4), a (n, 4) the commanded actions (energy term; may be NULL).
  * Writes obs (n, obs_dim) float32, terminated and truncated (n,) uint8, and the core's S,
- * Y, terms, reward, k. The preview columns of S get row min(k + 1, horizon) of the row's
- * preview table; the observation's sensor entries get row min(k + 1, horizon) of its
+ * Y, terms, reward, k. The speed and preview columns of S get row min(k + 1, horizon) of
+ * the row's speed-and-preview table; the observation's sensor entries get row min(k + 1, horizon) of its
  * noise table (if any). Returns the number of rows whose new S is not finite.
  */
 int64_t busuq_core_observe(busuq_core* c, const double* qpos, int64_t qpos_stride,
@@ -217,7 +218,7 @@ int64_t busuq_core_observe(busuq_core* c, const double* qpos, int64_t qpos_strid
     c->reward[r] = (((t[0] + t[1]) + t[2]) + t[3]) + t[4];
     c->k[r] += 1;
     terminated[r] = term;
-    truncated[r] = (uint8_t)(!term && c->k[r] >= c->horizon);
+    truncated[r] = (uint8_t)(!term && c->k[r] >= c->end_k[r]);
     float* o = obs + r * dim;
     const double* nz = c->noise ? c->noise + (r * hp1 + kn) * NSENSOR : NULL;
     for (int64_t i = 0; i < dim; i++) {

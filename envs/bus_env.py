@@ -53,6 +53,9 @@ __all__ = [
 ]
 
 #: Keys of ``info`` (reset and step), in order; see the class docstring's Info table.
+#: With ``road="route"`` three more follow: the front axle's ``position_m`` along the route,
+#: ``position_reported_m`` (the bus's own localisation) and ``speed_mps`` is the speed now.
+ROUTE_INFO_KEYS: tuple[str, ...] = ("position_m", "position_reported_m")
 INFO_KEYS: tuple[str, ...] = ("mass_kg", "road_class", "speed_mps", "wk_accel_mps2",
                               "wheel_load_n", "deflection_m",
                               *(f"reward_{t}" for t in REWARD_TERMS))
@@ -423,7 +426,13 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         block = y[self._block].copy()  # one copy; the two entries are views of it
         values = self._episode_info + [y[self._wk_col].item(), block[self._block_load],
                                        block[self._block_defl]] + c.terms[0].tolist()
-        return dict(zip(INFO_KEYS, values, strict=True))
+        info = dict(zip(INFO_KEYS, values, strict=True))
+        if c.route is not None:
+            now = c.route_info(slice(0, 1))
+            info["speed_mps"] = float(now["speed_mps"][0])
+            for key in ROUTE_INFO_KEYS:
+                info[key] = float(now[key][0])
+        return info
 
     # ------------------------------------------------------------------ rendering
     def render(self) -> NDArray[np.uint8] | None:

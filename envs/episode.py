@@ -36,6 +36,7 @@ from busuq.envs.mjcf import ActuatorLag, tyre_preload
 from busuq.envs.model import BusModel, SimulationDiverged
 from busuq.envs.params import MASS_RANGE_KG
 from busuq.envs.roads import ISO8608_GD_N0_M3, BumpRoad, iso8608_roads
+from busuq.envs.routes import RouteRun
 from busuq.envs.settings import EnvSettings, MassSource, preview_distances_m
 from busuq.utils.validation import check_choice, check_number
 
@@ -159,6 +160,8 @@ class EpisodeCore:
         self.bus = bus
         self.n = n
         self.mass_source = MassSource(settings.mass_dist, settings.mass_range())
+        #: the route (``road="route"``), or None
+        self.route = settings.load_route() if settings.road == "route" else None
         ix = bus.index
         nq, nv = bus.model.nq, bus.model.nv
         if nq != 7 or nv != 7:
@@ -201,7 +204,7 @@ class EpisodeCore:
                        "qvel_prev": slice(S_QVP, S_QVP + 7), "road": slice(S_RD, S_RD + 4),
                        "filter": slice(S_F, S_F + nflt), "mass": S_M,
                        "wk_act": slice(S_WKA, S_WKA + 9)}
-        if npv:  # the speed and the preview (the row of the preview table of the step)
+        if npv:  # the speed and the preview (the row of the speed-and-preview table)
             S_V, S_PV = self.ns, self.ns + 1
             self.ns = S_PV + npv
             self.s_cols.update(speed=S_V, preview=slice(S_PV, S_PV + npv))
@@ -299,7 +302,18 @@ class EpisodeCore:
         self.road = np.zeros((n, self.horizon + 1, 4))
         #: ``(n, horizon + 1, 2 P)`` per row the road preview of each control step (left
         #: track's P points, then the right's; noise included)
-        self.preview = np.zeros((n, self.horizon + 1, npv))
+        #: ``(n, horizon + 1, 1 + 2 P)`` per row the speed and the road preview of each
+        #: control step (the native core copies a row into ``S[speed, preview]``)
+        self.speed_preview = np.zeros((n, self.horizon + 1, npv + 1 if npv else 0))
+        self.preview = self.speed_preview[..., 1:]
+        #: ``(n,)`` the last step of each row's episode (truncation): the horizon, or the
+        #: route's end
+        self.end_k = np.full(n, self.horizon, dtype=np.int64)
+        #: route mode: ``(n, horizon + 1)`` speed, true and reported position of the front
+        #: axle at each control step (held after the route's end); None otherwise
+        self.route_tables = ({name: np.zeros((n, self.horizon + 1)) for name in
+                              ("speed_mps", "position_m", "position_reported_m")}
+                             if self.route is not None else None)
         #: ``(n, horizon + 1, 2 P)`` the preview's noise (``preview_noise_std_m > 0``), or None
         self.preview_noise_m = (np.zeros((n, self.horizon + 1, npv))
                                 if npv and settings.preview_noise_std_m > 0 else None)
@@ -341,10 +355,18 @@ class EpisodeCore:
         for k, v in self.__dict__.items():
             if k != "native":
                 new.__dict__[k] = copy.deepcopy(v, memo)
+        new.preview = new.speed_preview[..., 1:]  # a view of the copy's own table
         new.native = NativeCore(new)
         return new
 
     # ------------------------------------------------------------------ outputs
+    def route_info(self, rows: Any = slice(None)) -> dict[str, NDArray[np.float64]]:
+        """Route mode: ``speed_mps``, ``position_m`` (true) and ``position_reported_m`` (the
+        bus's localisation) of the front axle of ``rows`` now, ``(m,)`` each."""
+        idx = self._rows[rows]
+        k = np.minimum(self.k[idx], self.horizon)
+        return {name: table[idx, k] for name, table in self.route_tables.items()}
+
     @property
     def wk_accel(self) -> NDArray[np.float64]:
         """W_k-weighted CG acceleration of the last step, ``(n,)``, m/s^2."""
@@ -396,15 +418,30 @@ class EpisodeCore:
         masses, classes, speeds, seeds, bumps, noises = (zip(*draws, strict=True) if draws
                                                          else ((),) * 6)
         wb = self.bus.params.wheelbase_m
-        roads = iso8608_roads(classes, speeds_mps=speeds, seeds=seeds, wheelbase_m=wb,
-                              length_m=1000.0, dx_m=0.04, ramp_length_m=10.0,
-                              rear_track_offset_m=s.rear_track_offset_m, workers=workers)
         t = np.arange(self.horizon + 1) * self.dt
+        if self.route is None:
+            roads = iso8608_roads(classes, speeds_mps=speeds, seeds=seeds, wheelbase_m=wb,
+                                  length_m=1000.0, dx_m=0.04, ramp_length_m=10.0,
+                                  rear_track_offset_m=s.rear_track_offset_m, workers=workers)
+        else:  # the route, and each row's run of it (its seed: the speed draw's place)
+            roads = [RouteRun(self.route, int(v), dt_s=self.dt) for v in speeds]
         ft0 = tyre_preload(self.bus.params, np.array(masses)) if rows else np.empty((0, 4))
         for j, row in enumerate(rows):
             mass, speed = masses[j], speeds[j]
-            table = roads[j].heights(t)
             bump = None
+            if self.route is not None:
+                run = roads[j]
+                self.end_k[row] = min(self.horizon, run.steps)
+                for name in self.route_tables:
+                    src = {"speed_mps": run.v_mps, "position_m": run.x_m,
+                           "position_reported_m": run.x_reported_m}[name]
+                    self.route_tables[name][row] = _held(src, self.horizon + 1)
+                table = self.route.wheel_heights(self.route_tables["position_m"][row])
+                speed = float(run.v_mps[0])
+                classes = list(classes)
+                classes[j] = "route"
+            else:
+                table = roads[j].heights(t)
             if bumps[j] is not None:
                 h0, h1 = s.bump_height_range_m
                 bump_h, bump_t = bumps[j]
@@ -448,6 +485,8 @@ class EpisodeCore:
                     self.preview_noise_m[row] = noise
                     pv = pv + noise
                 self.preview[row] = pv
+                self.speed_preview[row, :, 0] = (speed if self.route is None
+                                                 else self.route_tables["speed_mps"][row])
                 self.S[row, self.s_cols["speed"]] = speed
                 self.S[row, self.s_cols["preview"]] = pv[0]
             self.Y[row] = self.S[row] @ self.M
@@ -460,10 +499,12 @@ class EpisodeCore:
         ``bump`` is ``(height fraction, time fraction)`` or ``None`` (no bump this episode).
         """
         s = self.s
-        unknown = set(opts) - {"mass_kg", "road_class", "speed_mps"}
+        allowed = ({"mass_kg", "run"} if self.route is not None
+                   else {"mass_kg", "road_class", "speed_mps"})
+        unknown = set(opts) - allowed
         if unknown:
             raise ValueError(f"unknown reset option(s) {sorted(unknown)}; allowed: "
-                             "mass_kg, road_class, speed_mps")
+                             f"{', '.join(sorted(allowed))}")
         mass = self.mass_source.draw(rng)
         cls_i = int(rng.integers(len(s.road_classes)))
         v0, v1 = s.speed_range_mps
@@ -480,6 +521,11 @@ class EpisodeCore:
         if "speed_mps" in opts:
             speed = check_number("options['speed_mps']", opts["speed_mps"], "m/s", 1.0, 40.0)
         bump = (bump_h, bump_t) if bump_u < s.bump_probability else None
+        if self.route is not None:  # the run's seed in the speed's place
+            run = int(rng.integers(0, 2**63)) if s.run is None else s.run
+            if "run" in opts:
+                run = check_count("options['run']", opts["run"], 0, 2**63 - 1)
+            return mass, "route", run, road_seed, None, noise
         return mass, road_class, speed, road_seed, bump, noise
 
     def road_heights(self, row: int, t_s: NDArray | float) -> NDArray[np.float64]:
@@ -494,8 +540,22 @@ class EpisodeCore:
         iso, bump = self.roads[row]
         if iso is None:
             raise ValueError(f"row {row} has no episode yet (draw_episodes first)")
+        if self.route is not None:
+            return self.route.wheel_heights(self.road_position(row, t_s))
         q = iso.heights(t_s)
         return q if bump is None else q + bump.heights(t_s)
+
+    def road_position(self, row: int, t_s: NDArray | float) -> NDArray[np.float64]:
+        """Where the front axle of row ``row``'s bus is along its road at times ``t_s``, m.
+
+        ``v t`` on a random road; a route's run: its position (held before its start and
+        after its end).
+        """
+        t = np.asarray(t_s, float)
+        if self.route is None:
+            return self.speed_mps[row] * t
+        run = self.roads[row][0]
+        return np.interp(t, run.t_s, run.x_m)
 
     def road_profile(self, row: int, x_m: NDArray | float) -> NDArray[np.float64]:
         """Left and right track heights of row ``row``'s road at distances ``x_m``.
@@ -509,6 +569,8 @@ class EpisodeCore:
         iso, bump = self.roads[row]
         if iso is None:
             raise ValueError(f"row {row} has no episode yet (draw_episodes first)")
+        if self.route is not None:
+            return self.route.profile(x_m, "front")
         q = iso.profile(x_m)
         if bump is not None:  # where it is not 0: on its length
             x = np.asarray(x_m, dtype=float)
@@ -532,7 +594,7 @@ class EpisodeCore:
             t = t - lat
         # by point, then by step: each point's distances increase, which np.interp's
         # search of the profile grid follows (twice as fast as step by step)
-        x = self.speed_mps[row] * t + self.preview_distances_m[:, None]
+        x = self.road_position(row, t) + self.preview_distances_m[:, None]
         q = self.road_profile(row, x)  # (P, horizon + 1, 2)
         return np.concatenate([q[..., 0].T, q[..., 1].T], axis=1)
 
@@ -722,6 +784,14 @@ def raise_bad_action(value: Any) -> None:
     """Raise the ValueError of an action entry outside [-1, 1] (or NaN)."""
     raise ValueError(f"action={float(value)!r} is outside the action space [-1, 1] "
                      "(or NaN); actions are not clipped")
+
+
+def _held(values: NDArray, size: int) -> NDArray[np.float64]:
+    """The first ``size`` values, the last one held beyond them."""
+    v = np.asarray(values, float)
+    if v.size >= size:
+        return v[:size].copy()
+    return np.concatenate([v, np.full(size - v.size, v[-1])])
 
 
 def _as_slice(idx: NDArray[np.int_]) -> slice | NDArray[np.int_]:

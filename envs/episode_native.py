@@ -32,7 +32,7 @@ class _CoreStruct(ctypes.Structure):
             "c0", "c1", "fmax", "inv_dt", "energy_w", "penalty")] + [
         (name, _P) for name in (
             "S", "Y", "quad_scale", "W", "check_thr", "terms", "reward", "road", "k",
-            "obs_lo", "obs_hi", "preview", "noise", "fifo", "preview_true")]
+            "obs_lo", "obs_hi", "preview", "noise", "fifo", "preview_true", "end_k")]
 
 
 def address(array: Any) -> int:
@@ -103,8 +103,8 @@ class NativeCore:
         st.semi = int(core.semi)
         st.s_qp, st.s_qv, st.s_qvp = start(sc["qpos"]), start(sc["qvel"]), start(sc["qvel_prev"])
         st.s_rd, st.s_flt, st.s_wka = start(sc["road"]), start(sc["filter"]), start(sc["wk_act"])
-        st.npv = core.preview.shape[2]
-        st.s_pv = start(sc["preview"]) if st.npv else 0
+        st.npv = core.speed_preview.shape[2]  # the speed, then the preview
+        st.s_pv = int(sc["speed"]) if st.npv else 0
         st.y_flt, st.y_quad, st.y_check, st.y_wk = (start(yc["filter"]), start(yc["quad"]),
                                                     start(yc["check"]), start(yc["wk"]))
         wk_act = np.asarray(core.bus.index.wk_act)
@@ -130,8 +130,10 @@ class NativeCore:
         st.c0, st.c1, st.fmax = core.c0, core.c1, core.s.max_active_force_n
         st.inv_dt, st.energy_w, st.penalty = core.inv_dt, core._energy, core._penalty
         for name in ("S", "Y", "quad_scale", "check_thr", "terms", "reward", "road",
-                     "preview", "fifo", "preview_true"):
+                     "fifo", "preview_true"):
             setattr(st, name, _address(getattr(core, name), f64))
+        st.preview = _address(core.speed_preview, f64)
+        st.end_k = _address(core.end_k, np.int64)
         st.noise = (None if core.sensor_noise is None
                     else _address(core.sensor_noise, f64))
         st.W = _address(self.W, f64)

@@ -19,7 +19,8 @@ from busuq.envs.params import MASS_RANGE_KG, BusParams, with_overrides
 from busuq.envs.roads import ISO8608_GD_N0_M3
 from busuq.utils.validation import check_choice, check_count, check_number, check_pair
 
-__all__ = ["ACTION_MODES", "PREVIEW_MODES", "REALISM_PROFILES", "REALISMS", "EnvSettings",
+__all__ = ["ACTION_MODES", "PREVIEW_MODES", "REALISM_PROFILES", "REALISMS", "ROAD_MODES",
+           "EnvSettings",
            "MassSource", "preview_distances_m", "preview_positions_now_m"]
 
 #: Action modes of the env.
@@ -27,6 +28,9 @@ ACTION_MODES: tuple[str, ...] = ("semi_active", "active")
 #: Road preview modes of the env (``preview``): none, a forward road sensor, or the road the
 #: front wheels have crossed (wheelbase preview).
 PREVIEW_MODES: tuple[str, ...] = ("none", "lookahead", "wheelbase")
+
+#: The roads the env drives (``road``): a random ISO 8608 road per episode, or a route.
+ROAD_MODES: tuple[str, ...] = ("iso8608", "route")
 
 #: The realism profiles (``realism``): the ideal bus and the bus as built.
 REALISMS: tuple[str, ...] = ("ideal", "as_built")
@@ -189,6 +193,9 @@ class EnvSettings:
     preview_bias_std_m: float | None = None
     preview_latency_s: float | None = None
     rear_track_offset_m: float | None = None
+    road: str = "iso8608"
+    route: Any = None
+    run: int | None = None
     params: BusParams | None = None
 
     def __post_init__(self) -> None:
@@ -268,7 +275,47 @@ class EnvSettings:
         check_count("preview_points", self.preview_points, 1, 100)
         check_number("preview_noise_std_m", self.preview_noise_std_m, "m", 0.0, 0.1)
         self._validate_realism()
+        self._validate_road()
         MassSource(self.mass_dist, self.mass_range())  # names a bad mass_dist / range
+
+    def _validate_road(self) -> None:
+        """``road``, ``route``, ``run`` and what a route replaces (ValueError names it)."""
+        check_choice("road", self.road, ROAD_MODES)
+        if self.road != "route":
+            for name in ("route", "run"):
+                if getattr(self, name) is not None:
+                    raise ValueError(f"{name}={getattr(self, name)!r} needs road='route' "
+                                     f"(got road={self.road!r})")
+            return
+        if self.route is None:
+            raise ValueError("road='route' needs route=: a route file or a seed")
+        if self.run is not None:
+            check_count("run", self.run, 0, 2**63 - 1)
+        defaults = EnvSettings.__dataclass_fields__
+        for name in ("road_classes", "speed_range_mps", "bump_probability"):
+            if tuple(np.atleast_1d(getattr(self, name))) != tuple(
+                    np.atleast_1d(defaults[name].default)):
+                raise ValueError(f"{name}={getattr(self, name)!r}: a route has its own road, "
+                                 "speeds and bumps (road='route')")
+        route = self.load_route()
+        p = self.bus_params()
+        if abs(route.wheelbase_m - p.wheelbase_m) > 1e-9:
+            raise ValueError(f"route: its wheelbase_m={route.wheelbase_m!r} m is not the bus's "
+                             f"{p.wheelbase_m!r} m")
+        if "rear_track_offset_m" in self._given and \
+                self.rear_track_offset_m != route.rear_track_offset_m:
+            raise ValueError(f"rear_track_offset_m={self.rear_track_offset_m!r} m differs from "
+                             f"the route's {route.rear_track_offset_m!r} m (the route's surface "
+                             "has its rear tracks)")
+
+    def load_route(self) -> Any:
+        """The :class:`busuq.envs.routes.Route` of ``route`` (loaded once per settings)."""
+        from busuq.envs.routes import load_route
+
+        cache = self.__dict__.setdefault("_route_cache", {})
+        if "route" not in cache:
+            cache["route"] = load_route(self.route)
+        return cache["route"]
 
     def _validate_realism(self) -> None:
         """The realism profile's arguments (ValueError names the first bad one)."""
@@ -346,6 +393,8 @@ class EnvSettings:
         camera = () if self.preview == "lookahead" else ("preview_range_m", "preview_latency_s")
         out = {k: getattr(self, k) for k in self.__dataclass_fields__
                if k != "params" and k not in camera}
+        if self.road == "route" and not isinstance(self.route, (str, int)):
+            out["route"] = self.load_route().to_dict()
         for k, v in out.items():
             if isinstance(v, tuple):
                 out[k] = list(v)

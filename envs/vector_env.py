@@ -280,6 +280,10 @@ class BusAirSuspensionVectorEnv(VectorEnv):
         for j, key in enumerate(self._term_keys):
             info[key] = c.terms[:, j].copy()
             info["_" + key] = t
+        if c.route is not None:  # the speed now, and where the buses are
+            for key, value in c.route_info().items():
+                info[key] = value
+                info["_" + key] = t
         return info
 
     def close_extras(self, **kwargs: Any) -> None:
