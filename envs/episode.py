@@ -38,7 +38,7 @@ from busuq.envs.params import MASS_RANGE_KG
 from busuq.envs.roads import ISO8608_GD_N0_M3, BumpRoad, iso8608_roads
 from busuq.envs.routes import RouteRun
 from busuq.envs.settings import EnvSettings, MassSource, preview_distances_m
-from busuq.utils.validation import check_choice, check_number
+from busuq.utils.validation import check_choice, check_count, check_number
 
 __all__ = [
     "ACTIVE_ACTUATOR_GROUP",
