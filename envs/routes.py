@@ -168,7 +168,7 @@ class Route:
             return self._cache["x"], self._cache["z"]
         margin = 50.0  # the profile is periodic: keep its wrap off the route
         road = Iso8608Road("A", speed_mps=10.0, wheelbase_m=self.wheelbase_m,
-                           length_m=self.length_m + self.wheelbase_m + margin,
+                           length_m=max(self.length_m + self.wheelbase_m + margin, 1000.0),
                            dx_m=self.dx_m, rear_track_offset_m=self.rear_track_offset_m,
                            ramp_length_m=20.0, seed=self.seed)
         x = np.arange(0.0, self.length_m + self.dx_m / 2, self.dx_m)
