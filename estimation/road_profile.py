@@ -15,7 +15,9 @@ with ``F_w`` the known suspension force on the wheel beyond the spring (the damp
 force), and the measurements the height sensor ``d = z_s - z_t`` and the wheel
 accelerometer. The accelerometers read, as the env's do, the mean acceleration over the
 last step: the body's is then exactly the input that moves ``v_s`` over that step, and the
-wheel's is ``(v_t,k - v_t,k-1) / dt`` (the previous ``v_t`` is carried as a sixth state). The road's random walk has the intensity of an ISO 8608 road
+wheel's is ``(v_t,k - v_t,k-1) / dt`` (the previous ``v_t`` is carried as a sixth state).
+The road between two steps is linear (its change over a step moves the wheel as a ramp).
+The road's random walk has the intensity of an ISO 8608 road
 of class ``road_class`` (its displacement PSD ``G_d(n0) (n0 / n)^2`` is a Wiener process in
 distance: ``dq/dx`` white with two-sided PSD ``2 pi^2 G_d(n0) n0^2``, and ``q' = v dq/dx``),
 the body's position is only known through its accelerometer (its slow drift is held by a
