@@ -33,6 +33,7 @@ COMMANDS: tuple[str, ...] = (
     "play",
     "train",
     "evaluate",
+    "route",
 )
 
 

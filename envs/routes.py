@@ -446,6 +446,13 @@ class RouteRun:
             self.tables[name] = arr
         self.tables["odometry_scale"] = scale
 
+    @staticmethod
+    def longest_duration_s(route: Route, dt_s: float = 0.01) -> float:
+        """The longest any run of ``route`` takes with the default speeds: every leg at the
+        lowest cruise speed, s."""
+        lo = RouteRun.__dataclass_fields__["cruise_speed_range_mps"].default[0]
+        return RouteRun(route, 0, dt_s=dt_s, cruise_speed_range_mps=(lo, lo)).duration_s
+
     @property
     def duration_s(self) -> float:
         """Time the run takes to the route's end, s."""

@@ -250,7 +250,7 @@ class EnvSettings:
             raise ValueError(f"control_period_s={self.control_period_s!r} s must be a whole "
                              f"multiple of timestep_s={ts!r} s")
         check_number("episode_duration_s", self.episode_duration_s, "s",
-                     self.control_period_s, 600.0)
+                     self.control_period_s, 600.0 if self.road != "route" else 7200.0)
         if (not isinstance(self.road_classes, Sequence) or isinstance(self.road_classes, str)
                 or not self.road_classes
                 or any(c not in ISO8608_GD_N0_M3 for c in self.road_classes)):

@@ -1,0 +1,144 @@
+"""Routes, runs, the env on a route, and the road each run's sensors give (route memory)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from busuq.cli import main
+from busuq.envs.bus_env import BusAirSuspensionEnv
+from busuq.envs.routes import Route, RouteFeature, RouteRun, load_route, make_route
+from busuq.route import load_run_log, run_profile, simulate_runs
+
+ROUTE = make_route(3, length_m=600.0, name="test route")
+
+
+def test_a_route_is_reproducible_by_seed_and_round_trips_through_its_file(tmp_path):
+    again = make_route(3, length_m=600.0, name="test route")
+    assert again == ROUTE
+    x = np.linspace(-5.0, 605.0, 5001)
+    np.testing.assert_array_equal(again.wheel_heights(x), ROUTE.wheel_heights(x))
+    other = make_route(4, length_m=600.0)
+    assert np.abs(other.wheel_heights(x) - ROUTE.wheel_heights(x)).max() > 1e-3
+    path = ROUTE.save(tmp_path / "r.json")
+    loaded = load_route(path)
+    assert loaded == ROUTE
+    np.testing.assert_array_equal(loaded.wheel_heights(x), ROUTE.wheel_heights(x))
+    assert json.loads(path.read_text())["kind"] == "busuq.route"
+    # its parts: stops at both ends, classes from A to D, features on the road
+    assert ROUTE.stops_m[0] == 0.0 and ROUTE.stops_m[-1] == 600.0
+    assert {c for _, c in ROUTE.segments} <= {"A", "B", "C", "D"}
+    # a change of the road is there and nowhere else
+    f = RouteFeature("pothole", 300.0, 0.5, -0.03, "left")
+    changed = ROUTE.with_features(add=[f])
+    diff = changed.wheel_heights(x) - ROUTE.wheel_heights(x)
+    on = (x >= 300.0) & (x <= 300.5)
+    assert diff[on, 0].min() < -0.02 and np.all(diff[~on, :2] == 0.0)
+    rear_on = (x - ROUTE.wheelbase_m >= 300.0) & (x - ROUTE.wheelbase_m <= 300.5)
+    assert diff[rear_on, 2].min() < -0.02 and np.all(diff[~rear_on, 2:] == 0.0)
+    assert np.all(diff[:, [1, 3]] == 0.0)  # the right tracks: untouched
+    assert changed.with_features(remove=[f]) == ROUTE
+
+
+@pytest.mark.parametrize("bad, match", [
+    ({"segments": ((10.0, "A"),)}, "must start at 0"),
+    ({"segments": ((0.0, "Z"),)}, "segments\\[0\\]\\[1\\]='Z'"),
+    ({"stops_m": (0.0, 5.0, 600.0)}, "at least 20 m apart"),
+    ({"features": (RouteFeature("patch", 599.0, 3.0, 0.005, "left"),)}, "past the route"),
+])
+def test_a_bad_route_is_refused_by_field(bad, match):
+    spec = {**ROUTE.to_dict(), **{k: v for k, v in bad.items()}}
+    spec["features"] = [f if isinstance(f, dict) else f.__dict__ for f in spec["features"]]
+    with pytest.raises(ValueError, match=match):
+        Route.from_dict(spec)
+
+
+def test_a_run_drives_from_stop_to_stop_and_reports_an_erroneous_position():
+    run = RouteRun(ROUTE, 7)
+    assert run.x_m[0] == 0.0 and run.x_m[-1] == pytest.approx(600.0, abs=0.01)
+    assert np.all(np.diff(run.x_m) > 0)
+    v = run.v_mps
+    assert v.max() <= 15.0 + 1e-9 and v.min() >= 0.5 - 1e-9
+    for s in ROUTE.stops_m:  # it (nearly) stops at each stop
+        k = int(np.argmin(np.abs(run.x_m - s)))
+        assert v[k] < 1.0
+    accel = np.diff(v) / run.dt_s
+    assert accel.max() < 1.0 + 1e-6 and accel.min() > -1.3 - 1e-6
+    err = run.x_reported_m - run.x_m
+    assert 0.3 < np.std(err) < 4.0  # GNSS-like: metres
+    lag = int(10.0 / run.dt_s)  # correlated over tens of seconds
+    assert np.corrcoef(err[:-lag], err[lag:])[0, 1] > 0.5
+    assert RouteRun(ROUTE, 7).x_reported_m.tolist() == run.x_reported_m.tolist()
+
+
+def test_the_env_drives_a_route_to_its_end():
+    env = BusAirSuspensionEnv(road="route", route=ROUTE, episode_duration_s=200.0,
+                              preview="lookahead", preview_points=4)
+    obs, info = env.reset(seed=1, options={"run": 5})
+    run = RouteRun(ROUTE, 5, dt_s=env.dt)
+    core = env.core
+    np.testing.assert_array_equal(core.road[0, :run.steps + 1], ROUTE.wheel_heights(run.x_m))
+    assert info["road_class"] == "route" and info["position_m"] == 0.0
+    lay = env.obs_slices
+    steps = 0
+    while True:
+        obs, _, term, trunc, info = env.step(np.zeros(4, np.float32))
+        steps += 1
+        assert not term
+        if steps in (10, 500):  # the speed observed is the run's, the preview its road
+            np.testing.assert_allclose(obs[lay["speed_mps"]], run.v_mps[steps], rtol=1e-6)
+            np.testing.assert_allclose(info["position_m"], run.x_m[steps])
+            x = run.x_m[steps] + env.preview_distances_m
+            np.testing.assert_allclose(obs[lay["preview_left_m"]], ROUTE.profile(x)[:, 0],
+                                       atol=1e-7)
+        if trunc:
+            break
+    assert steps == run.steps  # truncated at the route's end, not at the horizon
+    with pytest.raises(ValueError, match="unknown reset option"):
+        env.reset(options={"speed_mps": 10.0})
+    with pytest.raises(ValueError, match="needs road='route'"):
+        BusAirSuspensionEnv(route=ROUTE)
+    with pytest.raises(ValueError, match="a route has its own road"):
+        BusAirSuspensionEnv(road="route", route=ROUTE, bump_probability=0.5)
+    with pytest.raises(ValueError, match="needs route="):
+        BusAirSuspensionEnv(road="route")
+
+
+def test_a_runs_own_sensors_give_its_road_within_a_fraction_of_a_millimetre(tmp_path):
+    log = next(simulate_runs(ROUTE, 1, seed=3))
+    path = log.save(tmp_path / "run.npz")
+    again = load_run_log(path)
+    for k, v in log.arrays.items():
+        np.testing.assert_array_equal(again.arrays[k], v)
+    prof = run_profile(again)
+    truth = ROUTE.wheel_heights(again.truth["position_m"]).T
+    b, a = signal.butter(2, [0.5, 20.0], btype="band", fs=100.0)
+    err = signal.filtfilt(b, a, prof.road_m - truth, axis=1)
+    ref = signal.filtfilt(b, a, truth, axis=1)
+    rms = np.sqrt((err**2).mean(axis=1))
+    # the as-built sensors (noise, the lag, leaky velocities) on the nonlinear bus
+    assert rms.max() < 5e-4 and rms.max() < 0.25 * np.sqrt((ref**2).mean(axis=1)).min()
+    assert np.median(prof.std_m) < 2e-3
+
+
+def test_route_commands_simulate_build_update_show(tmp_path, capsys):
+    runs = tmp_path / "runs"
+    assert main(["route", "simulate", "--route", "11", "--length-m", "300", "--runs", "2",
+                 "--out", str(runs), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert len(out["runs"]) == 2 and (runs / "route.json").is_file()
+    map_path = tmp_path / "map.npz"
+    assert main(["route", "build", "--runs", str(runs), "--out", str(map_path), "--json"]) == 0
+    built = json.loads(capsys.readouterr().out)
+    assert built["runs"] == 2 and built["coverage"] > 0.9
+    assert main(["route", "update", "--map", str(map_path), "--runs", str(runs)]) == 0
+    capsys.readouterr()
+    assert main(["route", "show", "--map", str(map_path), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["runs"] == 4
+    assert main(["route", "build", "--runs", str(tmp_path / "none"), "--out",
+                 str(map_path)]) == 2
+    assert "no such folder" in capsys.readouterr().err
+    assert main(["route", "show", "--map", str(runs / "route.json")]) == 2
