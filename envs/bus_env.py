@@ -298,6 +298,12 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     | | | ``"lookahead"`` only |
     | ``rear_track_offset_m`` | params | lateral offset of the rear wheels from the front |
     | | | tracks (m, [0, 1]; default half the track-width difference, 0.1075 m) |
+    | ``road`` | ``"iso8608"`` | ``"iso8608"`` (a random road per episode) or ``"route"`` |
+    | ``route`` | None | the route (``road="route"``): a route file or a seed |
+    | ``run`` | None | the route's run seed (None: drawn per episode) |
+    | ``route_map`` | None | the route map file of ``preview="map"`` (docs/route.md) |
+    | ``map_localisation_std_m`` | 0.3 | the map preview's localisation error (m) |
+    | ``map_localisation_time_constant_s`` | 10 | its correlation time (s) |
     | ``params`` | Table 1 | :class:`busuq.envs.params.BusParams` |
     | ``render_mode`` | None | ``"rgb_array"`` (``MUJOCO_GL=egl`` headless) or ``"human"`` |
     | | | (needs a display; listed in ``metadata["render_modes"]`` only where there is one) |

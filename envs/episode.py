@@ -37,7 +37,7 @@ from busuq.envs.model import BusModel, SimulationDiverged
 from busuq.envs.params import MASS_RANGE_KG
 from busuq.envs.roads import ISO8608_GD_N0_M3, BumpRoad, iso8608_roads
 from busuq.envs.routes import RouteRun
-from busuq.envs.settings import EnvSettings, MassSource, preview_distances_m
+from busuq.envs.settings import MAP_UNKNOWN_STD_M, EnvSettings, MassSource, preview_distances_m
 from busuq.utils.validation import check_choice, check_count, check_number
 
 __all__ = [
@@ -190,6 +190,8 @@ class EpisodeCore:
         #: ``(P,)`` preview positions relative to the front axle, m (empty: no preview)
         self.preview_distances_m = preview_distances_m(settings)
         npv = 2 * self.preview_distances_m.size  # left track's P points, then the right's
+        if settings.preview == "map":  # and the map's std at them
+            npv *= 2
         tau_v = settings.velocity_leak_time_constant_s
         #: the leak factor of the velocity integrators per control period (0: exact)
         self.leak = float(np.exp(-self.dt / tau_v)) if tau_v > 0 else 0.0
@@ -314,6 +316,8 @@ class EpisodeCore:
         self.route_tables = ({name: np.zeros((n, self.horizon + 1)) for name in
                               ("speed_mps", "position_m", "position_reported_m")}
                              if self.route is not None else None)
+        #: the route map of the map preview (``preview="map"``), or None
+        self.route_map = settings.load_route_map() if settings.preview == "map" else None
         #: ``(n, horizon + 1, 2 P)`` the preview's noise (``preview_noise_std_m > 0``), or None
         self.preview_noise_m = (np.zeros((n, self.horizon + 1, npv))
                                 if npv and settings.preview_noise_std_m > 0 else None)
@@ -472,7 +476,8 @@ class EpisodeCore:
                 self.sensor_noise_raw[row] = raw
                 self.sensor_noise[row] = self._noise_entries(raw)
             if self.preview_distances_m.size:
-                pv = self.preview_table(row)
+                pv = (self.preview_table(row) if self.route_map is None
+                      else self.map_preview_table(row, seeds[j]))
                 if self.preview_true.shape[2]:
                     self.preview_true[row] = self.preview_table(row, latency_s=0.0)
                     self.S[row, self.s_cols["preview_true"]] = self.preview_true[row, 0]
@@ -598,6 +603,37 @@ class EpisodeCore:
         q = self.road_profile(row, x)  # (P, horizon + 1, 2)
         return np.concatenate([q[..., 0].T, q[..., 1].T], axis=1)
 
+    def map_preview_table(self, row: int, road_seed: int) -> NDArray[np.float64]:
+        """Row ``row``'s map preview at every control instant, ``(horizon + 1, 4 P)``.
+
+        The route map's front-track shape and its std at ``x_map(t_k) + x_j`` (left track's
+        P points, right's, then the two stds), where ``x_map`` is the bus's position on the
+        map: its true position moved into the map's frame by the map's own frame estimate
+        (:meth:`busuq.estimation.route_map.RouteMap.frame_error_m`) plus the localisation
+        error, a Gauss-Markov process (``map_localisation_std_m``,
+        ``map_localisation_time_constant_s``) from the road seed's stream ``(4,)``. Where
+        the map has no data the height is 0 and the std :data:`MAP_UNKNOWN_STD_M`.
+        """
+        s, m = self.s, self.route_map
+        x = self.route_tables["position_m"][row]
+        x_map = x + m.frame_error_m(x)
+        if s.map_localisation_std_m > 0:
+            g = np.random.default_rng(np.random.SeedSequence(int(road_seed),
+                                                             spawn_key=MAP_LOCALISATION_KEY))
+            a = float(np.exp(-self.dt / s.map_localisation_time_constant_s))
+            w = g.standard_normal(x.size) * s.map_localisation_std_m
+            w[1:] *= np.sqrt(1.0 - a * a)
+            from scipy.signal import lfilter
+
+            x_map = x_map + lfilter([1.0], [1.0, -a], w)
+        pts = x_map[None, :] + self.preview_distances_m[:, None]  # (P, T)
+        parts = []
+        for track in (0, 1):
+            mean, std = m.lookup(pts, track)
+            parts.append((np.nan_to_num(mean, nan=0.0).T,
+                          np.where(np.isfinite(std), std, MAP_UNKNOWN_STD_M).T))
+        return np.concatenate([parts[0][0], parts[1][0], parts[0][1], parts[1][1]], axis=1)
+
     def _noise_entries(self, raw: NDArray[np.float64]) -> NDArray[np.float64]:
         """What raw sensor noise ``(T, 12)`` adds to the 20 sensor entries, ``(T, 20)``."""
         out = np.zeros((raw.shape[0], 20))
@@ -718,6 +754,8 @@ PREVIEW_NOISE_SPAWN_KEY: tuple[int, ...] = (1,)
 SENSOR_NOISE_SPAWN_KEY: tuple[int, ...] = (2,)
 #: Spawn key of the preview's per-episode bias.
 PREVIEW_BIAS_SPAWN_KEY: tuple[int, ...] = (3,)
+#: Spawn key of the map preview's localisation error.
+MAP_LOCALISATION_KEY: tuple[int, ...] = (4,)
 
 #: The sensor noise arguments, ``(white noise std, bias std)`` per kind of reading, in the
 #: order of the raw noise's columns (corner accelerometers, height sensors, wheel

@@ -123,14 +123,15 @@ def full_state_extras(settings: Any) -> tuple[tuple[str, int, str, float], ...]:
     if settings.actuator_delay_steps:
         out.append(("actuator_pending", 4 * int(settings.actuator_delay_steps), unit, 1e6))
     if settings.preview != "none" and (
-            settings.preview_noise_std_m > 0 or settings.preview_bias_std_m > 0
-            or settings.preview_latency_applied_s > 0):
+            settings.preview == "map" or settings.preview_noise_std_m > 0
+            or settings.preview_bias_std_m > 0 or settings.preview_latency_applied_s > 0):
         p = int(settings.preview_points)
         out += [("preview_true_left_m", p, "m", 1.0), ("preview_true_right_m", p, "m", 1.0)]
     return tuple(out)
 
 
-def preview_observations(preview_points: int) -> tuple[tuple[str, int, str, float], ...]:
+def preview_observations(preview_points: int, preview: str = "lookahead"
+                         ) -> tuple[tuple[str, int, str, float], ...]:
     """The road preview entries (``preview != "none"``), right after the sensor entries.
 
     ``speed_mps`` (the bus's speed, as on the CAN bus; the speed range's maximum as its
@@ -138,9 +139,12 @@ def preview_observations(preview_points: int) -> tuple[tuple[str, int, str, floa
     the ``preview_points`` preview positions (:func:`busuq.envs.settings.preview_distances_m`).
     """
     p = check_count("preview_points", preview_points, 1, 100)
-    return (("speed_mps", 1, "m/s", 40.0),
-            ("preview_left_m", p, "m", 1.0),
-            ("preview_right_m", p, "m", 1.0))
+    out = (("speed_mps", 1, "m/s", 40.0),
+           ("preview_left_m", p, "m", 1.0),
+           ("preview_right_m", p, "m", 1.0))
+    if preview == "map":  # the map's uncertainty at the same points
+        out += (("preview_std_left_m", p, "m", 1.0), ("preview_std_right_m", p, "m", 1.0))
+    return out
 
 
 def _observation_entries(observe_full_state: bool, observe_mass: bool, preview: str,
@@ -148,7 +152,7 @@ def _observation_entries(observe_full_state: bool, observe_mass: bool, preview: 
                          ) -> list[tuple[str, int, str, float]]:
     entries = list(SENSOR_OBSERVATIONS)
     if check_choice("preview", preview, PREVIEW_MODES) != "none":
-        entries += list(preview_observations(preview_points))
+        entries += list(preview_observations(preview_points, preview))
     if observe_full_state:
         entries += list(STATE_OBSERVATIONS) + list(extras)
     if observe_mass:
@@ -315,6 +319,9 @@ class ReferenceEpisode:
             raise ValueError(f"road_m has shape {self.road_m.shape}; expected "
                              f"({s.horizon + 1}, 4)")
         #: ``(P,)`` the preview positions relative to the front axle, m (empty: no preview)
+        if s.preview == "map":
+            raise ValueError("preview='map': the reference step does not state the map "
+                             "preview yet (its table: EpisodeCore.map_preview_table)")
         self.preview_distances_m = preview_distances_m(s)
         p = self.preview_distances_m.size
         self.speed_mps = speed_mps

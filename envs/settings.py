@@ -25,9 +25,11 @@ __all__ = ["ACTION_MODES", "PREVIEW_MODES", "REALISM_PROFILES", "REALISMS", "ROA
 
 #: Action modes of the env.
 ACTION_MODES: tuple[str, ...] = ("semi_active", "active")
-#: Road preview modes of the env (``preview``): none, a forward road sensor, or the road the
-#: front wheels have crossed (wheelbase preview).
-PREVIEW_MODES: tuple[str, ...] = ("none", "lookahead", "wheelbase")
+#: Road preview modes of the env (``preview``): none, a forward road sensor, the road the
+#: front wheels have crossed (wheelbase preview), or the fleet's map of a route (``"map"``).
+PREVIEW_MODES: tuple[str, ...] = ("none", "lookahead", "wheelbase", "map")
+#: The map preview's height and std where the map has no data (no run has passed there), m.
+MAP_UNKNOWN_STD_M = 0.05
 
 #: The roads the env drives (``road``): a random ISO 8608 road per episode, or a route.
 ROAD_MODES: tuple[str, ...] = ("iso8608", "route")
@@ -196,6 +198,9 @@ class EnvSettings:
     road: str = "iso8608"
     route: Any = None
     run: int | None = None
+    route_map: Any = None
+    map_localisation_std_m: float = 0.3
+    map_localisation_time_constant_s: float = 10.0
     params: BusParams | None = None
 
     def __post_init__(self) -> None:
@@ -214,6 +219,11 @@ class EnvSettings:
             if getattr(self, name) is None:
                 if isinstance(value, tuple) and name != "preview_range_m":
                     value = value[semi]
+                if self.preview == "map" and name in ("preview_noise_std_m",
+                                                      "preview_bias_std_m"):
+                    value = 0.0  # the camera's errors: the map has its own
+                if self.preview == "map" and name == "preview_range_m":
+                    value = (0.0, value[1])  # the map has no window
                 object.__setattr__(self, name, value)
         if "preview_range_m" not in given and self.preview_distance_m is not None:
             object.__setattr__(self, "preview_range_m",
@@ -281,8 +291,15 @@ class EnvSettings:
     def _validate_road(self) -> None:
         """``road``, ``route``, ``run`` and what a route replaces (ValueError names it)."""
         check_choice("road", self.road, ROAD_MODES)
+        check_number("map_localisation_std_m", self.map_localisation_std_m, "m", 0.0, 20.0)
+        check_number("map_localisation_time_constant_s", self.map_localisation_time_constant_s,
+                     "s", 0.0, 1e4, lo_open=True)
+        if (self.preview == "map") != (self.route_map is not None):
+            raise ValueError("preview='map' and route_map= go together: the map preview reads "
+                             f"a route map (got preview={self.preview!r}, "
+                             f"route_map={self.route_map!r})")
         if self.road != "route":
-            for name in ("route", "run"):
+            for name in ("route", "run", "route_map"):
                 if getattr(self, name) is not None:
                     raise ValueError(f"{name}={getattr(self, name)!r} needs road='route' "
                                      f"(got road={self.road!r})")
@@ -302,11 +319,26 @@ class EnvSettings:
         if abs(route.wheelbase_m - p.wheelbase_m) > 1e-9:
             raise ValueError(f"route: its wheelbase_m={route.wheelbase_m!r} m is not the bus's "
                              f"{p.wheelbase_m!r} m")
+        if self.route_map is not None:
+            m = self.load_route_map()
+            if abs(m.length_m - route.length_m) > 1e-6:
+                raise ValueError(f"route_map: a map of a {m.length_m:g} m route, not of this "
+                                 f"{route.length_m:g} m one")
         if "rear_track_offset_m" in self._given and \
                 self.rear_track_offset_m != route.rear_track_offset_m:
             raise ValueError(f"rear_track_offset_m={self.rear_track_offset_m!r} m differs from "
                              f"the route's {route.rear_track_offset_m!r} m (the route's surface "
                              "has its rear tracks)")
+
+    def load_route_map(self) -> Any:
+        """The :class:`busuq.estimation.route_map.RouteMap` of ``route_map`` (loaded once)."""
+        from busuq.estimation.route_map import RouteMap, load_route_map
+
+        cache = self.__dict__.setdefault("_route_cache", {})
+        if "map" not in cache:
+            m = self.route_map
+            cache["map"] = m if isinstance(m, RouteMap) else load_route_map(m)
+        return cache["map"]
 
     def load_route(self) -> Any:
         """The :class:`busuq.envs.routes.Route` of ``route`` (loaded once per settings)."""
@@ -341,6 +373,12 @@ class EnvSettings:
                      0.0, 1000.0)
         check_number("rear_track_offset_m", self.rear_track_offset_m, "m", 0.0, 1.0)
         lookahead = self.preview == "lookahead"
+        if self.preview == "map":
+            for name in ("preview_noise_std_m", "preview_bias_std_m"):
+                if name in given and getattr(self, name) != 0.0:
+                    raise ValueError(f"{name}={getattr(self, name)!r} m describes the "
+                                     "camera's errors; the map preview has the map's own "
+                                     "(preview='map')")
         for name in ("preview_range_m", "preview_latency_s"):
             if name in given and not lookahead:
                 raise ValueError(f"{name}={getattr(self, name)!r} describes the look-ahead "
@@ -395,6 +433,9 @@ class EnvSettings:
                if k != "params" and k not in camera}
         if self.road == "route" and not isinstance(self.route, (str, int)):
             out["route"] = self.load_route().to_dict()
+        if self.route_map is not None and not isinstance(self.route_map, str):
+            out["route_map"] = str(self.route_map) if hasattr(self.route_map, "__fspath__") \
+                else None
         for k, v in out.items():
             if isinstance(v, tuple):
                 out[k] = list(v)
@@ -432,7 +473,7 @@ def preview_distances_m(settings: EnvSettings) -> NDArray[np.float64]:
     """
     p = settings.preview_points
     j = np.arange(1, p + 1, dtype=np.float64)
-    if settings.preview == "lookahead":
+    if settings.preview in ("lookahead", "map"):
         near, far = settings.preview_range_m
         return near + j * (far - near) / p
     if settings.preview == "wheelbase":

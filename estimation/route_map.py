@@ -111,7 +111,8 @@ class RouteMap:
         length_m: the route's length, m.
         dx_m: the cells' size, m.
         detrend_m: the moving average removed from every track (the shape's longest
-            wavelengths), m.
+            wavelengths), m; 0: none (a map of the heights themselves, e.g. of a surveyed
+            road).
         window_m: the alignment windows' length, m.
         max_shift_m: the largest position correction the alignment searches, m.
         change_window_m, change_threshold: the change detection's window and threshold
@@ -137,7 +138,8 @@ class RouteMap:
     def __post_init__(self) -> None:
         check_number("length_m", self.length_m, "m", 10.0, 1e6)
         check_number("dx_m", self.dx_m, "m", 0.01, 1.0)
-        check_number("detrend_m", self.detrend_m, "m", 1.0, 1000.0)
+        if self.detrend_m != 0.0:
+            check_number("detrend_m", self.detrend_m, "m", 1.0, 1000.0)
         check_number("window_m", self.window_m, "m", 5.0, 2000.0)
         check_number("max_shift_m", self.max_shift_m, "m", 0.0, self.window_m / 2)
         check_number("change_window_m", self.change_window_m, "m", self.dx_m, 100.0)
@@ -193,7 +195,10 @@ class RouteMap:
         return self._detrend(mean), var
 
     def _detrend(self, z: NDArray) -> NDArray[np.float64]:
-        """Each track minus its moving average over ``detrend_m`` (NaN where no data)."""
+        """Each track minus its moving average over ``detrend_m`` (NaN where no data; 0:
+        the heights themselves)."""
+        if self.detrend_m == 0.0:
+            return np.asarray(z, float).copy()
         half = max(1, int(round(self.detrend_m / self.dx_m / 2)))
         out = np.full(z.shape, np.nan)
         for r in range(z.shape[0]):

@@ -142,3 +142,73 @@ def test_route_commands_simulate_build_update_show(tmp_path, capsys):
                  str(map_path)]) == 2
     assert "no such folder" in capsys.readouterr().err
     assert main(["route", "show", "--map", str(runs / "route.json")]) == 2
+
+
+def _perfect_map(route, dx_m=0.02):
+    from busuq.estimation.route_map import RouteMap, RunProfile
+
+    x = np.arange(0.0, route.length_m, 0.02)
+    m = RouteMap(route.length_m, detrend_m=0.0, dx_m=dx_m)
+    m.update(RunProfile(x, route.wheel_heights(x).T, np.full((4, x.size), 1e-4),
+                        route.wheelbase_m))
+    return m
+
+
+def test_map_preview_with_a_perfect_map_and_localisation_is_the_look_ahead_preview():
+    kw = {"road": "route", "route": ROUTE, "episode_duration_s": 60.0, "preview_points": 5,
+          "preview_distance_m": 6.0}
+    perfect = _perfect_map(ROUTE)
+    env_map = BusAirSuspensionEnv(preview="map", route_map=perfect, map_localisation_std_m=0.0,
+                                  **kw)
+    env_cam = BusAirSuspensionEnv(preview="lookahead", **kw)
+    o_map, _ = env_map.reset(seed=1, options={"run": 2})
+    o_cam, _ = env_cam.reset(seed=1, options={"run": 2})
+    lay, lay_cam = env_map.obs_slices, env_cam.obs_slices
+    # the camera's layout, with the map's std after it
+    assert list(lay)[:-2] == list(lay_cam)
+    assert list(lay)[-2:] == ["preview_std_left_m", "preview_std_right_m"]
+    for _ in range(400):
+        for name in ("preview_left_m", "preview_right_m"):
+            np.testing.assert_allclose(o_map[lay[name]], o_cam[lay_cam[name]], atol=1e-9)
+        np.testing.assert_allclose(o_map[lay["preview_std_left_m"]], 1e-4, rtol=1e-6)
+        np.testing.assert_array_equal(o_map[:21], o_cam[:21])
+        o_map, *_ = env_map.step(np.zeros(4, np.float32))
+        o_cam, *_ = env_cam.step(np.zeros(4, np.float32))
+    # with a localisation error the map is read that far off; where it has no data its
+    # height is 0 and its std large
+    off = BusAirSuspensionEnv(preview="map", route_map=perfect, map_localisation_std_m=0.5,
+                              **kw)
+    off.reset(seed=1, options={"run": 2})
+    err = off.core.speed_preview[0, :, 1:6] - env_map.core.speed_preview[0, :, 1:6]
+    assert np.abs(err).max() > 1e-4
+    half = _perfect_map(ROUTE.with_features())  # the same road, mapped only up to 300 m
+    half.mean_m[:, int(300 / half.dx_m):] = np.nan
+    half.var_m2[:, int(300 / half.dx_m):] = np.nan
+    late = BusAirSuspensionEnv(preview="map", route_map=half, map_localisation_std_m=0.0, **kw)
+    late.reset(seed=1, options={"run": 2})
+    x = late.core.route_tables["position_m"][0]
+    beyond = x + late.preview_distances_m[0] > 300.5
+    table = late.core.speed_preview[0]
+    assert np.all(table[beyond, 1] == 0.0) and np.all(table[beyond, 11] == 0.05)
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"preview": "map"}, "preview='map' and route_map= go together"),
+    ({"preview": "lookahead", "route_map": "x.npz"}, "go together"),
+    ({"preview": "map", "route_map": "MAP", "preview_noise_std_m": 0.003},
+     "the map preview has the map's own"),
+    ({"preview": "map", "route_map": "MAP", "map_localisation_std_m": -1.0},
+     "map_localisation_std_m=-1.0 m"),
+])
+def test_map_preview_arguments_are_checked(kw, match, tmp_path):
+    from busuq.estimation.route_map import RouteMap
+
+    RouteMap(ROUTE.length_m).save(tmp_path / "map.npz")
+    if kw.get("route_map") == "MAP":
+        kw = {**kw, "route_map": str(tmp_path / "map.npz")}
+    with pytest.raises(ValueError, match=match):
+        BusAirSuspensionEnv(road="route", route=ROUTE, **kw)
+    RouteMap(999.0).save(tmp_path / "other.npz")
+    with pytest.raises(ValueError, match="a map of a 999 m route"):
+        BusAirSuspensionEnv(road="route", route=ROUTE, preview="map",
+                            route_map=str(tmp_path / "other.npz"))
