@@ -126,7 +126,15 @@ def test_every_rule_carries_the_atoms_against_a_direct_sum(rule: str, case: str)
     inside = [(v, p) for v, p in t.atoms]
     assert [v for v, _ in inside] == [v for v, _ in atoms if v <= 18_000.0]
     rt = mass_rule(t, n if rule != "grid" else 201, rule)
-    assert rt.mean(rt.mass_kg) == pytest.approx(t.mean(), rel=1e-6)
+    # against a direct sum over the untruncated mixture's own parts on [LO, 18,000] (not
+    # the truncated distribution's mean, which the rule was built from)
+    def part(fn) -> float:
+        c = integrate.quad(lambda m: fn(m) * cont.pdf(m), LO, 18_000.0, epsabs=0.0,
+                           epsrel=1e-12, limit=400)[0]
+        return (1 - p_at) * c + sum(p * fn(v) for v, p in atoms if v <= 18_000.0)
+
+    direct_mean = part(lambda m: m) / part(lambda m: 1.0)
+    assert rt.mean(rt.mass_kg) == pytest.approx(direct_mean, rel=1e-6)
 
 
 def test_the_discretised_measure_holds_the_atoms_and_the_continuous_part() -> None:

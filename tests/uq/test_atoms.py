@@ -167,16 +167,20 @@ def test_truncated_moments_include_the_atoms_of_a_kde_mixture():
     cont = BoundedKDE(np.linspace(12_500.0, 19_500.0, 30), 500.0, LO, HI)
     d = Mixture([PointMass(LO), PointMass(17_000.0), cont], [0.1, 0.05, 0.85])
     t, _ = restrict(d, LO, 18_000.0)
-    # independent: quadrature of the continuous density plus the atoms
-    (a1, p1), (a2, p2) = t.atoms
+    # independent of the truncation's code: the untruncated parts (the KDE's own density,
+    # the atoms with their given probabilities) summed directly over [LO, 18,000] and
+    # normalised by what they hold there
     def mom(k):
-        c = integrate.quad(lambda m: m**k * float(t.pdf(m)), LO, 18_000.0, epsrel=1e-12,
+        c = integrate.quad(lambda m: m**k * float(cont.pdf(m)), LO, 18_000.0, epsrel=1e-12,
                            limit=400)[0]
-        return c + p1 * a1**k + p2 * a2**k
-    assert math.isclose(mom(0), 1.0, rel_tol=1e-9)
-    mean = mom(1)
+        return 0.85 * c + 0.1 * LO**k + 0.05 * 17_000.0**k
+    z = mom(0)
+    mean = mom(1) / z
     assert math.isclose(t.mean(), mean, rel_tol=1e-10)
-    assert math.isclose(t.std(), math.sqrt(mom(2) - mean**2), rel_tol=1e-7)
+    assert math.isclose(t.std(), math.sqrt(mom(2) / z - mean**2), rel_tol=1e-7)
+    # and the truncated atoms hold their renormalised probabilities
+    np.testing.assert_allclose(sorted(t.atoms), [(LO, 0.1 / z), (17_000.0, 0.05 / z)],
+                               rtol=1e-12)
 
 
 @settings(max_examples=25, deadline=None)
