@@ -268,28 +268,30 @@ class ActuatorTracker:
         time_constant_s: the lag ``tau``, s (0: none).
         delay_steps: the delay ``d``, control periods.
         dt_s: the control period, s.
-        rest: the rest command (0 N for the active force; the mid coefficient for a
-            damper), in the units of the commands.
+        rest: the rest command, scalar or ``(4,)`` (the env's
+            :func:`busuq.envs.episode.rest_command`: 0 N for the active force, the bus's
+            passive coefficients for the dampers), in the units of the commands.
 
     Attributes:
         state: ``(n, n_states)``: ``[u_a (4, if tau > 0), u_{k-d}, ..., u_{k-1} (4 d)]``.
     """
 
     def __init__(self, time_constant_s: float, delay_steps: int, dt_s: float,
-                 rest: float = 0.0) -> None:
+                 rest: float | NDArray = 0.0) -> None:
         self.tau = float(time_constant_s)
         self.delay = int(delay_steps)
         self.lam = float(np.exp(-dt_s / self.tau)) if self.tau > 0 else 0.0
-        self.rest = float(rest)
+        self.rest = np.broadcast_to(np.asarray(rest, float), (4,)).copy()
         self.n_states = 4 * (self.tau > 0) + 4 * self.delay
         self.state = np.zeros((0, self.n_states))
 
     def reset_rows(self, rows: NDArray[np.bool_]) -> None:
         """Rows ``(n,)`` that start an episode: their actuator at the rest command."""
+        at_rest = np.tile(self.rest, self.n_states // 4)
         if self.state.shape[0] != rows.shape[0]:
-            self.state = np.full((rows.shape[0], self.n_states), self.rest)
+            self.state = np.tile(at_rest, (rows.shape[0], 1))
         else:
-            self.state[rows] = self.rest
+            self.state[rows] = at_rest
 
     def advance(self, command: NDArray) -> None:
         """One control period with the commands ``(n, 4)`` that were sent."""

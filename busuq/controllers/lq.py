@@ -183,10 +183,11 @@ class ModelBasedController(Controller):
         self.params = s.bus_params()
         self.dt = float(s.control_period_s)
         self.fmax = float(s.max_active_force_n)
-        semi = self.action_mode == "semi_active"
+        from busuq.envs.episode import rest_command
+
         self.tracker = ActuatorTracker(self.bus.actuator_time_constant_s,
                                        self.bus.actuator_delay_steps, self.dt,
-                                       rest=0.5 * (self.c_min + self.c_max) if semi else 0.0)
+                                       rest=rest_command(s))
         self._plants: dict[float, DiscreteModel] = {}
         self._prepare(env)
         fixed = float(mass_kg)

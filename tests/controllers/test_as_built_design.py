@@ -143,9 +143,10 @@ def test_tracker_is_the_models_actuator_and_the_envs_formula():
     k = np.arange(1, 7)
     np.testing.assert_allclose(got, 1000.0 * (1 - np.exp(-np.maximum(k - delay, 0) * DT / tau)),
                                rtol=1e-12)
-    semi = ActuatorTracker(0.015, 0, DT, rest=15_500.0)
-    semi.reset_rows(np.ones(1, dtype=bool))
-    assert np.all(semi.state == 15_500.0)  # the mid coefficient before the first command
+    rest = np.array([11_085.0, 11_085.0, 9_000.0, 9_000.0])
+    semi = ActuatorTracker(0.015, 0, DT, rest=rest)
+    semi.reset_rows(np.ones(2, dtype=bool))
+    assert np.all(semi.state == rest)  # the passive coefficients before the first command
 
 
 # ----------------------------------------------------------------------------- zero = ideal
@@ -351,8 +352,8 @@ def test_as_built_designs_act_and_track_their_actuator(name, with_realism):
     obs, _ = env.reset(seed=[3, 4])
     first = np.ones(2, dtype=bool)
     lam = np.exp(-DT / values["actuator_time_constant_s"])
-    applied = np.full((2, 4), ctrl.tracker.rest)
-    fifo = [np.full((2, 4), ctrl.tracker.rest)] * values["actuator_delay_steps"]
+    applied = np.tile(ctrl.tracker.rest, (2, 1))
+    fifo = [np.tile(ctrl.tracker.rest, (2, 1))] * values["actuator_delay_steps"]
     for _ in range(20):
         a, _ = ctrl.predict(obs, episode_start=first)
         first = np.zeros(2, dtype=bool)
@@ -365,3 +366,85 @@ def test_as_built_designs_act_and_track_their_actuator(name, with_realism):
         fifo = [*fifo[1:], cmd] if fifo else []
         np.testing.assert_allclose(ctrl.tracker.state[:, :4], applied, rtol=1e-12)
         obs, *_ = env.step(a)
+
+
+# ----------------------------------------------------------------------------- the env
+@pytest.mark.parametrize("name", ["lqr", "clipped_lqr", "lqg", "clipped_preview_lqr"])
+def test_tracked_actuator_is_the_as_built_envs_own(name):
+    """On the as-built env (active: 20 ms lag after one period's delay; semi-active: the
+    damper's 15 ms lag), the actuator's states a controller tracks from its actions are
+    the env's applied values and pending commands (its full state), across an autoreset."""
+    from busuq.controllers import CONTROLLERS
+    from busuq.envs.vector_env import BusAirSuspensionVectorEnv
+
+    cls = CONTROLLERS[name]
+    env = BusAirSuspensionVectorEnv(2, **{**cls.env_requirements(), "observe_full_state": True},
+                                    realism="as_built", episode_duration_s=0.5)
+    ctrl = cls(env)
+    assert ctrl.design_realism == "as_built"
+    sl = env.unwrapped.obs_slices
+    obs, _ = env.reset(seed=[1, 2])
+    first, ended = np.ones(2, dtype=bool), np.zeros(2, dtype=bool)
+    worst, scale = 0.0, 0.0
+    for _ in range(110):  # two episodes of 50 steps and the reset step between
+        a, _ = ctrl.predict(obs, episode_start=first)
+        obs, _, term, trunc, _ = env.step(a)
+        first, ended = ended, term | trunc
+        if ended.any() or first.any():
+            # an episode's last observation (the next step resets, its action ignored) or
+            # the next one's first (the controller resets its tracker when it sees it)
+            continue
+        o = obs.astype(np.float64)
+        got = [o[:, sl["actuator_applied"]]]
+        if "actuator_pending" in sl:
+            got.append(o[:, sl["actuator_pending"]])
+        got = np.concatenate(got, axis=1)
+        worst = max(worst, np.abs(ctrl.tracker.state - got).max())
+        scale = max(scale, np.abs(got).max())
+    assert scale > 100.0 and worst < 2e-6 * scale, (worst, scale)
+
+
+def test_camera_preview_on_the_as_built_env():
+    """The camera (4.5-15 m, 3 mm, 50 ms) remembered along the road: the road the wheels
+    meet within about 1 mm over the camera's reach, where the ideal design's preview (the
+    points taken as the road at their own distance now) is off by 3-4 mm."""
+    from busuq.controllers.linear import ROAD_LEAK_RAD_PER_S
+    from busuq.controllers.preview import RoadPreview
+    from busuq.envs.vector_env import BusAirSuspensionVectorEnv
+
+    seeds = [3, 4, 5]
+    env = BusAirSuspensionVectorEnv(3, **PreviewLQR.env_requirements(), realism="as_built")
+    s = env.settings
+    a = float(np.exp(-ROAD_LEAK_RAD_PER_S * s.control_period_s))
+    ctrl = PreviewLQR(env)
+    cam = ctrl.preview
+    assert isinstance(cam, CameraRoadPreview) and cam.latency_s == 0.05
+    naive = RoadPreview(env.unwrapped, "lookahead", a)
+    obs, _ = env.reset(seed=seeds)
+    for p in (cam, naive):
+        p.reset_rows(np.ones(3, dtype=bool))
+    table, speed = env.unwrapped.core.road, env.unwrapped.core.speed_mps.copy()
+    err = {"cam": [], "naive": []}
+    for k in range(500):
+        o = obs.astype(np.float64)
+        seqs = {"cam": cam.samples(o), "naive": naive.samples(o)}
+        if k > 200:
+            for row in range(3):
+                vdt = speed[row] * DT
+                n = int((15.0 - speed[row] * 0.05) / vdt)
+                for key, seq in seqs.items():
+                    err[key].append(seq[row, :n, :] - table[row, k:k + n, :])
+        obs, *_ = env.step(np.zeros((3, 4), np.float32))
+    rms = {k: np.sqrt(np.mean(np.concatenate(v) ** 2)) for k, v in err.items()}
+    assert rms["cam"] < 1.5e-3 and rms["cam"] < 0.5 * rms["naive"], rms
+
+
+def test_the_design_is_for_the_bus_it_runs_on():
+    env = BusAirSuspensionEnv(**LQG.env_requirements(), realism="as_built")
+    own, ideal = LQG(env), LQG(env, design_realism="ideal")
+    assert own.design_realism == "as_built" and ideal.design_realism == "ideal"
+    assert own.bus.actuator_delay_steps == 1 and own.bus.actuator_time_constant_s == 0.02
+    assert own.channels.size == 12 and ideal.channels.size == 20
+    assert LQG(BusAirSuspensionEnv(**LQG.env_requirements())).design_realism == "ideal"
+    semi = ClippedLQR(BusAirSuspensionEnv(**ClippedLQR.env_requirements(), realism="as_built"))
+    assert semi.bus.actuator_time_constant_s == 0.015 and semi.tracker.n_states == 4
