@@ -176,7 +176,8 @@ def _run_policy(args: argparse.Namespace, overrides: dict[str, Any]) -> int:
     metrics = summarize(res)
     report = {"policy": name, "options": options, "episodes": res["episodes"],
               "seed": seed, "mass_kg": args.mass_kg,
-              "mass_dist": kw.get("mass_dist", "real"), "metrics": metrics,
+              "mass_dist": kw.get("mass_dist", "real"),
+              "realism": kw.get("realism", "ideal"), "metrics": metrics,
               "mean_mass_kg": float(res["mass_kg"].mean()),
               "terminated_episodes": int(res["terminated"].sum()),
               "eval_seeds": [int(res["seeds"][0]), int(res["seeds"][-1])]}

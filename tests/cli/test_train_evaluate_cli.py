@@ -137,6 +137,8 @@ def test_train_resume_continues_and_init_model_fine_tunes(tmp_path, capsys):
     ["evaluate", "--policy", "passive", "--preview-points", "0"],
     ["evaluate", "--policy", "passive", "--design-mass", "x"],
     ["evaluate", "--policy", "lqr", "--design-realism", "x"],
+    ["evaluate", "--policy", "lqr", "--realism", "x"],
+    ["evaluate", "--study", "benchmark", "--out", "x", "--realism", "as_built"],
     ["evaluate", "--study", "benchmark", "--out", "x", "--design-realism", "ideal,real"],
     ["evaluate", "--study", "benchmark", "--out", "x", "--policies", "skyhook",
      "--design-realism", "ideal"],
@@ -284,6 +286,28 @@ def test_benchmark_cli_writes_its_files(tmp_path, capsys) -> None:
     cmd = ("busuq evaluate --study benchmark --out " + str(tmp_path) + " --policies "
            "skyhook,lqr --episodes 20 --seed 2 --duration-s 0.3 --resamples 200")
     assert out["command"] == cmd and cmd in (tmp_path / "report.md").read_text()
+
+
+def test_evaluate_realism_and_design_realism(capsys) -> None:
+    """``--realism as_built`` evaluates the bus as built (the passive reference on it too);
+    a model-based controller is designed for it unless ``--design-realism ideal``; the
+    same ``metrics`` keys."""
+    base = ["--policy", "lqr", "--episodes", "2", "--seed", "1", "--duration-s", "0.5",
+            "--json"]
+    ideal = _json(capsys, ["evaluate", *base])
+    built = _json(capsys, ["evaluate", *base, "--realism", "as_built"])
+    today = _json(capsys, ["evaluate", *base, "--realism", "as_built",
+                           "--design-realism", "ideal"])
+    assert ideal["realism"] == "ideal" and built["realism"] == today["realism"] == "as_built"
+    assert today["options"] == {"design_realism": "ideal"} and built["options"] == {}
+    assert set(built["metrics"]) == set(today["metrics"]) == set(ideal["metrics"])
+    assert built["metrics"] != today["metrics"] != ideal["metrics"]
+    assert built["mean_mass_kg"] == ideal["mean_mass_kg"]  # the same episodes
+    same = _json(capsys, ["evaluate", *base, "--design-realism", "as_built"])
+    assert same["metrics"] == ideal["metrics"]  # the ideal bus: the same design
+    assert main(["evaluate", *base, "--realism", "real"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert all(w in err for w in ("--realism", "'real'", "ideal", "as_built")), err
 
 
 def test_evaluate_options_reach_the_controller(capsys) -> None:
