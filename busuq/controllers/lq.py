@@ -46,6 +46,7 @@ from numpy.typing import NDArray
 
 from busuq.controllers.base import Controller, realisable_ratio
 from busuq.controllers.linear import (
+    ROAD_LEAK_RAD_PER_S,
     ActuatorTracker,
     DiscreteModel,
     LQDesign,
@@ -309,6 +310,33 @@ class ModelBasedController(Controller):
             return qd @ self._jacobian.T
         return obs[:, self.slices["deflection_rate_mps"]]
 
+    def realisation_rate(self, obs: NDArray[np.float64],
+                         forces: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``(n, 4)`` the extension rate a semi-active law turns its force into a coefficient
+        with: the measured one (:meth:`extension_rate`) for an instant damper; designed
+        with the damper's lag or delay, the rate the design model predicts for the control
+        instant the command has reached (``d + 1`` periods ahead: the coefficient is then
+        mostly applied), with the command and the road ahead (its preview, or the
+        random-walk prediction) in the model. On tuning seeds 100-163 of the as-built bus
+        the predicted rate gave the clipped LQR -27.8 % W_k against -25.3 % with the
+        measured one (the rate two periods ahead -25.4 %)."""
+        if not self.tracker.n_states:
+            return self.extension_rate(obs)
+        z, road = self._step
+        designs = ([self.schedule.fixed] * obs.shape[0] if self.schedule.shared
+                   else self.schedule.row_designs)
+        a = float(np.exp(-ROAD_LEAK_RAD_PER_S * self.dt))
+        out = np.empty((obs.shape[0], 4))
+        for i, d in enumerate(designs):
+            m = getattr(d, "model", None) or d.lq.model
+            zi, r0 = z[i], road[i, 0]
+            for j in range(self.tracker.delay + 1):
+                r1 = road[i, j + 1] if j + 1 < road.shape[1] else a * r0
+                zi = m.A @ zi + m.E0 @ r0 + m.E1 @ r1 + (m.B @ forces[i] if j == 0 else 0.0)
+                r0 = r1
+            out[i] = m.jacobian @ zi[7:14]
+        return out
+
     @property
     def _jacobian(self) -> NDArray[np.float64]:
         return self.plant(NOMINAL_MASS_KG).jacobian
@@ -365,7 +393,6 @@ class LQR(ModelBasedController):
 
     def _prepare(self, env: Any) -> None:
         from busuq.controllers.base import env_settings
-        from busuq.controllers.linear import ROAD_LEAK_RAD_PER_S
 
         u = env_settings(env)
         a = float(np.exp(-ROAD_LEAK_RAD_PER_S * u.settings.control_period_s))
@@ -402,6 +429,7 @@ class LQR(ModelBasedController):
         changed = self.schedule.update(obs)
         x = self.design_state(obs)
         road = self.preview.samples(obs)  # (n, N + 1, 4)
+        self._step = (x, road)  # the realisation's prediction reads them
         n_ahead = road.shape[1] - 1
         if self.schedule.shared:
             d = self.schedule.fixed
@@ -490,9 +518,11 @@ class _Clipped:
         return np.full(4, self.reference_damping_n_s_per_m)
 
     def coefficients(self, obs: NDArray) -> NDArray:
-        """``(n, 4)`` damper coefficients, N s/m: the clipped-optimal law."""
-        rate = self.extension_rate(obs)
-        desired = self.forces(obs) - self.reference_damping_n_s_per_m * rate
+        """``(n, 4)`` damper coefficients, N s/m: the clipped-optimal law (at the rate of
+        :meth:`realisation_rate`)."""
+        u = self.forces(obs)
+        rate = self.realisation_rate(obs, u)
+        desired = u - self.reference_damping_n_s_per_m * rate
         return clipped_coefficients(desired, rate, self.c_min, self.c_max)
 
     def actions(self, obs: NDArray) -> NDArray:

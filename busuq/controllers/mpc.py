@@ -28,6 +28,11 @@ predicted for ``j >= 1``; then the dissipativity constraint is a box on ``u_j``.
 coefficient is ``c = c_ref - u_0 / d'_0``, in the damping range by the constraint (the
 solver's tolerance clipped), so the action only selects a coefficient, by construction.
 
+Designed as built (``design_realism``, :mod:`busuq.controllers.realism`), the model's state
+holds the actuator's lag and delay (:func:`~busuq.controllers.linear.discrete_model`), the
+variables are the commands (the lag's inputs) and the bounds above apply to them; the
+semi-active bounds so hold the command, not the lagged force, in the dissipative set.
+
 Where the program is infeasible (a stroke bound the forces cannot keep) or the solver stops
 without a solution, the step applies the (clipped) LQ law instead and counts it in
 :attr:`MPC.fallback_steps`.
@@ -292,6 +297,7 @@ class MPC(PreviewLQR):
         designs = [self.schedule.fixed] * n if shared else self.schedule.row_designs
         x = self.design_state(obs)
         road = self.preview.samples(obs)  # (n, M0 + 1, 4)
+        self._step = (x, road)  # the realisation's prediction reads them
         N = self.horizon
         M = max(road.shape[1] - 1, N)
         if road.shape[1] - 1 < M:  # extend by the random-walk prediction
@@ -408,16 +414,26 @@ class SemiActiveMPC(MPC):
         return self.c_min
 
     def _force_bounds(self, obs: NDArray) -> tuple[NDArray, NDArray]:
-        rate = np.concatenate([self.extension_rate(obs)[:, None, :],
-                               self._rate_pred[:, 1:]], axis=1).reshape(obs.shape[0], -1)
+        now = self.extension_rate(obs)[:, None, :]
+        if self.tracker.n_states and self.horizon > 1:
+            # with the damper's lag a command acts from the next instant on: the rates one
+            # period later (the last plan's; the measured one where there is none)
+            pred = self._rate_pred
+            fresh = np.all(pred[:, 1] == 0.0, axis=1)[:, None, None]
+            first = np.where(fresh, now, pred[:, 1:2])
+            rate = np.concatenate([first, pred[:, 2:], pred[:, -1:]], axis=1)
+        else:
+            rate = np.concatenate([now, self._rate_pred[:, 1:]], axis=1)
+        rate = rate.reshape(obs.shape[0], -1)
         span = (self.c_max - self.c_min) / self.fmax
         a = -span * rate  # the force at c_max beyond c_min; 0 at c_min
         return np.minimum(a, 0.0), np.maximum(a, 0.0)
 
     def coefficients(self, obs: NDArray) -> NDArray:
         """``(n, 4)`` damper coefficients, N s/m."""
-        rate = self.extension_rate(obs)
-        desired = self.forces(obs) - self.c_min * rate
+        u = self.forces(obs)
+        rate = self.realisation_rate(obs, u)
+        desired = u - self.c_min * rate
         return clipped_coefficients(desired, rate, self.c_min, self.c_max)
 
     def actions(self, obs: NDArray) -> NDArray:

@@ -448,3 +448,56 @@ def test_the_design_is_for_the_bus_it_runs_on():
     assert LQG(BusAirSuspensionEnv(**LQG.env_requirements())).design_realism == "ideal"
     semi = ClippedLQR(BusAirSuspensionEnv(**ClippedLQR.env_requirements(), realism="as_built"))
     assert semi.bus.actuator_time_constant_s == 0.015 and semi.tracker.n_states == 4
+
+
+@pytest.mark.parametrize("name", ["lqr", "clipped_lqr", "lqg", "preview_lqr",
+                                  "clipped_preview_lqr", "mpc_active", "mpc_semi_active"])
+def test_as_built_design_on_the_ideal_bus_acts_as_the_ideal_design(name):
+    """On the ideal bus the as-built design is today's design: the same actions, bit for
+    bit, over whole steps of a vector env."""
+    from busuq.controllers import CONTROLLERS
+    from busuq.envs.vector_env import BusAirSuspensionVectorEnv
+
+    cls = CONTROLLERS[name]
+    env = BusAirSuspensionVectorEnv(2, **cls.env_requirements(), episode_duration_s=0.3)
+    a_ctrl, b_ctrl = cls(env, design_realism="ideal"), cls(env, design_realism="as_built")
+    obs, _ = env.reset(seed=[5, 6])
+    first = np.ones(2, dtype=bool)
+    for _ in range(30):
+        a, _ = a_ctrl.predict(obs, episode_start=first)
+        b, _ = b_ctrl.predict(obs, episode_start=first)
+        np.testing.assert_array_equal(a, b)
+        first = np.zeros(2, dtype=bool)
+        obs, *_ = env.step(a)
+
+
+def test_semi_active_realisation_rate_is_the_next_instants():
+    """Designed for the damper's lag, the clipped law turns its force into a coefficient at
+    the extension rate its model predicts for the next control instant, where the lagged
+    coefficient mostly applies: closer to the rate the bus then has than the rate now."""
+    from busuq.envs.vector_env import BusAirSuspensionVectorEnv
+
+    env = BusAirSuspensionVectorEnv(4, **ClippedLQR.env_requirements(), realism="as_built")
+    ctrl = ClippedLQR(env)
+    sl = env.unwrapped.obs_slices
+    J = ctrl.plant(MASS).jacobian
+
+    def true_rate(o):
+        return np.concatenate([o[:, sl["body_qvel"]], o[:, sl["wheel_qvel_mps"]]], 1) @ J.T
+
+    obs, _ = env.reset(seed=[1, 2, 3, 4])
+    first = np.ones(4, dtype=bool)
+    err_pred, err_now = [], []
+    for k in range(300):
+        o = obs.astype(np.float64)
+        if k:  # the state predict acts on (the tracked actuator before this command)
+            pred = ctrl.realisation_rate(o, ctrl.forces(o))
+        a, _ = ctrl.predict(obs, episode_start=first)
+        first = np.zeros(4, dtype=bool)
+        now = true_rate(o)
+        obs, *_ = env.step(a)
+        if k > 20:
+            err_pred.append(pred - true_rate(obs.astype(np.float64)))
+            err_now.append(now - true_rate(obs.astype(np.float64)))
+    rms = [np.sqrt(np.mean(np.square(e))) for e in (err_pred, err_now)]
+    assert rms[0] < 0.5 * rms[1], rms
