@@ -25,7 +25,8 @@ from busuq.utils.validation import check_count
 
 #: Controller option flags: flag -> option name.
 _OPTION_FLAGS = {"--preview": "preview", "--preview-distance-m": "preview_distance_m",
-                 "--preview-points": "preview_points", "--design-mass": "design_mass"}
+                 "--preview-points": "preview_points", "--design-mass": "design_mass",
+                 "--design-realism": "design_realism"}
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -49,9 +50,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--preview-points", type=int, default=None,
                    help="preview points per track, 1-100 (default: the controller's own)")
     p.add_argument("--design-mass", default=None,
-                   help="mass the model-based controllers are designed at: nominal, true or "
-                        "estimate (benchmark: a comma list, one row each; default: the "
-                        "controller's own)")
+                   help="mass the model-based controllers are designed at: robust, nominal, "
+                        "true or estimate (benchmark: a comma list, one row each; default: "
+                        "the controller's own, robust)")
+    p.add_argument("--realism", default=None, metavar="PROFILE",
+                   help="the bus evaluated on: ideal or as_built (the env's realism "
+                        "profile; default: the env's, ideal)")
+    p.add_argument("--design-realism", default=None,
+                   help="the bus the model-based controllers are designed for: ideal or "
+                        "as_built (benchmark: a comma list, one row each; default: the bus "
+                        "they run on, --realism)")
     p.add_argument("--episodes", type=int, default=None,
                    help="episodes (default 32; benchmark: 512 per controller)")
     p.add_argument("--seed", type=int, default=None,
@@ -135,6 +143,8 @@ def run(args: argparse.Namespace) -> int:
     if args.study is not None:
         _refuse(args, {"--allow-incomplete": args.allow_incomplete,
                        "--rrd-episodes": args.rrd_episodes}, f"--study {args.study}")
+        _refuse(args, {"--realism": args.realism},
+                f"--study {args.study} (it evaluates the ideal bus)")
     if args.study == "benchmark":
         return _run_benchmark(args)
     if args.study == "robustness":
@@ -146,7 +156,17 @@ def run(args: argparse.Namespace) -> int:
                    "--policies": args.policies, "--resamples": args.resamples,
                    "--no-resume": args.no_resume, "--out": args.out},
             "--policy runs (only to --study)")
+    if args.realism is not None:
+        overrides["realism"] = _check_realism(args.realism)
     return _run_policy(args, overrides)
+
+
+def _check_realism(value: str) -> str:
+    """``--realism``: one of the env's realism profiles."""
+    from busuq.envs.settings import REALISMS
+    from busuq.utils.validation import check_choice
+
+    return check_choice("--realism", value, REALISMS)
 
 
 class _EpisodeBar:
@@ -235,7 +255,8 @@ def _run_policy(args: argparse.Namespace, overrides: dict[str, Any]) -> int:
     metrics = summarize(res)
     report = {"policy": name, "options": options, "episodes": res["episodes"],
               "seed": seed, "mass_kg": args.mass_kg,
-              "mass_dist": kw.get("mass_dist", "real"), "metrics": metrics,
+              "mass_dist": kw.get("mass_dist", "real"),
+              "realism": kw.get("realism", "ideal"), "metrics": metrics,
               "mean_mass_kg": float(res["mass_kg"].mean()),
               "terminated_episodes": int(res["terminated"].sum()),
               "eval_seeds": [int(res["seeds"][0]), int(res["seeds"][-1])]}
@@ -346,10 +367,13 @@ def _run_benchmark(args: argparse.Namespace) -> int:
                             args.resamples, 100)
     previews = _comma_list("--preview", args.preview)
     masses = _comma_list("--design-mass", args.design_mass)
+    realisms = _comma_list("--design-realism", args.design_realism)
     for v in previews or ():
         _check_options({"preview": v})
     for v in masses or ():
         _check_options({"design_mass": v})
+    for v in realisms or ():
+        _check_options({"design_realism": v})
     given = {k: v for k, v in _given_options(args).items()
              if k in ("preview_distance_m", "preview_points")}
     checked = _check_options(given)
@@ -362,7 +386,8 @@ def _run_benchmark(args: argparse.Namespace) -> int:
             {"preview": next((v for v in previews if v != "none"), "none")})
     rows = {"policies": _comma_list("--policies", args.policies), "previews": previews,
             "preview_distance_m": checked.get("preview_distance_m"),
-            "preview_points": checked.get("preview_points"), "design_masses": masses}
+            "preview_points": checked.get("preview_points"), "design_masses": masses,
+            "design_realisms": realisms}
     benchmark_entries(**rows)  # every row valid before any folder is made
     check_writable(f"{args.out}/benchmark.json", "--out")
     cmd = ["busuq", "evaluate", "--study", "benchmark", "--out", str(args.out)]
@@ -371,7 +396,9 @@ def _run_benchmark(args: argparse.Namespace) -> int:
                         ("--preview", args.preview),
                         ("--preview-distance-m", args.preview_distance_m),
                         ("--preview-points", args.preview_points),
-                        ("--design-mass", args.design_mass), ("--resamples", args.resamples)):
+                        ("--design-mass", args.design_mass),
+                        ("--design-realism", args.design_realism),
+                        ("--resamples", args.resamples)):
         if value is not None:
             cmd += [flag, f"{value:g}" if isinstance(value, float) else str(value)]
     res = run_benchmark(args.out, **rows, episodes=episodes, seed=seed,
