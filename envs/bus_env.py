@@ -53,6 +53,9 @@ __all__ = [
 ]
 
 #: Keys of ``info`` (reset and step), in order; see the class docstring's Info table.
+#: With ``road="route"`` three more follow: the front axle's ``position_m`` along the route,
+#: ``position_reported_m`` (the bus's own localisation) and ``speed_mps`` is the speed now.
+ROUTE_INFO_KEYS: tuple[str, ...] = ("position_m", "position_reported_m")
 INFO_KEYS: tuple[str, ...] = ("mass_kg", "road_class", "speed_mps", "wk_accel_mps2",
                               "wheel_load_n", "deflection_m",
                               *(f"reward_{t}" for t in REWARD_TERMS))
@@ -295,6 +298,12 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     | | | ``"lookahead"`` only |
     | ``rear_track_offset_m`` | params | lateral offset of the rear wheels from the front |
     | | | tracks (m, [0, 1]; default half the track-width difference, 0.1075 m) |
+    | ``road`` | ``"iso8608"`` | ``"iso8608"`` (a random road per episode) or ``"route"`` |
+    | ``route`` | None | the route (``road="route"``): a route file or a seed |
+    | ``run`` | None | the route's run seed (None: drawn per episode) |
+    | ``route_map`` | None | the route map file of ``preview="map"`` (docs/route.md) |
+    | ``map_localisation_std_m`` | 0.3 | the map preview's localisation error (m) |
+    | ``map_localisation_time_constant_s`` | 10 | its correlation time (s) |
     | ``params`` | Table 1 | :class:`busuq.envs.params.BusParams` |
     | ``render_mode`` | None | ``"rgb_array"`` (``MUJOCO_GL=egl`` headless) or ``"human"`` |
     | | | (needs a display; listed in ``metadata["render_modes"]`` only where there is one) |
@@ -466,7 +475,13 @@ class BusAirSuspensionEnv(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         block = y[self._block].copy()  # one copy; the two entries are views of it
         values = self._episode_info + [y[self._wk_col].item(), block[self._block_load],
                                        block[self._block_defl]] + c.terms[0].tolist()
-        return dict(zip(INFO_KEYS, values, strict=True))
+        info = dict(zip(INFO_KEYS, values, strict=True))
+        if c.route is not None:
+            now = c.route_info(slice(0, 1))
+            info["speed_mps"] = float(now["speed_mps"][0])
+            for key in ROUTE_INFO_KEYS:
+                info[key] = float(now[key][0])
+        return info
 
     # ------------------------------------------------------------------ rendering
     def render(self) -> NDArray[np.uint8] | None:

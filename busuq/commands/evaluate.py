@@ -141,10 +141,10 @@ def run(args: argparse.Namespace) -> int:
         _refuse(args, {"--runs": args.runs, "--recipes": args.recipes},
                 "--policy or --study benchmark / robustness")
     if args.study is not None:
-        _refuse(args, {"--realism": args.realism},
-                f"--study {args.study} (it evaluates the ideal bus)")
         _refuse(args, {"--allow-incomplete": args.allow_incomplete,
                        "--rrd-episodes": args.rrd_episodes}, f"--study {args.study}")
+        _refuse(args, {"--realism": args.realism},
+                f"--study {args.study} (it evaluates the ideal bus)")
     if args.study == "benchmark":
         return _run_benchmark(args)
     if args.study == "robustness":
@@ -255,7 +255,8 @@ def _run_policy(args: argparse.Namespace, overrides: dict[str, Any]) -> int:
     metrics = summarize(res)
     report = {"policy": name, "options": options, "episodes": res["episodes"],
               "seed": seed, "mass_kg": args.mass_kg,
-              "mass_dist": kw.get("mass_dist", "real"), "metrics": metrics,
+              "mass_dist": kw.get("mass_dist", "real"),
+              "realism": kw.get("realism", "ideal"), "metrics": metrics,
               "mean_mass_kg": float(res["mass_kg"].mean()),
               "terminated_episodes": int(res["terminated"].sum()),
               "eval_seeds": [int(res["seeds"][0]), int(res["seeds"][-1])]}
