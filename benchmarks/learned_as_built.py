@@ -20,7 +20,7 @@ A preview policy keeps its own camera window on the other bus: today's 6 m look-
 the bus as built is ``preview_range_m=(0, 6)`` with the as-built noise and latency, and an
 as-built policy's 4.5-15 m window on the ideal bus is that window without noise or
 latency. Each row's per-episode values are cached in ``OUT/runs`` (a rerun with the same
-episodes reuses them; delete the folder after changing a policy).
+episodes, runs and env reuses them; delete the folder after retraining a policy).
 
     .venv/bin/python benchmarks/learned_as_built.py --out DIR [--episodes 512] [--seed 1]
         [--rows ROW,ROW] [--json]
@@ -68,9 +68,11 @@ def _bus_kwargs(policy_kw: dict[str, Any], bus: str) -> dict[str, Any]:
 def _evaluate(label: str, sources: list[Any], env_kw: dict[str, Any], seeds: list[int],
               cache: Path, log: Any) -> dict[str, Any]:
     path = cache / f"{label}.npz"
+    key = json.dumps({"sources": [str(x) for x in sources], "env": env_kw}, sort_keys=True,
+                     default=str)
     if path.is_file():
         z = np.load(path)
-        if list(z["seeds"]) == seeds:
+        if list(z["seeds"]) == seeds and "key" in z.files and str(z["key"]) == key:
             return {"wk": z["wk"], "load": z["load"], "mass": z["mass"],
                     "terminated": z["terminated"], "wall_s": float(z["wall_s"])}
     t0 = time.perf_counter()
@@ -87,7 +89,7 @@ def _evaluate(label: str, sources: list[Any], env_kw: dict[str, Any], seeds: lis
     out = {"wk": np.array(wk), "load": np.array(load), "mass": mass,
            "terminated": np.array(term), "wall_s": time.perf_counter() - t0}
     cache.mkdir(parents=True, exist_ok=True)
-    np.savez(path, seeds=np.array(seeds), **out)
+    np.savez(path, seeds=np.array(seeds), key=np.array(key), **out)
     log(f"{label}: {out['wall_s']:.0f} s")
     return out
 

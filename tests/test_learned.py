@@ -447,6 +447,30 @@ def test_randomised_distillation_records_its_draws_and_resumes_exactly(tmp_path)
                                                               "realism": "as_built"}
 
 
+@pytest.mark.parametrize("name", ["semi_active_as_built", "semi_active_preview_as_built",
+                                  "active_as_built", "active_preview_as_built"])
+def test_as_built_recipes_randomise_around_the_profile(name):
+    """Each as-built recipe trains on the as-built bus over a band that holds the profile's
+    value of every randomised argument, with a teacher that reads the true state."""
+    from busuq.distillation import _teacher_class
+    from busuq.envs.settings import EnvSettings
+    from busuq.recipes import RECIPES, recipe_arguments
+
+    args = recipe_arguments(name)
+    assert args["env_kwargs"]["realism"] == "as_built"
+    assert RECIPES[name.removesuffix("_as_built")]["teacher"] == args["teacher"]
+    band = check_randomise(args["randomise"], args["env_kwargs"])
+    profile = EnvSettings.from_kwargs(**args["env_kwargs"])
+    for arg, values in band.items():
+        v = getattr(profile, arg)
+        assert (v in values) if arg == "actuator_delay_steps" else values[0] <= v <= values[1]
+    cls, _ = _teacher_class(args["teacher"], args["teacher_options"])
+    assert cls.__name__.endswith("ReadsTrueState")
+    if "preview" in name:  # the camera, from 3 m/s, its road remembered as a map
+        assert profile.preview_range_m == (4.5, 15.0) and profile.speed_range_mps[0] == 3.0
+        assert args["features"].road_map and "preview_latency_s" in band
+
+
 def test_reset_seeds_stay_in_the_training_range():
     from busuq.evaluation import EVAL_SEED_BASE
     from busuq.training import TRAIN_SEED_LIMIT
@@ -529,9 +553,11 @@ def test_teacher_with_a_mass_scheduled_tyre_weight():
 
 
 SHIPPED = ("semi_active", "semi_active_preview", "active", "active_preview")
+#: the policies for the bus as built (their own training runs, not aliases)
+SHIPPED_AS_BUILT = tuple(f"{n}_as_built" for n in SHIPPED)
 
 
-@pytest.mark.parametrize("name", SHIPPED)
+@pytest.mark.parametrize("name", SHIPPED + SHIPPED_AS_BUILT)
 def test_shipped_policies_load_and_act_on_sensors_only(name):
     """Every run of a shipped policy: its observation space is its sensor env's (no
     privileged entry), and it acts in the single and the vector env of its settings."""
@@ -548,10 +574,25 @@ def test_shipped_policies_load_and_act_on_sensors_only(name):
         assert not set(p.layout) & set(PRIVILEGED_ENTRIES)
         raw = json.loads((run / "config.json").read_text())  # as saved, not as reduced
         assert set(raw["env_kwargs"]) <= {"action_mode", "preview", "preview_distance_m",
-                                          "preview_points", "preview_noise_std_m"}
+                                          "preview_points", "preview_noise_std_m", "realism"}
         # trained with a privileged teacher (full state, exact mass), deployed without
         teacher_env = raw["training"]["teacher_env_kwargs"]
         assert teacher_env["observe_full_state"] and teacher_env["mass_noise_std_kg"] == 0.0
+        as_built = name.endswith("_as_built")
+        assert raw["env_kwargs"].get("realism", "ideal") == ("as_built" if as_built
+                                                            else "ideal")
+        # as built: trained over a band of lags, delays and noise levels (the profile's
+        # values inside it), the camera's window and latency placed by the road map
+        assert ("randomise" in raw["training"]) == as_built
+        if as_built:
+            band = raw["training"]["randomise"]
+            assert {"actuator_time_constant_s", "actuator_delay_steps",
+                    "accel_noise_std_mps2"} <= set(band)
+            assert raw["features"]["state_observer"]
+            if "preview" in name:
+                assert raw["features"]["road_map"] and "preview_latency_s" in band
+                assert raw["geometry"]["preview_latency_s"] == 0.05
+                assert raw["geometry"]["preview_distances_m"][0] == pytest.approx(5.55)
         n_preview = raw["env_kwargs"].get("preview_points", 0) if "preview" in name else 0
         assert p.observation_space.shape == ((20,) if n_preview == 0
                                              else (20 + 1 + 2 * n_preview,))
@@ -559,6 +600,7 @@ def test_shipped_policies_load_and_act_on_sensors_only(name):
                                                         else "none")
         assert p.action_mode == ("active" if name.startswith("active") else "semi_active")
         env = BusAirSuspensionEnv(**kw, episode_duration_s=0.05)
+        assert env.unwrapped.settings.realism == ("as_built" if as_built else "ideal")
         assert p.observation_space == env.observation_space
         obs, _ = env.reset(seed=1)
         first = True
