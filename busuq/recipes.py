@@ -125,8 +125,10 @@ RECIPES.update({
         "randomise_groups": 4,
     },
     "active_as_built": {
+        # q_tyre 1.0 (the ideal recipe's 1.2 gave -47.4 % W_k at -4.2 % wheel load on the
+        # tuning seeds, 1.0 -48.5 % at -2.3 %: the ideal policy's wheel load)
         "teacher": "mpc_active",
-        "teacher_options": {"preview": "none", "design_mass": "true", "q_tyre": 1.2,
+        "teacher_options": {"preview": "none", "design_mass": "true", "q_tyre": 1.0,
                             "q_tyre_mass_exponent": 3.0},
         "env_kwargs": {"action_mode": "active", **_AS_BUILT_ENV},
         "features": _AS_BUILT_SENSORS, **_DAGGER,
