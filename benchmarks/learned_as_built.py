@@ -166,7 +166,7 @@ def main() -> None:
                        "wheel_load_change_pct": _change(
                            r["load"], refs[(mode, bus, "load")], rng),  # type: ignore[index]
                        "deciles": _deciles(r["wk"], ref, r["mass"]),
-                       "terminated": int(r["terminated"].sum())}
+                       "terminations": int(r["terminated"].sum())}
 
     for bus in BUSES:
         for name in ("sh_add", "lqg"):
@@ -234,7 +234,7 @@ def _markdown(res: dict[str, Any]) -> str:
         lines.append(f"| `{label}` | {r['bus']} | {r['runs']} | {_pct(r['wk_change_pct'])} | "
                      f"{_pct(r['wheel_load_change_pct'])} | {d['worst']}: "
                      f"{d['worst_wk_change_pct']:+.1f} ({d['gap_to_mean_points']:.1f}) | "
-                     f"{r['terminated']} |")
+                     f"{r['terminations']} |")
     lines += ["", "| policy | reality gap (points) | goal | lead over counterpart (points) "
               "| goal | worst decile gap | wheel load |", "|---|---|---|---|---|---|---|"]
     for name, g in res["goals"].items():
