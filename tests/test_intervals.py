@@ -8,7 +8,9 @@ from scipy import stats
 
 from busuq.intervals import (
     hierarchical_change_interval,
+    hierarchical_gap_interval,
     paired_change_interval,
+    paired_gap_interval,
     relative_change,
 )
 
@@ -114,3 +116,69 @@ def test_bad_input_is_named(kwargs, match) -> None:
         kw["x"] = np.atleast_2d(np.asarray(kw["x"], float))
         with pytest.raises(ValueError, match=match):
             hierarchical_change_interval(**kw)
+
+
+def test_a_controller_compared_with_itself_has_a_gap_of_exactly_zero() -> None:
+    x, ref = _synthetic(np.random.default_rng(4), 60, -0.3)
+    iv = paired_gap_interval(x, ref, x.copy(), ref.copy(), rng=0, n_resamples=500)
+    assert (iv.value, iv.low, iv.high) == (0.0, 0.0, 0.0)
+    runs = np.stack([x, 0.9 * x, 1.1 * x])
+    iv = hierarchical_gap_interval(runs, ref, runs.copy(), ref, paired_runs=True, rng=0,
+                                   n_resamples=500)
+    assert (iv.value, iv.low, iv.high) == (0.0, 0.0, 0.0)
+
+
+def test_the_gap_is_the_difference_of_the_two_changes() -> None:
+    """The estimate is change(b) - change(a); with ``x_b = x_a + 0.05 ref`` (the reference
+    the same) every resample gives the gap 0.05, and so does the interval."""
+    x, ref = _synthetic(np.random.default_rng(5), 80, -0.3)
+    xb, refb = _synthetic(np.random.default_rng(6), 80, -0.1)
+    iv = paired_gap_interval(x, ref, xb, refb, rng=1, n_resamples=2000)
+    assert iv.value == pytest.approx(relative_change(xb, refb) - relative_change(x, ref),
+                                     abs=1e-14)
+    assert iv.low < iv.value < iv.high
+    point = paired_gap_interval(x, ref, x + 0.05 * ref, ref, rng=1, n_resamples=500)
+    assert point.value == pytest.approx(0.05, abs=1e-12)
+    assert point.low == point.high == point.value
+
+
+def test_the_paired_gap_is_narrower_than_two_independent_intervals() -> None:
+    """A gap between two conditions that share the episodes' variation: the paired interval
+    is far narrower than the two changes' intervals side by side (what pairing buys)."""
+    rng = np.random.default_rng(7)
+    ref = rng.lognormal(0.0, 0.5, 200)
+    x = 0.7 * ref * rng.lognormal(-0.02, 0.2, 200)
+    xb = 1.03 * x * rng.lognormal(-0.5 * 0.02**2, 0.02, 200)
+    gap = paired_gap_interval(x, ref, xb, ref, rng=0, n_resamples=4000)
+    a = paired_change_interval(x, ref, rng=0, n_resamples=4000)
+    assert gap.high - gap.low < 0.5 * (a.high - a.low)
+    assert gap.low <= 0.03 * 0.7 <= gap.high + 0.01
+
+
+def test_the_two_stage_gap_covers_the_truth() -> None:
+    """Two policies of three runs each (different networks: runs drawn independently),
+    with a run effect: the 95 % interval covers the true gap at about its nominal rate."""
+    rng = np.random.default_rng(8)
+    hits, reps = 0, 200
+    for k in range(reps):
+        ref = rng.lognormal(0.0, 0.5, 100)
+        xa = 0.7 * ref * (1 + rng.normal(0, 0.03, (3, 1))) * rng.lognormal(-0.045, 0.3,
+                                                                          (3, 100))
+        xb = 0.75 * ref * (1 + rng.normal(0, 0.03, (3, 1))) * rng.lognormal(-0.045, 0.3,
+                                                                           (3, 100))
+        iv = hierarchical_gap_interval(xa, ref, xb, ref, paired_runs=False, rng=k,
+                                       n_resamples=1000)
+        assert iv.value == pytest.approx(relative_change(xb, ref) - relative_change(xa, ref))
+        hits += iv.low <= 0.05 <= iv.high
+    assert 0.88 <= hits / reps <= 1.0
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"ref_b": np.ones(3)}, "same episodes"),
+    ({"paired_runs": True, "x_b": np.ones((3, 4))}, "as many runs"),
+])
+def test_bad_gap_input_is_named(kwargs, match) -> None:
+    kw = {"x_a": np.ones((2, 4)), "ref_a": np.ones(4), "x_b": np.ones((2, 4)),
+          "ref_b": np.ones(4), "paired_runs": False, **kwargs}
+    with pytest.raises(ValueError, match=match):
+        hierarchical_gap_interval(**kw)
