@@ -50,7 +50,8 @@ from busuq.utils.validation import check_choice, check_count, check_number
 __all__ = ["CONTROLLER_OPTIONS", "DESIGN_MASSES", "DESIGN_REALISMS", "EVAL_SEED_BASE",
            "EXTRA_METRICS", "METRICS",
            "PREVIEW_MODES", "check_options", "controller_options", "eval_seeds",
-           "evaluate_policy", "improvement", "load_policy", "load_policy_run", "policy_path",
+           "evaluate_policy", "improvement", "load_policy", "load_policy_run",
+           "one_blas_thread", "policy_path",
            "policy_runs",
            "record_policy_episodes", "resolve_policy", "shipped_policies", "summarize"]
 
@@ -286,6 +287,21 @@ def _torch_single_thread() -> Iterator[None]:
         yield
     finally:
         torch.set_num_threads(before)
+
+
+@contextlib.contextmanager
+def one_blas_thread() -> Iterator[None]:
+    """Every BLAS call of the block on one thread (``threadpoolctl``), restored afterwards.
+
+    A controller's design (Riccati and Lyapunov solutions, matrix exponentials) gives other
+    bits on two BLAS threads than on one; Dask starts its workers with one
+    (``OMP_NUM_THREADS=1`` and the like). The studies that run on Dask evaluate each unit
+    inside this block, serially too, so that a unit's numbers do not depend on where it ran.
+    """
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        yield
 
 
 def evaluate_policy(policy: Any | str, *, episodes: int = 32, seed: int = 0,

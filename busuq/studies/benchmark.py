@@ -60,14 +60,21 @@ from busuq.evaluation import (
     controller_options,
     eval_seeds,
     evaluate_policy,
+    one_blas_thread,
     policy_path,
     policy_runs,
     resolve_policy,
     shipped_policies,
 )
-from busuq.intervals import Interval, hierarchical_change_interval, paired_change_interval
+from busuq.intervals import (
+    Interval,
+    hierarchical_change_interval,
+    hierarchical_gap_interval,
+    paired_change_interval,
+    paired_gap_interval,
+)
 from busuq.utils.atomic import atomic_open, atomic_path
-from busuq.utils.validation import check_count, check_number
+from busuq.utils.validation import check_choice, check_count, check_number
 
 __all__ = ["BENCHMARK_FILES", "DEFAULT_DESIGN_MASSES", "DEFAULT_EPISODES", "DEFAULT_PREVIEWS",
            "DEFAULT_SEED", "Entry",
@@ -93,7 +100,7 @@ DECILES = 10
 #: The reference controller.
 REFERENCE = "passive"
 #: Version of the per-controller run files (a change invalidates them).
-_RUN_FORMAT = 1
+_RUN_FORMAT = 2
 
 
 @dataclass(frozen=True)
@@ -106,12 +113,18 @@ class Entry:
         options: the controller's options (``preview``, ``design_mass``, ...).
         runs: the training runs of a learned policy (one path each); empty for a
             controller.
+        realism: the bus the row runs on (the env's ``realism`` profile).
+        variant_of: for a model-based controller's ideal design on a bus other than the
+            ideal one (a default row there), the label of the row designed for that bus
+            (``lqr[ideal design]`` is a variant of ``lqr``); else None.
     """
 
     label: str
     policy: str
     options: dict[str, Any] = field(default_factory=dict)
     runs: tuple[str, ...] = ()
+    realism: str = "ideal"
+    variant_of: str | None = None
 
     @property
     def kind(self) -> str:
@@ -127,10 +140,40 @@ def _unique(seq: Sequence[Any]) -> list[Any]:
     return out
 
 
+def check_realism(realism: str) -> str:
+    """``realism``: one of the env's realism profiles (:data:`REALISMS`)."""
+    from busuq.envs.settings import REALISMS
+
+    return check_choice("realism", realism, REALISMS)
+
+
+def bus_policy(name: str, realism: str, shipped: dict[str, Path] | None = None) -> str:
+    """The policy that row ``name`` runs on the bus ``realism``: the shipped
+    ``NAME_<realism>`` (trained for that bus) where ``name`` is a shipped policy and that
+    exists, else ``name`` itself (controllers and the ideal bus: always ``name``)."""
+    shipped = shipped_policies() if shipped is None else shipped
+    if realism == "ideal" or name not in shipped:
+        return name
+    twin = f"{name}_{realism}"
+    return twin if twin in shipped else name
+
+
+def _bus_variant_base(name: str, shipped: dict[str, Path]) -> str | None:
+    """``NAME`` where ``name`` is a shipped ``NAME_<realism>`` and ``NAME`` is shipped."""
+    from busuq.envs.settings import REALISMS
+
+    for r in REALISMS:
+        suffix = f"_{r}"
+        if r != "ideal" and name.endswith(suffix) and name[:-len(suffix)] in shipped:
+            return name[:-len(suffix)]
+    return None
+
+
 def _controller_entries(name: str, cls: type, previews: Sequence[str] | None,
                         preview_distance_m: float | None, preview_points: int | None,
                         design_masses: Sequence[str] | None, used: set[str],
-                        design_realisms: Sequence[str] | None = None) -> list[Entry]:
+                        design_realisms: Sequence[str] | None = None,
+                        realism: str = "ideal") -> list[Entry]:
     taken = controller_options(cls)
     empty = inspect.Parameter.empty
     modes: list[str | None] = [None]
@@ -155,8 +198,10 @@ def _controller_entries(name: str, cls: type, previews: Sequence[str] | None,
     if "design_realism" in taken and design_realisms:
         realisms = list(design_realisms)
         used.add("design_realism")
+    elif "design_realism" in taken and realism != "ideal":
+        realisms = [None, "ideal"]  # the design for this bus, and the ideal design on it
     out = []
-    for mode, mass, realism in itertools.product(modes, masses, realisms):
+    for mode, mass, design in itertools.product(modes, masses, realisms):
         opts: dict[str, Any] = {}
         parts: list[str] = []
         if mode is not None:
@@ -177,11 +222,13 @@ def _controller_entries(name: str, cls: type, previews: Sequence[str] | None,
             opts["design_mass"] = mass
             if mass != own_mass:
                 parts.append(f"{mass} mass")
-        if realism is not None:
-            opts["design_realism"] = realism
-            parts.append(f"{realism} design")
+        base = f"{name}[{', '.join(parts)}]" if parts else name
+        if design is not None:
+            opts["design_realism"] = design
+            parts.append(f"{design} design")
         label = f"{name}[{', '.join(parts)}]" if parts else name
-        out.append(Entry(label, name, opts))
+        variant = base if design is not None and not design_realisms else None
+        out.append(Entry(label, name, opts, realism=realism, variant_of=variant))
     return out
 
 
@@ -190,8 +237,10 @@ def benchmark_entries(policies: Sequence[str] | None = None, *,
                       preview_distance_m: float | None = None,
                       preview_points: int | None = None,
                       design_masses: Sequence[str] | None = None,
-                      design_realisms: Sequence[str] | None = None) -> list[Entry]:
-    """The benchmark's rows: every named controller (with its option variants) and policy.
+                      design_realisms: Sequence[str] | None = None,
+                      realism: str = "ideal") -> list[Entry]:
+    """The benchmark's rows on one bus: every named controller (with its option variants)
+    and policy.
 
     Args:
         policies: controller names, shipped policy names or policy paths; default every
@@ -209,7 +258,15 @@ def benchmark_entries(policies: Sequence[str] | None = None, *,
             each; default: the controller's own, and for a controller of
             :data:`DEFAULT_DESIGN_MASSES` also those, ``lqr[estimate mass]``).
         design_realisms: what the controllers that take ``design_realism`` are designed
-            for (one row each, ``lqr[ideal design]``; default: the bus they run on).
+            for (one row each, ``lqr[ideal design]``); default: the bus they run on, and
+            on a bus other than the ideal one also the ideal design (``lqr[ideal design]``,
+            :attr:`Entry.variant_of` ``lqr``: what modelling the bus buys).
+        realism: the bus (the env's ``realism`` profile, :data:`REALISMS`). On a bus
+            other than the ideal one, a shipped policy ``NAME`` runs as
+            ``NAME_<realism>`` (the policy trained for that bus, e.g.
+            ``semi_active_as_built``) where that is shipped, else as ``NAME``; its row keeps
+            the label ``NAME``. Shipped policies named ``NAME_<realism>`` are not rows of
+            their own by default when ``NAME`` is one.
 
     Returns:
         The rows (labels are unique: the name, and in brackets each option that differs
@@ -227,6 +284,7 @@ def benchmark_entries(policies: Sequence[str] | None = None, *,
         check_options({"design_mass": v})
     for v in design_realisms or ():
         check_options({"design_realism": v})
+    check_realism(realism)
     if preview_distance_m is not None:
         check_options({"preview_distance_m": preview_distance_m})
     if preview_points is not None:
@@ -234,7 +292,8 @@ def benchmark_entries(policies: Sequence[str] | None = None, *,
     shipped = shipped_policies()
     # "default" names a shipped policy's folder a second time
     chosen = (list(policies) if policies is not None
-              else [*CONTROLLERS, *(k for k in shipped if k != "default")])
+              else [*CONTROLLERS, *(k for k in shipped if k != "default"
+                                    and _bus_variant_base(k, shipped) is None)])
     if not chosen:
         raise ValueError("policies=[] is empty; name at least one controller")
     twice = sorted({x for x in chosen if chosen.count(x) > 1})
@@ -246,16 +305,18 @@ def benchmark_entries(policies: Sequence[str] | None = None, *,
     for name in chosen:
         if name in CONTROLLERS:
             out += _controller_entries(name, CONTROLLERS[name], previews, preview_distance_m,
-                                       preview_points, design_masses, used, design_realisms)
+                                       preview_points, design_masses, used, design_realisms,
+                                       realism)
             continue
         path = policy_path(name, shipped)
         if path is None:
             raise ValueError(f"policies: {name!r} is neither a controller "
                              f"{sorted(CONTROLLERS)}, a shipped policy {sorted(shipped)}, "
                              "nor an existing path")
-        runs = tuple(str(r) for r in policy_runs(path))
         label = name if name in shipped else path.name
-        out.append(Entry(label, name, {}, runs))
+        run_as = bus_policy(name, realism, shipped)
+        runs = tuple(str(r) for r in policy_runs(policy_path(run_as, shipped)))
+        out.append(Entry(label, run_as, {}, runs, realism=realism))
     given = {"preview": ("previews", previews),
              "preview_distance_m": ("preview_distance_m", preview_distance_m),
              "preview_points": ("preview_points", preview_points),
@@ -362,7 +423,14 @@ class _Progress:
 
 def _evaluate_entry(entry: Entry, seeds: list[int], overrides: dict[str, Any],
                     batch_size: int, bar: Any) -> dict[str, Any]:
-    """Evaluate one row (each training run of a learned policy) on ``seeds``."""
+    """Evaluate one row (each training run of a learned policy) on ``seeds``, on one BLAS
+    thread (:func:`busuq.evaluation.one_blas_thread`: the same bits serially and on Dask)."""
+    with one_blas_thread():
+        return _evaluate_runs(entry, seeds, overrides, batch_size, bar)
+
+
+def _evaluate_runs(entry: Entry, seeds: list[int], overrides: dict[str, Any],
+                   batch_size: int, bar: Any) -> dict[str, Any]:
     sources = list(entry.runs) if entry.runs else [entry.policy]
     runs = []
     env_kw: dict[str, Any] | None = None
@@ -387,7 +455,8 @@ def _evaluate_entry(entry: Entry, seeds: list[int], overrides: dict[str, Any],
 
     settings = EnvSettings.from_kwargs(**{**(env_kw or {}), **overrides})
     return {"label": entry.label, "policy": entry.policy, "options": entry.options,
-            "kind": entry.kind, "env_kwargs": env_kw, "action_mode": settings.action_mode,
+            "kind": entry.kind, "realism": settings.realism, "variant_of": entry.variant_of,
+            "env_kwargs": env_kw, "action_mode": settings.action_mode,
             "stroke_limit_m": settings.stroke_limit_m, "runs": runs}
 
 
@@ -407,8 +476,9 @@ def observed_inputs(env_kwargs: dict[str, Any] | None) -> str:
 
     ``sensors`` (the 20 sensor channels), ``full state*`` (the state and the road under
     the wheels), ``true mass*`` or ``mass estimate`` (with its error's std), ``preview``
-    (the road ahead, or the wheelbase preview); ``*`` marks privileged inputs, which a bus
-    does not measure as such.
+    (the road ahead, or the wheelbase preview; ``camera preview NEAR-FAR m`` where the
+    look-ahead window starts ahead of the bumper or reports late); ``*`` marks privileged
+    inputs, which a bus does not measure as such.
     """
     from busuq.envs.settings import EnvSettings
 
@@ -417,12 +487,17 @@ def observed_inputs(env_kwargs: dict[str, Any] | None) -> str:
     if s.observe_mass:
         parts.append("true mass*" if s.mass_noise_std_kg == 0 else
                      f"mass estimate ({s.mass_noise_std_kg:g} kg)")
-    mode = getattr(s, "preview", "none")
+    mode = s.preview
     if mode != "none":
-        what = (f"preview {s.preview_distance_m:g} m" if mode == "lookahead"
+        near, far = s.preview_range_m
+        latency = s.preview_latency_applied_s
+        camera = mode == "lookahead" and (near > 0 or latency > 0)
+        what = (f"camera preview {near:g}-{far:g} m" if camera else
+                f"preview {s.preview_distance_m:g} m" if mode == "lookahead"
                 else "wheelbase preview")
-        noise = getattr(s, "preview_noise_std_m", 0.0)
-        parts.append(what + (f" (noise {1000 * noise:g} mm)" if noise else ""))
+        extra = ([f"noise {1000 * s.preview_noise_std_m:g} mm"] if s.preview_noise_std_m
+                 else []) + ([f"latency {1000 * latency:g} ms"] if latency else [])
+        parts.append(what + (f" ({', '.join(extra)})" if extra else ""))
     return " + ".join(parts)
 
 
@@ -464,7 +539,8 @@ def _row_stats(row: dict[str, Any], ref: dict[str, Any], groups: list[NDArray],
     out: dict[str, Any] = {
         "label": row["label"], "policy": row["policy"], "options": row["options"],
         "kind": row["kind"], "action_mode": row["action_mode"], "env_kwargs": row["env_kwargs"],
-        "inputs": observed_inputs(row["env_kwargs"]),
+        "realism": row["realism"], "variant_of": row["variant_of"],
+        "inputs": observed_inputs({**(row["env_kwargs"] or {}), "realism": row["realism"]}),
         "training_runs": len(row["runs"]) if row["kind"] == "learned" else 0,
         "metrics": {m: float(per[m].mean()) for m in METRICS},
         "wk_accel_rms_mps2": float(wk.mean()),
@@ -500,7 +576,110 @@ def _row_stats(row: dict[str, Any], ref: dict[str, Any], groups: list[NDArray],
 
 
 # ----------------------------------------------------------------------------- driver
+@dataclass(frozen=True)
+class _Unit:
+    """One row on one bus: what is evaluated, with which env keywords, and its run file."""
+
+    entry: Entry
+    overrides: dict[str, Any]
+    path: Path
+    key: dict[str, Any]
+
+
+def _units(entries: dict[str, list[Entry]], settings: dict[str, Any],
+           overrides: dict[str, Any], run_dir: Path) -> list[_Unit]:
+    """The evaluation units, bus by bus: ``runs/LABEL.json`` on the ideal bus,
+    ``runs/<realism>/LABEL.json`` on another."""
+    out = []
+    for realism, rows in entries.items():
+        env = {**overrides, "realism": realism}
+        folder = run_dir if realism == "ideal" else run_dir / realism
+        for e in rows:
+            key = {"format": _RUN_FORMAT, **settings, "env_overrides": env, "policy": e.policy,
+                   "options": e.options, "code": _code_hash(),
+                   "files": _files_hash(e.runs) if e.runs else None}
+            out.append(_Unit(e, env, folder / f"{_slug(e.label)}.json", _jsonable(key)))
+    return out
+
+
+def _cached_row(unit: _Unit) -> dict[str, Any] | None:
+    """The row saved in the unit's run file by a run with the same key, else None."""
+    if not unit.path.exists():
+        return None
+    try:
+        saved = json.loads(unit.path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not (isinstance(saved, dict) and saved.get("key") == unit.key):
+        return None
+    row = saved["row"]
+    row["cached"] = True
+    return row
+
+
+def _save_row(unit: _Unit, row: dict[str, Any]) -> None:
+    with atomic_open(unit.path) as fh:
+        json.dump({"key": unit.key, "row": row}, fh, allow_nan=False)
+
+
+def _evaluate_units(units: list[_Unit], seeds: list[int], batch_size: int, resume: bool,
+                    bar: Any, dask: dict[str, Any] | None) -> list[dict[str, Any]]:
+    """Every unit's row: from its run file (``resume``), else evaluated, serially in order
+    or on Dask (``dask``: the keywords of :func:`busuq.uq.dask_client`), each run file
+    written as its row arrives, so that a run killed midway resumes from the rows done."""
+    rows: list[dict[str, Any] | None] = [None] * len(units)
+    todo = []
+    for i, u in enumerate(units):
+        rows[i] = _cached_row(u) if resume else None
+        if rows[i] is None:
+            todo.append(i)
+        elif bar is not None:
+            bar.update(len(seeds) * max(1, len(u.entry.runs)))
+    if dask is None:
+        for i in todo:
+            u = units[i]
+            if bar is not None:
+                bar.set_postfix_str(u.entry.label if u.entry.realism == "ideal"
+                                    else f"{u.entry.label} ({u.entry.realism})")
+            rows[i] = _jsonable(_evaluate_entry(u.entry, seeds, u.overrides, batch_size, bar))
+            _save_row(u, rows[i])
+        return rows  # type: ignore[return-value]
+    import uuid
+
+    from distributed import as_completed
+
+    from busuq.uq import dask_client
+
+    token = uuid.uuid4().hex[:8]  # task keys only; never affects the numbers
+    with dask_client(**dask) as client:
+        futures = {client.submit(_evaluate_entry, units[i].entry, seeds, units[i].overrides,
+                                 batch_size, None, key=f"busuq-benchmark-{token}-{i:04d}",
+                                 pure=False): i for i in todo}
+        for fut in as_completed(futures):
+            i = futures[fut]
+            rows[i] = _jsonable(fut.result())  # re-raises a row's error here
+            _save_row(units[i], rows[i])
+            if bar is not None:
+                bar.update(len(seeds) * max(1, len(units[i].entry.runs)))
+    return rows  # type: ignore[return-value]
+
+
+def check_realisms(realisms: Sequence[str] | None) -> list[str]:
+    """The buses of a benchmark (default ``["ideal"]``): realism profiles, each once."""
+    if realisms is None:
+        return ["ideal"]
+    out = [check_realism(r) for r in realisms]
+    if not out:
+        raise ValueError("realisms=[] is empty; name at least one of the env's realism "
+                         "profiles")
+    twice = sorted({r for r in out if out.count(r) > 1})
+    if twice:
+        raise ValueError(f"realisms: {twice} named more than once")
+    return out
+
+
 def run_benchmark(out_dir: str | Path, *, policies: Sequence[str] | None = None,
+                  realisms: Sequence[str] | None = None,
                   episodes: int = DEFAULT_EPISODES, seed: int = DEFAULT_SEED,
                   duration_s: float | None = None, previews: Sequence[str] | None = None,
                   preview_distance_m: float | None = None, preview_points: int | None = None,
@@ -508,13 +687,18 @@ def run_benchmark(out_dir: str | Path, *, policies: Sequence[str] | None = None,
                   design_realisms: Sequence[str] | None = None, batch_size: int = 256,
                   n_resamples: int = 10_000, confidence: float = 0.95,
                   bootstrap_seed: int = 0, resume: bool = True,
-                  progress: bool = False, command: str | None = None) -> dict[str, Any]:
+                  progress: bool = False, command: str | None = None,
+                  workers: int | None = None, scheduler: str | None = None,
+                  client: Any = None) -> dict[str, Any]:
     """Run the control benchmark and write its files (see the module docstring).
 
     Args:
         out_dir: the output folder.
         policies, previews, preview_distance_m, preview_points, design_masses,
             design_realisms: the rows (:func:`benchmark_entries`).
+        realisms: the buses, the env's realism profiles (default ``["ideal"]``); with the
+            ideal bus and another, the report places them side by side with each row's
+            reality gap (:func:`reality_gap`).
         episodes: episodes per controller (the same for all; at least 20, two per mass
             decile).
         seed: evaluation seed index (reset seeds :func:`busuq.evaluation.eval_seeds`).
@@ -527,83 +711,70 @@ def run_benchmark(out_dir: str | Path, *, policies: Sequence[str] | None = None,
         resume: reuse ``runs/LABEL.json`` files of an earlier run with the same settings.
         progress: show a progress bar (stderr).
         command: the command line to print in the report.
+        workers, scheduler, client: evaluate the rows on Dask
+            (:func:`busuq.uq.dask_client`: a loopback cluster of ``workers`` processes, the
+            scheduler at ``tcp://host:port``, or a given client), one task per row and bus;
+            the numbers are the serial run's, bit for bit (the cost column is measured
+            where each row ran).
 
     Returns:
         The contents of ``benchmark.json``.
     """
+    from busuq.uq import check_dask
+
     check_count("episodes", episodes, 2 * DECILES)
     check_count("seed", seed, 0)
     check_count("batch_size", batch_size)
     check_count("n_resamples", n_resamples, 100)
     check_number("confidence", confidence, "", 0.0, 1.0, lo_open=True, hi_open=True)
+    check_dask(workers, scheduler)
+    buses = check_realisms(realisms)
     overrides: dict[str, Any] = {}
     if duration_s is not None:
         overrides["episode_duration_s"] = check_number("duration_s", duration_s, "s", 0.0,
                                                        600.0, lo_open=True)
-    entries = benchmark_entries(policies, previews=previews,
-                                preview_distance_m=preview_distance_m,
-                                preview_points=preview_points, design_masses=design_masses,
-                                design_realisms=design_realisms)
+    rows_kw = {"previews": previews, "preview_distance_m": preview_distance_m,
+               "preview_points": preview_points, "design_masses": design_masses,
+               "design_realisms": design_realisms}
+    entries = {r: benchmark_entries(policies, **rows_kw, realism=r) for r in buses}
     out = Path(out_dir)
-    run_dir = out / "runs"
     seeds = eval_seeds(seed, episodes)
     settings = {"episodes": episodes, "seed": seed, "eval_seeds": [seeds[0], seeds[-1]],
                 "env_overrides": overrides, "batch_size": batch_size}
-    from busuq.envs.settings import EnvSettings
-
+    units = _units(entries, settings, overrides, out / "runs")
+    dask = (None if workers is None and scheduler is None and client is None
+            else {"workers": workers, "scheduler": scheduler, "client": client})
     t_start = time.perf_counter()
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
-        total = sum(episodes * max(1, len(e.runs)) for e in entries)
+        total = sum(episodes * max(1, len(u.entry.runs)) for u in units)
         bar = tqdm(total=total, desc="benchmark", unit="episode", file=sys.stderr,
                    dynamic_ncols=True)
-    rows: list[dict[str, Any]] = []
     try:
-        for e in entries:
-            key = {"format": _RUN_FORMAT, **settings, "policy": e.policy,
-                   "options": e.options, "code": _code_hash(),
-                   "files": _files_hash(e.runs) if e.runs else None}
-            path = run_dir / f"{_slug(e.label)}.json"
-            if bar is not None:
-                bar.set_postfix_str(e.label)
-            row = None
-            if resume and path.exists():
-                try:
-                    saved = json.loads(path.read_text(encoding="utf-8"))
-                except (OSError, ValueError):
-                    saved = None
-                if isinstance(saved, dict) and saved.get("key") == _jsonable(key):
-                    row = saved["row"]
-                    row["cached"] = True
-                    if bar is not None:
-                        bar.update(episodes * max(1, len(e.runs)))
-            if row is None:
-                row = _jsonable(_evaluate_entry(e, seeds, overrides, batch_size, bar))
-                with atomic_open(path) as fh:
-                    json.dump({"key": _jsonable(key), "row": row}, fh, allow_nan=False)
-            if rows:
-                for r in row["runs"]:
-                    _check_paired(r, rows[0]["runs"][0], e.label)
-            rows.append(row)
+        rows = _evaluate_units(units, seeds, batch_size, resume, bar, dask)
     finally:
         if bar is not None:
             bar.close()
     ref = rows[0]["runs"][0]
+    for u, row in zip(units, rows, strict=True):
+        for r in row["runs"]:
+            _check_paired(r, ref, u.entry.label)
     groups = decile_groups(np.asarray(ref["mass_kg"]), DECILES)
+    stats: dict[str, list[dict[str, Any]]] = {}
+    for bus in buses:
+        bus_rows = [row for u, row in zip(units, rows, strict=True) if u.entry.realism == bus]
+        stats[bus] = _ranked([_row_stats(r, bus_rows[0]["runs"][0], groups, n_resamples,
+                                         confidence, bootstrap_seed) for r in bus_rows])
+    from busuq.envs.settings import EnvSettings
+
     masses = np.asarray(ref["mass_kg"], float)
-    stats = [_row_stats(r, ref, groups, n_resamples, confidence, bootstrap_seed)
-             for r in rows]
-    order = sorted(range(len(stats)),
-                   key=lambda i: (stats[i]["wk_change_vs_passive"]["value"], i))
-    ranked = [stats[i] for i in order]
-    for k, s in enumerate(ranked):
-        s["rank"] = k + 1
     classes = [str(c) for c in ref["road_class"]]
     result: dict[str, Any] = {
         "study": "benchmark",
         "settings": {**settings,
+                     "realisms": buses,
                      "duration_s": overrides.get("episode_duration_s",
                                                  EnvSettings().episode_duration_s),
                      "previews": list(previews) if previews else None,
@@ -622,33 +793,193 @@ def run_benchmark(out_dir: str | Path, *, policies: Sequence[str] | None = None,
         "deciles": {"mass_ranges_kg": [[float(masses[g].min()), float(masses[g].max())]
                                        for g in groups],
                     "episodes": [int(g.size) for g in groups]},
-        "controllers": ranked,
-        "machine": {"cpu_count": os.cpu_count(),
-                    "load_average_1min": float(os.getloadavg()[0])},
-        "wall_s": time.perf_counter() - t_start,
-        "command": command,
     }
+    if len(buses) == 1:
+        result["controllers"] = stats[buses[0]]
+    else:
+        result["buses"] = {bus: {"controllers": stats[bus]} for bus in buses}
+        by_bus = {bus: [row for u, row in zip(units, rows, strict=True)
+                        if u.entry.realism == bus] for bus in buses}
+        if "ideal" in buses:
+            result["reality_gap"] = {
+                bus: reality_gap(by_bus["ideal"], by_bus[bus], stats["ideal"], stats[bus],
+                                 bus=bus, n_resamples=n_resamples, confidence=confidence,
+                                 bootstrap_seed=bootstrap_seed)
+                for bus in buses if bus != "ideal"}
+    result.update({"machine": {"cpu_count": os.cpu_count(),
+                               "load_average_1min": float(os.getloadavg()[0])},
+                   "wall_s": time.perf_counter() - t_start,
+                   "executor": ("serial" if dask is None else
+                                f"dask ({workers} workers)" if workers is not None else
+                                "dask (scheduler)" if scheduler is not None else
+                                "dask (client)"),
+                   "command": command})
     _write_outputs(out, result)
     return result
 
 
+def _ranked(stats: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The rows sorted by W_k change (ties by order), each with its ``rank``."""
+    order = sorted(range(len(stats)),
+                   key=lambda i: (stats[i]["wk_change_vs_passive"]["value"], i))
+    ranked = [stats[i] for i in order]
+    for k, st in enumerate(ranked):
+        st["rank"] = k + 1
+    return ranked
+
+
+# ----------------------------------------------------------------------------- reality gap
+def _per_run(row: dict[str, Any], metric: str) -> NDArray:
+    return np.array([r["per_episode"][metric] for r in row["runs"]], float)
+
+
+def _gap(a: dict[str, Any], ref_a: dict[str, Any], b: dict[str, Any], ref_b: dict[str, Any],
+         metric: str, paired_runs: bool, rng: np.random.Generator, n_resamples: int,
+         confidence: float) -> dict[str, float]:
+    """change(b) - change(a) on the same episodes, with its interval."""
+    xa, xb = _per_run(a, metric), _per_run(b, metric)
+    ra = np.asarray(ref_a["runs"][0]["per_episode"][metric], float)
+    rb = np.asarray(ref_b["runs"][0]["per_episode"][metric], float)
+    if xa.shape[0] == 1 and xb.shape[0] == 1:
+        iv = paired_gap_interval(xa[0], ra, xb[0], rb, rng=rng, n_resamples=n_resamples,
+                                 confidence=confidence)
+    else:
+        iv = hierarchical_gap_interval(xa, ra, xb, rb, paired_runs=paired_runs, rng=rng,
+                                       n_resamples=n_resamples, confidence=confidence)
+    return iv.to_dict()
+
+
+def reality_gap(base_rows: list[dict[str, Any]], rows: list[dict[str, Any]],
+                base_stats: list[dict[str, Any]], stats: list[dict[str, Any]], *,
+                bus: str = "as_built", n_resamples: int = 10_000, confidence: float = 0.95,
+                bootstrap_seed: int = 0) -> dict[str, Any]:
+    """Each row's change on another bus against its change on the ideal bus.
+
+    Args:
+        base_rows, rows: the evaluated rows (per-episode values) on the ideal bus and on
+            the other bus, passive first in both, on the same episodes.
+        base_stats, stats: their statistics (:func:`_row_stats`, ranked).
+        bus: the other bus's name (the key of its values beside ``"ideal"``).
+        n_resamples, confidence, bootstrap_seed: as for :func:`run_benchmark`.
+
+    Returns:
+        ``{"rows": [...], "ideal_design": [...]}``. ``rows``: every label on both buses
+        (passive aside), in the other bus's rank order, with the policy run on each bus,
+        ``designed_for_the_bus`` (a model-based controller designed for the bus it runs
+        on), its rank on each bus among these rows, its changes on both (keys ``"ideal"``
+        and ``bus``), and the gaps ``wk_gap`` and ``wheel_load_gap``:
+        change on the other bus minus change on the ideal bus (fractions; x 100 = points;
+        positive: worse on the other bus), with paired BCa intervals over the episodes, or
+        the two-stage bootstrap for a learned policy of several runs (its runs paired
+        where the same policy runs on both buses). ``ideal_design``: each model-based
+        controller's ideal design on the other bus (:attr:`Entry.variant_of`), its gap
+        against the row on the ideal bus, and ``modelling_buys``: its change minus the
+        change of the design for that bus, on that bus (positive: the design that models
+        the bus is better by that much).
+    """
+    base = {r["label"]: r for r in base_rows}
+    other = {r["label"]: r for r in rows}
+    bst = {c["label"]: c for c in base_stats}
+    ost = {c["label"]: c for c in stats}
+    ref_a, ref_b = base_rows[0], rows[0]
+    pairs = [c["label"] for c in stats if c["label"] in base and c["label"] != REFERENCE]
+    rank_a = {lab: k + 1 for k, lab in enumerate(
+        sorted(pairs, key=lambda lab: (bst[lab]["wk_change_vs_passive"]["value"], lab)))}
+    rank_b = {lab: k + 1 for k, lab in enumerate(pairs)}  # stats are ranked already
+
+    def rng(label: str) -> np.random.Generator:
+        return np.random.default_rng([bootstrap_seed, zlib.crc32(f"gap:{label}".encode())])
+
+    from busuq.controllers import CONTROLLERS
+
+    out_rows = []
+    for lab in pairs:
+        a, b = base[lab], other[lab]
+        same = a["policy"] == b["policy"] and len(a["runs"]) == len(b["runs"])
+        g = rng(lab)
+        cls = CONTROLLERS.get(b["policy"]) if b["kind"] == "controller" else None
+        designed = (cls is not None and "design_realism" in controller_options(cls)
+                    and b["options"].get("design_realism") is None)
+        out_rows.append({
+            "label": lab, "kind": b["kind"], "action_mode": b["action_mode"],
+            "policy": {"ideal": a["policy"], bus: b["policy"]},
+            "same_policy": bool(same), "designed_for_the_bus": bool(designed),
+            "training_runs": {"ideal": len(a["runs"]) if a["kind"] == "learned" else 0,
+                              bus: len(b["runs"]) if b["kind"] == "learned" else 0},
+            "rank": {"ideal": rank_a[lab], bus: rank_b[lab]},
+            "wk_change_vs_passive": {"ideal": bst[lab]["wk_change_vs_passive"],
+                                     bus: ost[lab]["wk_change_vs_passive"]},
+            "wheel_load_change_vs_passive": {
+                "ideal": bst[lab]["wheel_load_change_vs_passive"],
+                bus: ost[lab]["wheel_load_change_vs_passive"]},
+            "wk_gap": _gap(a, ref_a, b, ref_b, "wk_accel_rms_mps2", same, g, n_resamples,
+                           confidence),
+            "wheel_load_gap": _gap(a, ref_a, b, ref_b, "wheel_load_rms_n", same, g,
+                                   n_resamples, confidence)})
+    designs = []
+    for c in stats:
+        base_label = c.get("variant_of")
+        if base_label is None or base_label not in base or base_label not in other:
+            continue
+        v, g = other[c["label"]], rng(c["label"])
+        designs.append({
+            "label": c["label"], "variant_of": base_label,
+            "wk_change_vs_passive": c["wk_change_vs_passive"],
+            "wk_change_of_the_design_for_the_bus": ost[base_label]["wk_change_vs_passive"],
+            "wk_gap": _gap(base[base_label], ref_a, v, ref_b, "wk_accel_rms_mps2", True, g,
+                           n_resamples, confidence),
+            "modelling_buys": _gap(other[base_label], ref_b, v, ref_b, "wk_accel_rms_mps2",
+                                   True, g, n_resamples, confidence)})
+    return {"rows": out_rows, "ideal_design": designs}
+
+
+def benchmark_files(realisms: Sequence[str] | None = None) -> tuple[str, ...]:
+    """The files :func:`run_benchmark` writes together at the end: :data:`BENCHMARK_FILES`
+    for one bus; for several ``benchmark.json``, ``report.md``, ``reality_gap.png`` and
+    ``improvement_<realism>.png``, ``deciles_<realism>.png`` per bus."""
+    buses = check_realisms(realisms)
+    if len(buses) == 1:
+        return BENCHMARK_FILES
+    return ("benchmark.json", "report.md", *(("reality_gap.png",) if "ideal" in buses else ()),
+            *(f"{kind}_{bus}.png" for bus in buses for kind in ("improvement", "deciles")))
+
+
+def _bus_result(result: dict[str, Any], bus: str) -> dict[str, Any]:
+    """One bus's part of a several-bus result, shaped as a one-bus result."""
+    return {**{k: v for k, v in result.items() if k not in ("buses", "reality_gap")},
+            "controllers": result["buses"][bus]["controllers"]}
+
+
 def _write_outputs(out: Path, result: dict[str, Any]) -> None:
-    """All of :data:`BENCHMARK_FILES` or none: temporary files renamed at the end."""
+    """All of :func:`benchmark_files` or none: temporary files renamed at the end."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    buses = result["settings"]["realisms"]
     text = benchmark_markdown(result)
     blob = json.dumps(_jsonable(result), indent=1, allow_nan=False)
+    figures: list[tuple[str, Callable[[Any], Any]]] = []
+    if "buses" not in result:
+        figures = [("improvement.png", lambda p: _plot_improvement(result, p)),
+                   ("deciles.png", lambda p: _plot_deciles(result, p))]
+    else:
+        if "reality_gap" in result:
+            figures.append(("reality_gap.png", lambda p: _plot_gap(result, p)))
+        for bus in buses:
+            one = _bus_result(result, bus)
+            figures += [(f"improvement_{bus}.png",
+                         lambda p, one=one: _plot_improvement(one, p)),
+                        (f"deciles_{bus}.png", lambda p, one=one: _plot_deciles(one, p))]
+    names = ["benchmark.json", "report.md", *(name for name, _ in figures)]
     with contextlib.ExitStack() as stack:
         tmp = {name: stack.enter_context(atomic_path(out / name, suffix=Path(name).suffix))
-               for name in BENCHMARK_FILES}
+               for name in names}
         tmp["benchmark.json"].write_text(blob, encoding="utf-8")
         tmp["report.md"].write_text(text, encoding="utf-8")
-        for name, draw in (("improvement.png", _plot_improvement),
-                           ("deciles.png", _plot_deciles)):
-            fig = draw(result, plt)
+        for name, draw in figures:
+            fig = draw(plt)
             try:
                 fig.savefig(tmp[name], dpi=90)
             finally:
@@ -661,18 +992,22 @@ def _pct(iv: dict[str, float], digits: int = 1) -> str:
             f"{100 * iv['high']:+.{digits}f}]")
 
 
-def benchmark_markdown(result: dict[str, Any]) -> str:
-    """The benchmark as Markdown: settings, the ranked table, the per-decile table."""
+#: How the report names a bus.
+BUS_NAMES = {"ideal": "the ideal bus", "as_built": "the bus as built"}
+
+
+def _bus_name(bus: str) -> str:
+    return BUS_NAMES.get(bus, f"the {bus} bus")
+
+
+def _intro_lines(result: dict[str, Any], every: str) -> list[str]:
     s = result["settings"]
     ep = result["episodes"]
     conf = round(100 * s["confidence"])
     mach = result["machine"]
-    lines = ["# Control benchmark", ""]
-    if result.get("command"):
-        lines += [f"Regenerate: `{result['command']}`", ""]
     classes = ", ".join(f"{c} {n}" for c, n in ep["road_classes"].items())
-    lines += [
-        f"{s['episodes']} episodes per controller, the same for every controller (reset "
+    return [
+        f"{s['episodes']} episodes per controller, the same for every controller{every} (reset "
         f"seeds {s['eval_seeds'][0]}..{s['eval_seeds'][1]}, evaluation seed index "
         f"{s['seed']}): the env's defaults (real fleet truncated to the bus's range, "
         f"{ep['mass_range_kg'][0]:,.0f}-{ep['mass_range_kg'][1]:,.0f} kg drawn, mean "
@@ -691,6 +1026,13 @@ def benchmark_markdown(result: dict[str, Any]) -> str:
         "bus-step, the env's `step` per bus-step in brackets (same run; "
         f"{mach['cpu_count']} cores, load {mach['load_average_1min']:.1f}).",
         "",
+    ]
+
+
+def _table_lines(result: dict[str, Any], level: str, figures: tuple[str, str]) -> list[str]:
+    """One bus's ranked table, per-decile tables and figures (``level``: the headings')."""
+    conf = round(100 * result["settings"]["confidence"])
+    lines = [
         "Inputs: what the controller observes (`*`: privileged, not measured on a bus as "
         "such: the full state includes the road under the wheels).",
         "",
@@ -731,16 +1073,99 @@ def benchmark_markdown(result: dict[str, Any]) -> str:
                 + [f"| {c['label']} | " + " | ".join(cell(x) for x in c["deciles"]) + " |"
                    for c in rows])
 
-    lines += ["", f"## W_k change per mass decile (%, {conf} % interval)", "",
+    lines += ["", f"{level} W_k change per mass decile (%, {conf} % interval)", "",
               "Deciles of the episodes' masses (equal episode counts): " + "; ".join(
                   f"D{k + 1} {lo:,.0f}-{hi:,.0f} kg" for k, (lo, hi)
                   in enumerate(d["mass_ranges_kg"])) + ".", ""]
     lines += decile_table(lambda x: _pct(x["wk_change_vs_passive"], 0))
-    lines += ["", "## Wheel-load change per mass decile (%)", ""]
+    lines += ["", f"{level} Wheel-load change per mass decile (%)", ""]
     lines += decile_table(lambda x: f"{100 * x['wheel_load_change_vs_passive']['value']:+.1f}")
-    lines += ["", "![improvement per controller](improvement.png)", "",
-              "![improvement per mass decile](deciles.png)", ""]
+    lines += ["", f"![improvement per controller]({figures[0]})", "",
+              f"![improvement per mass decile]({figures[1]})", ""]
+    return lines
+
+
+def benchmark_markdown(result: dict[str, Any]) -> str:
+    """The benchmark as Markdown: settings, the ranked table, the per-decile table; with
+    several buses the side-by-side table of ranks and reality gaps first, then each bus's
+    tables."""
+    lines = ["# Control benchmark", ""]
+    if "buses" in result:
+        buses = result["settings"]["realisms"]
+        lines = ["# Control benchmark: " + " and ".join(_bus_name(b) for b in buses), ""]
+    if result.get("command"):
+        lines += [f"Regenerate: `{result['command']}`", ""]
+    if "buses" not in result:
+        lines += _intro_lines(result, "")
+        return "\n".join(lines + _table_lines(result, "##", ("improvement.png",
+                                                              "deciles.png")))
+    lines += _intro_lines(result, " and every bus")
+    for bus, gap in result.get("reality_gap", {}).items():
+        lines += _gap_lines(result, bus, gap)
+    for bus in buses:
+        lines += [f"## {_bus_name(bus)[0].upper()}{_bus_name(bus)[1:]}", ""]
+        lines += _table_lines(_bus_result(result, bus), "###",
+                              (f"improvement_{bus}.png", f"deciles_{bus}.png"))
     return "\n".join(lines)
+
+
+def _gap_lines(result: dict[str, Any], bus: str, gap: dict[str, Any]) -> list[str]:
+    """The side-by-side table of the ideal bus and ``bus``, and the ideal designs on it."""
+    conf = round(100 * result["settings"]["confidence"])
+    name = _bus_name(bus)
+    lines = [
+        f"## The ideal bus and {name}, side by side", "",
+        f"Rank: among the rows on both buses (passive aside), on each bus. Reality gap: the "
+        f"W_k change on {name} minus the W_k change on the ideal bus, in points (positive: "
+        f"worse on {name}), on the same episodes, with its {conf} % interval (paired BCa "
+        "bootstrap over the episodes, drawn once for both buses; for a learned policy of "
+        "several training runs the two-stage bootstrap, its runs paired where the same "
+        "policy runs on both buses); the same for the wheel load. A model-based controller "
+        "is designed for the bus it runs on; a learned policy `NAME` runs on "
+        f"{name} as `NAME_{bus}` where that policy is shipped (column 'on {name}').", "",
+        f"| controller | mode | rank: ideal | rank: {bus} | W_k change: ideal (%) "
+        f"| W_k change: {bus} (%) | reality gap: W_k (points) "
+        f"| reality gap: wheel load (points) | on {name} |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for g in gap["rows"]:
+        runs = g["training_runs"]
+        if g["kind"] == "learned":
+            what = g["policy"][bus] + (f" ({runs[bus]} runs)" if runs[bus] > 1 else "")
+            what += " (the same policy)" if g["same_policy"] else ""
+        else:
+            what = f"designed for {bus}" if g["designed_for_the_bus"] else "the same controller"
+        lab = g["label"] + (f" ({runs['ideal']} runs)" if runs["ideal"] > 1 else "")
+        lines.append(
+            f"| {lab} | {g['action_mode']} | {g['rank']['ideal']} | {g['rank'][bus]} | "
+            f"{_pct(g['wk_change_vs_passive']['ideal'])} | "
+            f"{_pct(g['wk_change_vs_passive'][bus])} | {_pct(g['wk_gap'])} | "
+            f"{_pct(g['wheel_load_gap'])} | {what} |")
+    fallback = [g["label"] for g in gap["rows"]
+                if g["kind"] == "learned" and g["same_policy"]]
+    if fallback:
+        lines += ["", f"No policy trained for {name} is shipped for " + ", ".join(fallback)
+                  + f": the ideal bus's policy runs on {name} too (its gap is the cost of "
+                  "the imperfections to a policy that does not know them)."]
+    if gap["ideal_design"]:
+        lines += [
+            "", f"### What modelling the bus buys: the ideal designs on {name}", "",
+            f"Each model-based controller designed for the ideal bus, run on {name}, beside "
+            f"its design for {name} (the row above). Modelling buys: the ideal design's W_k "
+            f"change minus the change of the design for {name}, on {name}, in points "
+            "(positive: modelling the lag, the delay, the noise and the camera is better by "
+            f"that much; paired BCa, {conf} %). Gap: the ideal design on {name} against "
+            "the same controller on the ideal bus.", "",
+            f"| controller | W_k change: design for {bus} (%) | W_k change: ideal design (%) "
+            "| modelling buys (points) | reality gap of the ideal design (points) |",
+            "|---|---|---|---|---|"]
+        for d in gap["ideal_design"]:
+            lines.append(
+                f"| {d['variant_of']} | {_pct(d['wk_change_of_the_design_for_the_bus'])} | "
+                f"{_pct(d['wk_change_vs_passive'])} | {_pct(d['modelling_buys'])} | "
+                f"{_pct(d['wk_gap'])} |")
+    lines += ["", "![W_k change on both buses and the reality gap](reality_gap.png)", ""]
+    return lines
 
 
 def _plot_improvement(result: dict[str, Any], plt: Any) -> Any:
@@ -798,3 +1223,38 @@ def _plot_deciles(result: dict[str, Any], plt: Any) -> Any:
     fig.tight_layout()
     return fig
 
+
+
+def _plot_gap(result: dict[str, Any], plt: Any) -> Any:
+    """W_k improvement on the ideal bus and on each other bus, and the reality gap."""
+    gaps = result["reality_gap"]
+    bus, gap = next(iter(gaps.items()))
+    rows = gap["rows"]
+    n = max(1, len(rows))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 1.2 + 0.36 * n), sharey=True)
+    y = np.arange(len(rows))[::-1]
+    conf = round(100 * result["settings"]["confidence"])
+
+    def bars(ax: Any, ivs: list[dict[str, float]], dy: float, color: str, label: str,
+             sign: float) -> None:
+        v = np.array([sign * 100 * iv["value"] for iv in ivs])
+        lo = np.array([100 * min(sign * iv["low"], sign * iv["high"]) for iv in ivs])
+        hi = np.array([100 * max(sign * iv["low"], sign * iv["high"]) for iv in ivs])
+        ax.barh(y + dy, v, height=0.38, color=color, alpha=0.8, label=label)
+        ax.errorbar(v, y + dy, xerr=[v - lo, hi - v], fmt="none", ecolor="k", capsize=2,
+                    lw=1)
+
+    bars(axes[0], [g["wk_change_vs_passive"]["ideal"] for g in rows], 0.2, "tab:blue",
+         "ideal bus", -1.0)
+    bars(axes[0], [g["wk_change_vs_passive"][bus] for g in rows], -0.2, "tab:red",
+         _bus_name(bus), -1.0)
+    axes[0].set(xlabel=f"W_k RMS improvement over passive (%), {conf} % interval")
+    axes[0].legend(fontsize=8, loc="lower right")
+    bars(axes[1], [g["wk_gap"] for g in rows], 0.0, "tab:gray", "gap", 1.0)
+    axes[1].set(xlabel=f"reality gap: W_k change on {_bus_name(bus)} minus ideal (points)")
+    for ax in axes:
+        ax.axvline(0, color="grey", lw=0.8)
+        ax.grid(axis="x", alpha=0.3)
+    axes[0].set_yticks(y, [g["label"] for g in rows], fontsize=8)
+    fig.tight_layout()
+    return fig
