@@ -58,6 +58,7 @@ from busuq.uq.propagation import (
     PROPAGATION_METHODS,
     PCEResult,
     SampleResult,
+    StratifiedSobol,
     from_chaospy,
     loo_errors,
     monte_carlo,
@@ -65,6 +66,7 @@ from busuq.uq.propagation import (
     pce,
     propagate,
     quasi_monte_carlo,
+    stratified_sobol,
     to_chaospy,
 )
 from busuq.uq.sampling import (
@@ -109,6 +111,7 @@ __all__ = [
     "SAMPLING_METHODS",
     "SampleResult",
     "SkewNormal",
+    "StratifiedSobol",
     "Truncated",
     "as_joint",
     "as_rng",
@@ -147,6 +150,7 @@ __all__ = [
     "sample_inputs",
     "sample_seeds",
     "save_distribution",
+    "stratified_sobol",
     "to_chaospy",
     "uniform_points",
 ]

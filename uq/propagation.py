@@ -55,6 +55,8 @@ __all__ = [
     "n_terms",
     "loo_errors",
     "select_regression_degree",
+    "stratified_sobol",
+    "StratifiedSobol",
     "PROPAGATION_METHODS",
     "DEFAULT_N_VALIDATION",
 ]
@@ -611,6 +613,100 @@ def pce(
         germ_nodes=xi, inputs=x, outputs=y, weights=w, joint=j, **validation, **loo,
         degree_selection=selection, degree_errors=degree_errors,
     )
+
+
+@dataclass
+class StratifiedSobol:
+    """Moments and Sobol indices of ``y(x, k)`` with a discrete input ``k`` and one PCE of
+    the continuous inputs ``x`` per level of ``k`` (:func:`stratified_sobol`).
+
+    Attributes:
+        mean, variance: of ``y`` over ``x`` and ``k``, shape ``(...)``.
+        sobol_first, sobol_total: shape ``(d + 1, ...)``: the ``d`` continuous inputs in
+            the order of the expansions' Joint, then the discrete input (0 where the
+            variance is 0).
+        level_means: ``E[y | k]`` per level, shape ``(levels, ...)``.
+    """
+
+    mean: np.ndarray
+    variance: np.ndarray
+    sobol_first: np.ndarray
+    sobol_total: np.ndarray
+    level_means: np.ndarray
+
+
+def stratified_sobol(results: Any, weights: Any) -> StratifiedSobol:
+    """Sobol indices of a model with one discrete input, from one PCE per level.
+
+    ``results[k]`` expands ``y(x, k)`` over the continuous inputs ``x`` (the same Joint and
+    germ at every level); level ``k`` has probability ``weights[k]``. With the levels'
+    coefficients on one orthonormal basis (the union of their multi-indices, absent terms
+    0), ``c^k_a``, and their average ``cbar_a = sum_k w_k c^k_a``, the exact variance
+    decomposition of the expansion in ``(x, k)`` is
+
+    - ``V = sum_k w_k sum_a (c^k_a)^2 - mean^2``, ``mean = cbar_0``;
+    - input ``j`` of ``x``: first order ``sum_{a only j} cbar_a^2 / V`` (the variance of
+      ``E[y | x_j]``), total ``sum_k w_k sum_{a: a_j > 0} (c^k_a)^2 / V``;
+    - the discrete input: first order ``sum_k w_k (c^k_0 - mean)^2 / V`` (the variance of
+      ``E[y | k]``), total ``1 - sum_{a != 0} cbar_a^2 / V`` (one minus the variance of
+      ``E[y | x]``).
+
+    This is what one expansion in ``(x, k)`` with a complete basis in ``k`` (a discrete
+    input of L levels is spanned by polynomials of degree < L on them) would give, so an
+    integer input keeps the polynomial chaos exact in it instead of fitting a step.
+
+    Example:
+        >>> import numpy as np
+        >>> from busuq.uq import FromScipy, pce, stratified_sobol
+        >>> from scipy import stats
+        >>> u = [FromScipy(stats.uniform(0.0, 1.0))]
+        >>> fits = [pce(lambda x, k=k: x[:, 0] + k, u, 5, fit="regression", germ="uniform",
+        ...             degree=1, rng=0) for k in (0, 1)]
+        >>> r = stratified_sobol(fits, [0.5, 0.5])   # Var x = 1/12, Var k = 1/4
+        >>> [round(float(v), 12) for v in (r.mean, r.variance, *r.sobol_first)]
+        [1.0, 0.333333333333, 0.25, 0.75]
+    """
+    res = list(results)
+    w = np.asarray(weights, dtype=float)
+    if not res or w.shape != (len(res),):
+        raise ValueError(f"weights of shape {w.shape}: expected one per expansion "
+                         f"({len(res)})")
+    if np.any(w < 0) or not math.isclose(float(w.sum()), 1.0, rel_tol=1e-12):
+        raise ValueError(f"weights={w.tolist()} must be non-negative and sum to 1")
+    d = res[0].joint.dim
+    if any(r.joint.dim != d or r.germ != res[0].germ for r in res):
+        raise ValueError("stratified_sobol: every expansion needs the same inputs and germ")
+    terms = sorted({tuple(int(v) for v in m) for r in res for m in r.multi_indices},
+                   key=lambda m: (sum(m), tuple(-v for v in m)))
+    index = {m: i for i, m in enumerate(terms)}
+    shape = res[0].coefficients.shape[1:]
+    c = np.zeros((len(res), len(terms), *shape))
+    for k, r in enumerate(res):
+        for m, coef in zip(r.multi_indices, r.coefficients, strict=True):
+            c[k, index[tuple(int(v) for v in m)]] = coef
+    multi = np.asarray(terms, dtype=int).reshape(len(terms), d)
+    zero = index[(0,) * d]
+    cbar = np.tensordot(w, c, axes=1)  # (P, ...)
+    mean = cbar[zero]
+    second = np.tensordot(w, np.sum(c**2, axis=1), axes=1)
+    variance = second - mean**2
+    nz = multi > 0
+    only = nz & (nz.sum(axis=1, keepdims=True) == 1)
+    first = np.zeros((d + 1, *shape))
+    total = np.zeros((d + 1, *shape))
+    c2w = np.tensordot(w, c**2, axes=1)  # (P, ...): sum_k w_k (c^k_a)^2
+    for j in range(d):
+        first[j] = np.tensordot(only[:, j].astype(float), cbar**2, axes=1)
+        total[j] = np.tensordot(nz[:, j].astype(float), c2w, axes=1)
+    first[d] = np.tensordot(w, (c[:, zero] - mean) ** 2, axes=1)
+    explained = np.tensordot(nz.any(axis=1).astype(float), cbar**2, axes=1)
+    total[d] = variance - explained
+    with np.errstate(divide="ignore", invalid="ignore"):
+        pos = variance > 0
+        first = np.where(pos, first / np.where(pos, variance, 1.0), 0.0)
+        total = np.where(pos, total / np.where(pos, variance, 1.0), 0.0)
+    return StratifiedSobol(mean=mean, variance=variance, sobol_first=first,
+                           sobol_total=total, level_means=c[:, zero].copy())
 
 
 def propagate(model: Model, dists: Any, method: str = "mc", n: int | None = None,

@@ -19,6 +19,7 @@ from busuq.uq import (
     pce,
     propagate,
     quasi_monte_carlo,
+    stratified_sobol,
     to_chaospy,
 )
 
@@ -300,3 +301,62 @@ def test_degree_criterion_reduces_the_per_output_errors():
     assert pooled.degree == 2  # the quadratic is exact from degree 2 and outweighs the rest
     assert small.degree == alone.degree != 2
     assert small.degree_errors == pytest.approx(alone.degree_errors, rel=1e-9)
+
+
+def test_stratified_sobol_indices_of_a_model_with_a_discrete_input():
+    """y = x1 + k x2 + k / 2, x1, x2 ~ U(-1, 1), k uniform on {0, 1, 2}: V = 19/18 and the
+    closed-form indices S = (6, 6, 3) / 19, T = (6, 10, 7) / 19 (x1, x2, k), from one exact
+    degree-2 regression per level; and the ishigami function split on a 3-level x3."""
+    u = [FromScipy(stats.uniform(-1.0, 2.0)) for _ in range(2)]
+    fits = [pce(lambda x, k=k: x[:, 0] + k * x[:, 1] + 0.5 * k, u, 12, fit="regression",
+                germ="uniform", rng=k, degree=2) for k in (0, 1, 2)]
+    r = stratified_sobol(fits, np.full(3, 1 / 3))
+    assert float(r.mean) == pytest.approx(0.5, abs=1e-12)
+    assert float(r.variance) == pytest.approx(19 / 18, abs=1e-12)
+    np.testing.assert_allclose(r.sobol_first, np.array([6, 6, 3]) / 19, atol=1e-12)
+    np.testing.assert_allclose(r.sobol_total, np.array([6, 10, 7]) / 19, atol=1e-12)
+    np.testing.assert_allclose(r.level_means, [0.0, 0.5, 1.0], atol=1e-12)
+    # a vector output, one level only: the expansion's own indices
+    two = [pce(lambda x: np.stack([x[:, 0], x[:, 0] + x[:, 1]], axis=1), u, 12,
+               fit="regression", germ="uniform", rng=0, degree=2)]
+    one = stratified_sobol(two, [1.0])
+    np.testing.assert_allclose(one.sobol_first[:2], two[0].sobol_first, atol=1e-12)
+    assert np.all(one.sobol_first[2] == 0.0) and np.allclose(one.sobol_total[2], 0.0)
+
+
+def test_stratified_sobol_matches_a_monte_carlo_estimate():
+    """Ishigami with x3 on 3 levels {-pi, 0, pi}: the stratified indices against pick-freeze
+    (Saltelli / Jansen) estimates from 400,000 direct evaluations."""
+    levels = np.array([-math.pi, 0.0, math.pi])
+    fits = [pce(lambda x, z=z: ishigami(np.column_stack([x, np.full(len(x), z)])),
+                UNIFORM_PI[:2], 400, fit="regression", germ="uniform", rng=1, degree=12)
+            for z in levels]
+    r = stratified_sobol(fits, np.full(3, 1 / 3))
+    rng = np.random.default_rng(0)
+    n = 400_000
+
+    def draw():
+        return np.column_stack([rng.uniform(-math.pi, math.pi, (n, 2)),
+                                levels[rng.integers(0, 3, n)]])
+
+    a, b = draw(), draw()
+    fa, fb = ishigami(a), ishigami(b)
+    var = np.var(np.concatenate([fa, fb]))
+    for j in range(3):
+        ab = a.copy()
+        ab[:, j] = b[:, j]
+        fab = ishigami(ab)
+        first = np.mean(fb * (fab - fa)) / var  # Saltelli 2010
+        total = 0.5 * np.mean((fa - fab) ** 2) / var  # Jansen
+        assert r.sobol_first[j] == pytest.approx(first, abs=0.01), j
+        assert r.sobol_total[j] == pytest.approx(total, abs=0.01), j
+
+
+@pytest.mark.parametrize("weights, match", [([0.5], "one per expansion"),
+                                            ([0.7, 0.7], "sum to 1")])
+def test_stratified_sobol_refuses_bad_weights(weights, match):
+    u = [FromScipy(stats.uniform(0.0, 1.0))]
+    fits = [pce(lambda x: x[:, 0], u, 4, fit="regression", germ="uniform", rng=0,
+                degree=1)] * 2
+    with pytest.raises(ValueError, match=match):
+        stratified_sobol(fits, weights)
