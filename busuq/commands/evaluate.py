@@ -42,7 +42,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "the controller's own, robust)")
     p.add_argument("--realism", default=None, metavar="PROFILE",
                    help="the bus evaluated on: ideal or as_built (the env's realism "
-                        "profile; default: the env's, ideal)")
+                        "profile; benchmark: a comma list, one bus each, placed side by "
+                        "side with each row's reality gap, e.g. ideal,as_built; default: "
+                        "the env's, ideal)")
     p.add_argument("--design-realism", default=None,
                    help="the bus the model-based controllers are designed for: ideal or "
                         "as_built (benchmark: a comma list, one row each; default: the bus "
@@ -55,9 +57,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="fix the sprung mass, kg (default: drawn from --mass-dist)")
     p.add_argument("--mass-dist", default=None,
                    help="mass distribution: real (default), ass1, ass2 or a file")
-    p.add_argument("--study", choices=("benchmark", "robustness", "mass"), default=None,
+    p.add_argument("--study", choices=("benchmark", "robustness", "mass", "sensitivity"),
+                   default=None,
                    help="run a study instead (needs --out): the control benchmark, the "
-                        "robustness study, or the learned policies' mass study")
+                        "robustness study, the learned policies' mass study, or the "
+                        "sensitivity of --policy (a comma list) to the bus's imperfections "
+                        "and mass (Sobol indices by polynomial chaos)")
     p.add_argument("--runs", default=None,
                    help="mass study: folder of the policies trained per load assumption, "
                         "RUNS/<variant>/<recipe> (variants nominal, ass1, estimate; real "
@@ -76,6 +81,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-resume", action="store_true",
                    help="benchmark: evaluate every controller again instead of reusing "
                         "DIR/runs/*.json of an earlier run with the same settings")
+    p.add_argument("--samples", type=int, default=None,
+                   help="sensitivity: PCE fit points per actuator-delay level (default: "
+                        "twice the terms of the degree-2 expansion)")
+    p.add_argument("--checks", type=int, default=None,
+                   help="sensitivity: fresh direct evaluations per delay level that check "
+                        "the expansion (default 4)")
+    g = p.add_argument_group("cluster (benchmark, sensitivity: the numbers of a serial run, "
+                             "bit for bit)")
+    g.add_argument("--workers", type=int, default=None,
+                   help="evaluate on a local Dask cluster of N worker processes")
+    g.add_argument("--scheduler", default=None,
+                   help="evaluate on an existing Dask scheduler tcp://host:port")
     p.add_argument("--duration-s", type=float, default=None,
                    help="episode duration, s (default: the env's 10 s)")
     p.add_argument("--out", default=None, help="study output folder")
@@ -121,9 +138,21 @@ def run(args: argparse.Namespace) -> int:
         overrides["episode_duration_s"] = args.duration_s
     if args.study != "mass":
         _refuse(args, {"--runs": args.runs}, "--policy or --study benchmark / robustness")
-    if args.study is not None:
+    if args.study not in ("benchmark", "sensitivity"):
+        _refuse(args, {"--workers": args.workers, "--scheduler": args.scheduler},
+                f"--study {args.study}" if args.study else "--policy runs (only to --study "
+                "benchmark / sensitivity)")
+    if args.study != "sensitivity":
+        _refuse(args, {"--samples": args.samples, "--checks": args.checks},
+                f"--study {args.study}" if args.study else "--policy runs (only to --study "
+                "sensitivity)")
+    if args.study in ("robustness", "mass"):
         _refuse(args, {"--realism": args.realism},
                 f"--study {args.study} (it evaluates the ideal bus)")
+    if args.study == "sensitivity":
+        _refuse(args, {"--realism": args.realism},
+                "--study sensitivity (it varies the bus around the as-built profile)")
+        return _run_sensitivity(args)
     if args.study == "benchmark":
         return _run_benchmark(args)
     if args.study == "robustness":
@@ -275,6 +304,11 @@ def _run_benchmark(args: argparse.Namespace) -> int:
     seed = check_count("--seed", DEFAULT_SEED if args.seed is None else args.seed, 0)
     resamples = check_count("--resamples", 10_000 if args.resamples is None else
                             args.resamples, 100)
+    dask = _dask_options(args)
+    buses = [_check_realism(v) for v in _comma_list("--realism", args.realism) or ["ideal"]]
+    from busuq.studies.benchmark import check_realisms
+
+    check_realisms(buses)
     previews = _comma_list("--preview", args.preview)
     masses = _comma_list("--design-mass", args.design_mass)
     realisms = _comma_list("--design-realism", args.design_realism)
@@ -291,10 +325,12 @@ def _run_benchmark(args: argparse.Namespace) -> int:
             "preview_distance_m": checked.get("preview_distance_m"),
             "preview_points": checked.get("preview_points"), "design_masses": masses,
             "design_realisms": realisms}
-    benchmark_entries(**rows)  # every row valid before any folder is made
+    for bus in buses:  # every row valid before any folder is made
+        benchmark_entries(**rows, realism=bus)
     check_writable(f"{args.out}/benchmark.json", "--out")
     cmd = ["busuq", "evaluate", "--study", "benchmark", "--out", str(args.out)]
-    for flag, value in (("--policies", args.policies), ("--episodes", args.episodes),
+    for flag, value in (("--realism", args.realism),
+                        ("--policies", args.policies), ("--episodes", args.episodes),
                         ("--seed", args.seed), ("--duration-s", args.duration_s),
                         ("--preview", args.preview),
                         ("--preview-distance-m", args.preview_distance_m),
@@ -304,18 +340,42 @@ def _run_benchmark(args: argparse.Namespace) -> int:
                         ("--resamples", args.resamples)):
         if value is not None:
             cmd += [flag, f"{value:g}" if isinstance(value, float) else str(value)]
-    res = run_benchmark(args.out, **rows, episodes=episodes, seed=seed,
+    res = run_benchmark(args.out, **rows, realisms=buses, episodes=episodes, seed=seed,
                         duration_s=args.duration_s, n_resamples=resamples,
                         resume=not args.no_resume, progress=not args.json,
-                        command=shlex.join(cmd))
+                        command=shlex.join(cmd), **dask)
     if args.json:
         emit_json({**res, "out": str(args.out)})
         return 0
-    print(f"wrote {args.out}/benchmark.json, report.md, improvement.png, deciles.png "
-          f"({len(res['controllers'])} controllers, {episodes} episodes each, "
-          f"{res['wall_s']:.0f} s)")
-    for c in res["controllers"]:
-        iv = c["wk_change_vs_passive"]
-        print(f"  {c['rank']:>2} {c['label']:<28} W_k {100 * iv['value']:+6.1f} % "
-              f"[{100 * iv['low']:+.1f}, {100 * iv['high']:+.1f}]")
+    from busuq.studies.benchmark import benchmark_files
+
+    print(f"wrote {args.out}/" + ", ".join(benchmark_files(buses))
+          + f" ({episodes} episodes per controller, {res['wall_s']:.0f} s)")
+    for bus in buses:
+        rows_of = res["controllers"] if len(buses) == 1 else res["buses"][bus]["controllers"]
+        if len(buses) > 1:
+            print(f"  {bus}:")
+        for c in rows_of:
+            iv = c["wk_change_vs_passive"]
+            print(f"  {c['rank']:>2} {c['label']:<28} W_k {100 * iv['value']:+6.1f} % "
+                  f"[{100 * iv['low']:+.1f}, {100 * iv['high']:+.1f}]")
+    for bus, gap in res.get("reality_gap", {}).items():
+        print(f"  reality gap, ideal -> {bus} (W_k change, points):")
+        for g in gap["rows"]:
+            iv = g["wk_gap"]
+            print(f"     {g['label']:<28} {100 * iv['value']:+6.1f} "
+                  f"[{100 * iv['low']:+.1f}, {100 * iv['high']:+.1f}]")
     return 0
+
+
+def _dask_options(args: argparse.Namespace) -> dict[str, Any]:
+    """``--workers N`` or ``--scheduler tcp://host:port`` (checked), as keywords."""
+    from busuq.uq import check_dask
+
+    if args.workers is not None and args.scheduler is not None:
+        raise ValueError("give --workers N or --scheduler tcp://host:port, not both")
+    try:
+        check_dask(args.workers, args.scheduler)
+    except ValueError as exc:
+        raise ValueError(f"--{exc}") from None
+    return {"workers": args.workers, "scheduler": args.scheduler}

@@ -326,10 +326,10 @@ def test_stratified_sobol_indices_of_a_model_with_a_discrete_input():
 
 def test_stratified_sobol_matches_a_monte_carlo_estimate():
     """Ishigami with x3 on 3 levels {-pi, 0, pi}: the stratified indices against pick-freeze
-    (Saltelli / Jansen) estimates from 400,000 direct evaluations."""
+    (Saltelli / Jansen) estimates from 2 million direct evaluations."""
     levels = np.array([-math.pi, 0.0, math.pi])
     fits = [pce(lambda x, z=z: ishigami(np.column_stack([x, np.full(len(x), z)])),
-                UNIFORM_PI[:2], 400, fit="regression", germ="uniform", rng=1, degree=12)
+                UNIFORM_PI[:2], 200, fit="regression", germ="uniform", rng=1, degree=10)
             for z in levels]
     r = stratified_sobol(fits, np.full(3, 1 / 3))
     rng = np.random.default_rng(0)
