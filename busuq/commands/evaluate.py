@@ -368,6 +368,61 @@ def _run_benchmark(args: argparse.Namespace) -> int:
     return 0
 
 
+def _run_sensitivity(args: argparse.Namespace) -> int:
+    if not args.out:
+        raise ValueError("--study sensitivity needs --out DIR")
+    _refuse(args, {"--mass-kg": args.mass_kg, "--mass-dist": args.mass_dist,
+                   "--rrd": args.rrd, "--per-decile": args.per_decile,
+                   "--episodes-per-dist": args.episodes_per_dist,
+                   "--policies": args.policies, "--resamples": args.resamples},
+            "--study sensitivity (it draws the masses from the fleet; name the controllers "
+            "with --policy A,B,...)")
+    from busuq.studies.sensitivity import (
+        DEFAULT_CHECKS,
+        DEFAULT_EPISODES,
+        DEFAULT_SEED,
+        SENSITIVITY_FILES,
+        sensitivity_study,
+    )
+
+    dask = _dask_options(args)
+    policies = _comma_list("--policy", "default" if args.policy is None else args.policy)
+    episodes = check_count("--episodes",
+                           DEFAULT_EPISODES if args.episodes is None else args.episodes, 1)
+    seed = check_count("--seed", DEFAULT_SEED if args.seed is None else args.seed, 0)
+    checks = check_count("--checks", DEFAULT_CHECKS if args.checks is None else args.checks,
+                         2)
+    samples = None if args.samples is None else check_count("--samples", args.samples, 3)
+    options = _check_options(_given_options(args))
+    check_writable(f"{args.out}/sensitivity.json", "--out")
+    cmd = ["busuq", "evaluate", "--study", "sensitivity", "--policy", ",".join(policies),
+           "--out", str(args.out)]
+    for flag, value in (("--episodes", args.episodes), ("--seed", args.seed),
+                        ("--samples", args.samples), ("--checks", args.checks),
+                        ("--duration-s", args.duration_s),
+                        *((f, getattr(args, n)) for f, n in _OPTION_FLAGS.items())):
+        if value is not None:
+            cmd += [flag, f"{value:g}" if isinstance(value, float) else str(value)]
+    res = sensitivity_study(args.out, policies, options=options, episodes=episodes,
+                            seed=seed, samples=samples, checks=checks,
+                            duration_s=args.duration_s, resume=not args.no_resume,
+                            progress=not args.json, command=shlex.join(cmd), **dask)
+    if args.json:
+        emit_json({**res, "out": str(args.out)})
+        return 0
+    print(f"wrote {args.out}/" + ", ".join(SENSITIVITY_FILES) + f" ({res['wall_s']:.0f} s)")
+    for st in res.get("policies", [res]):
+        e = st["error"]
+        print(f"  {st['policy']}: W_k change {st['mean_points']:+.1f} +- "
+              f"{st['std_points']:.1f} points; {st['evaluations']['points']} points; error "
+              f"LOO {e['loo_error']:.3f}, fresh {e['check_error']:.3f}")
+        order = sorted(st["indices"]["total"], key=lambda n: -st["indices"]["total"][n])
+        for n in order:
+            print(f"     {n:<28} first {st['indices']['first_order'][n]:.3f}  total "
+                  f"{st['indices']['total'][n]:.3f}")
+    return 0
+
+
 def _dask_options(args: argparse.Namespace) -> dict[str, Any]:
     """``--workers N`` or ``--scheduler tcp://host:port`` (checked), as keywords."""
     from busuq.uq import check_dask
