@@ -23,6 +23,19 @@ Reset seeds: episode ``j`` of iteration ``i`` is reset with ``100,000 seed + 1,0
 (below :data:`busuq.training.TRAIN_SEED_LIMIT`); the held-out episodes that measure the
 imitation loss use ``HELDOUT_SEED_BASE + j``, also below it and disjoint from both.
 
+What runs where: the rollouts (one episode per bus, the student and the teacher acting in
+the native vector env) are the costly part; the fit (Adam on the dataset) and the
+checkpoints stay in the calling process. With ``rollout_groups=G`` each iteration's buses
+(and the held-out episodes) are split into ``G`` contiguous groups, each a task
+(:func:`rollout_group`: a fresh Distiller of that group's size with the student's current
+weights, on one torch and one BLAS thread) run in order in this process, or with
+``workers`` / ``scheduler`` on Dask (:func:`busuq.uq.dask_client`) in parallel; the groups'
+samples are joined in group order. The weights depend on ``G`` (a teacher that solves its
+batch together, the MPC, gives other bits for other batches, and an MPC keeps solver
+state between rollouts, which a fresh Distiller per task drops), not on where the groups
+ran: Dask gives the serial run's weights with the same ``G``, bit for bit. ``G=1`` without
+Dask is the single vector env of ``n_envs`` buses, as before.
+
 Outputs in ``out``: ``config.json`` + ``policy.pt`` (the policy, :mod:`busuq.learned`),
 ``progress.csv`` (per iteration: wall time, fit loss, held-out loss, the W_k RMS of the
 student's and the teacher's episodes), and ``checkpoints/`` (the state after the last
@@ -32,6 +45,7 @@ resumed run gives the same weights as one without the interruption.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import time
@@ -224,19 +238,24 @@ class Distiller:
             v.close()
 
     def rollout(self, seeds: list[int], teacher_rows: NDArray[np.bool_], *,
-                stride: int = 1, rng: np.random.Generator | None = None
-                ) -> dict[str, Any]:
+                stride: int = 1, rng: np.random.Generator | None = None,
+                mass_noise_kg: NDArray | None = None) -> dict[str, Any]:
         """One episode per bus; the rows ``teacher_rows`` driven by the teacher.
 
         Returns the student's features and the teacher's actions of every ``stride``-th
         step (``"x"``, ``"y"``), the per-episode W_k RMS (``"wk_rms"``), which rows
-        terminated (``"terminated"``) and the loss of the student's own actions on the
-        steps it drove (``"student_loss"``, weighted as in the fit).
+        terminated (``"terminated"``), the loss of the student's own actions on the
+        steps it drove (``"student_loss"``, weighted as in the fit) and those squared
+        errors and their raw weights (``"errors"``, ``"error_weights"``). With
+        ``observe_mass`` the student's mass-estimate error per bus is
+        ``mass_noise_kg`` ``(n,)`` if given, else drawn from ``rng``.
         """
         n = len(seeds)
         venv, student, teacher = self.env(n), self.student, self.teacher
         noise = None
-        if self._mass_col is not None:
+        if self._mass_col is not None and mass_noise_kg is not None:
+            noise = np.asarray(mass_noise_kg, float)
+        elif self._mass_col is not None:
             g = rng if rng is not None else np.random.default_rng(seeds[0])
             noise = self.mass_noise_std_kg * g.standard_normal(n)
         clock = time.perf_counter
@@ -284,10 +303,13 @@ class Distiller:
             start = np.zeros(n, dtype=bool)
             if not alive.any():
                 break
+        empty = np.zeros((0, 4), np.float32)
         return {"x": np.concatenate(xs), "y": np.concatenate(ys),
                 "w": np.concatenate(ws).astype(np.float32),
                 "wk_rms": np.sqrt(wk2 / np.maximum(steps, 1)), "terminated": term_any,
-                "student_loss": _weighted_loss(errs, errw)}
+                "student_loss": _weighted_loss(errs, errw),
+                "errors": np.concatenate(errs) if errs else empty,
+                "error_weights": np.concatenate(errw) if errw else empty}
 
 
 def _weighted_loss(errs: list[NDArray], weights: list[NDArray]) -> float:
@@ -297,6 +319,85 @@ def _weighted_loss(errs: list[NDArray], weights: list[NDArray]) -> float:
     e, w = np.concatenate(errs), np.concatenate(weights).astype(np.float64)
     w = w / max(float(np.mean(w)), 1e-30) + WEIGHT_FLOOR
     return float(np.sum(w * e) / np.sum(w))
+
+
+def rollout_group(spec: dict[str, Any], weights: dict[str, Any], seeds: list[int],
+                  teacher_rows: NDArray[np.bool_], stride: int,
+                  mass_noise_kg: NDArray | None) -> dict[str, Any]:
+    """One group's rollout (:meth:`Distiller.rollout`) with the student's ``weights``: a
+    task of a grouped iteration, run in this process or on a Dask worker.
+
+    ``spec`` holds :class:`Distiller`'s arguments (``features`` as
+    :func:`~busuq.learned.spec_dict`). The Distiller is built afresh for each task (about
+    0.1 s), so that nothing of an earlier rollout reaches this one (an MPC teacher's OSQP
+    solvers keep their state from one solve to the next), and the rollout runs on one
+    torch and one BLAS thread (:func:`busuq.evaluation.one_blas_thread`): the same bits in
+    this process and on any worker. Returns the rollout and the seconds it spent
+    (``"timing"``).
+    """
+    import torch
+
+    from busuq.evaluation import one_blas_thread
+    from busuq.learned import FeatureSpec
+
+    d = Distiller(**{**spec, "features": FeatureSpec(**spec["features"]),
+                     "hidden": tuple(spec["hidden"])}, n_envs=len(seeds))
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        d.student.net.load_state_dict(weights)
+        before = dict(d.timing)
+        with one_blas_thread():  # the teacher's solves: the same bits here and on a worker
+            ro = d.rollout(seeds, teacher_rows, stride=stride, mass_noise_kg=mass_noise_kg)
+    finally:
+        torch.set_num_threads(threads)
+        d.close()
+    ro["timing"] = {k: d.timing[k] - before[k] for k in before}
+    return ro
+
+
+class _GroupedRollouts:
+    """The rollouts of a run in ``groups`` groups of buses (``groups=1``: the Distiller's
+    own rollout, the historical numbers), serially or on Dask.
+
+    Each group is a :func:`rollout_group` task with the current student's weights; the
+    groups' samples are concatenated in group order, so a run's numbers depend on
+    ``groups`` (the teachers' batched solvers see other batches) but not on where the
+    groups ran.
+    """
+
+    def __init__(self, d: Distiller, spec: dict[str, Any], groups: int, client: Any) -> None:
+        self.d, self.spec, self.groups, self.client = d, spec, groups, client
+
+    def __call__(self, seeds: list[int], teacher_rows: NDArray[np.bool_], stride: int,
+                 rng: np.random.Generator) -> dict[str, Any]:
+        d = self.d
+        if self.groups == 1 and self.client is None:
+            return d.rollout(seeds, teacher_rows, stride=stride, rng=rng)
+        n = len(seeds)
+        noise = (d.mass_noise_std_kg * rng.standard_normal(n) if d._mass_col is not None
+                 else None)
+        weights = {k: v.detach().clone() for k, v in d.student.net.state_dict().items()}
+        parts = [p for p in np.array_split(np.arange(n), min(self.groups, n)) if p.size]
+        args = [(self.spec, weights, [seeds[i] for i in p], teacher_rows[p], stride,
+                 None if noise is None else noise[p]) for p in parts]
+        if self.client is None:
+            outs = [rollout_group(*a) for a in args]
+        else:
+            futures = [self.client.submit(rollout_group, *a, pure=False) for a in args]
+            outs = self.client.gather(futures)
+        for o in outs:
+            for k, v in o["timing"].items():
+                d.timing[k] += v
+        errs = [o["errors"] for o in outs if o["errors"].size]
+        errw = [o["error_weights"] for o in outs if o["errors"].size]
+        return {"x": np.concatenate([o["x"] for o in outs]),
+                "y": np.concatenate([o["y"] for o in outs]),
+                "w": np.concatenate([o["w"] for o in outs]),
+                "wk_rms": np.concatenate([o["wk_rms"] for o in outs]),
+                "terminated": np.concatenate([o["terminated"] for o in outs]),
+                "student_loss": _weighted_loss(errs, errw)}
 
 
 def _fit(net: Any, opt: Any, x: NDArray, y: NDArray, w: NDArray, steps: int, batch: int,
@@ -338,7 +439,9 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
             final_learning_rate: float = 1e-4, buffer_samples: int = 1_000_000,
             heldout_episodes: int = 16, resume: bool = False,
             max_wall_s: float | None = None, log: Callable[[str], None] | None = None,
-            tags: dict[str, Any] | None = None) -> dict[str, Any]:
+            tags: dict[str, Any] | None = None, rollout_groups: int = 1,
+            workers: int | None = None, scheduler: str | None = None,
+            client: Any = None) -> dict[str, Any]:
     """Train a sensor policy by DAgger from a privileged teacher (module docstring).
 
     Args:
@@ -365,6 +468,14 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
             start (the policy and the checkpoint are saved; ``resume`` continues it).
         log: callback for messages.
         tags: JSON-able labels saved with the training record (e.g. the recipe's name).
+        rollout_groups: run each iteration's episodes (and the held-out ones) as this many
+            groups of buses, each its own vector env and teacher (``1``: one vector env of
+            ``n_envs``). The groups' numbers differ from one batch's (the MPC teachers
+            solve their batch together), so ``rollout_groups`` is a training argument
+            (saved, checked on resume); the fit stays in this process.
+        workers, scheduler, client: run the groups on Dask (:func:`busuq.uq.dask_client`),
+            one task per group with the student's weights of that iteration: the same
+            weights as the serial run with the same ``rollout_groups``, bit for bit.
 
     Returns:
         The saved policy's config (also ``out/config.json``), with ``"training"``: the
@@ -384,6 +495,10 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
     check_count("heldout_episodes", heldout_episodes, 0, 1000)
     if max_wall_s is not None:
         check_number("max_wall_s", max_wall_s, "s", 0.0, float("inf"))
+    check_count("rollout_groups", rollout_groups, 1, n_envs)
+    from busuq.uq import check_dask, dask_client
+
+    check_dask(workers, scheduler)
     say = log or (lambda _m: None)
     out = Path(out)
     ckpt_dir = out / "checkpoints"
@@ -395,13 +510,23 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
             "fit_steps": fit_steps, "batch_size": batch_size,
             "learning_rate": learning_rate, "final_learning_rate": final_learning_rate,
             "buffer_samples": buffer_samples, "heldout_episodes": heldout_episodes}
+    if rollout_groups != 1:  # (absent: one group, as runs saved before the option)
+        args["rollout_groups"] = rollout_groups
     args = json.loads(json.dumps(args))  # JSON-able and as it is saved
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # the env's batch runs on the cores
+    dask = workers is not None or scheduler is not None or client is not None
+    stack = contextlib.ExitStack()
     try:
+        c = stack.enter_context(dask_client(workers, scheduler, client)) if dask else None
         d = Distiller(teacher=teacher, teacher_options=teacher_options,
                       env_kwargs=env_kwargs, features=spec, hidden=tuple(hidden),
                       n_envs=n_envs, init_seed=seed)
+        run = _GroupedRollouts(d, {"teacher": teacher,
+                                   "teacher_options": dict(teacher_options or {}),
+                                   "env_kwargs": dict(env_kwargs), "features": spec_dict(spec),
+                                   "hidden": list(hidden), "init_seed": seed},
+                               rollout_groups, c)
         net = d.student.net
         opt = torch.optim.Adam(net.parameters(), lr=learning_rate)
         gen = torch.Generator().manual_seed(seed)
@@ -438,7 +563,7 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
         t0 = time.perf_counter()
         teacher_wk = None
         if first == 0 and heldout_episodes:  # the untrained student, for the record
-            initial_loss = _heldout(d, heldout, seed)["student_loss"]
+            initial_loss = _heldout(run, heldout, seed)["student_loss"]
         elif rows:
             initial_loss = rows[0].get("heldout_loss_initial", float("nan"))
         else:
@@ -454,8 +579,7 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
             teacher_rows[rng.permutation(n_envs)[:n_t]] = True
             t_it = time.perf_counter()
             before = dict(d.timing)
-            ro = d.rollout(reset_seeds(seed, it, n_envs), teacher_rows, stride=stride,
-                           rng=rng)
+            ro = run(reset_seeds(seed, it, n_envs), teacher_rows, stride, rng)
             t_roll = time.perf_counter() - t_it
             if it == 0 and not resume:  # the standardisation of the features, once
                 mean, std = feature_scaling(ro["x"])
@@ -481,10 +605,10 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
                    "student_terminated": int(ro["terminated"][st_rows].sum())}
             if heldout_episodes:
                 hs = heldout
-                hd = _heldout(d, hs, seed)
+                hd = _heldout(run, hs, seed)
                 row["heldout_loss"] = hd["student_loss"]
                 if teacher_wk is None:
-                    teacher_wk = _heldout(d, hs, seed, teacher=True)["wk_rms"].mean()
+                    teacher_wk = _heldout(run, hs, seed, teacher=True)["wk_rms"].mean()
                 row["heldout_student_wk_rms_mps2"] = float(hd["wk_rms"].mean())
                 row["heldout_teacher_wk_rms_mps2"] = float(teacher_wk)
             else:
@@ -520,16 +644,16 @@ def distill(*, teacher: str, teacher_options: dict[str, Any] | None = None,
         d.close()
         return config
     finally:
+        stack.close()
         torch.set_num_threads(threads)
 
 
-def _heldout(d: Distiller, seeds: list[int], seed: int, teacher: bool = False
+def _heldout(run: _GroupedRollouts, seeds: list[int], seed: int, teacher: bool = False
              ) -> dict[str, Any]:
     """The held-out episodes (seeds fixed by the run) on as many buses as given."""
     rng = np.random.default_rng([seed, 10_000])
     rows = np.full(len(seeds), teacher)
-    ro = d.rollout(seeds, rows, stride=1, rng=rng)
-    return ro
+    return run(seeds, rows, 1, rng)
 
 
 def _write_progress(path: Path, rows: list[dict[str, Any]]) -> None:

@@ -95,13 +95,15 @@ def recipe_arguments(name: str, mass_variant: str = "real") -> dict[str, Any]:
 
 def train_recipe(name: str, *, out: str | Path, seed: int = 0, mass_variant: str = "real",
                  resume: bool = False, max_wall_s: float | None = None,
-                 log: Callable[[str], None] | None = None,
-                 **overrides: Any) -> dict[str, Any]:
+                 log: Callable[[str], None] | None = None, rollout_groups: int = 1,
+                 workers: int | None = None, scheduler: str | None = None,
+                 client: Any = None, **overrides: Any) -> dict[str, Any]:
     """Train recipe ``name`` (:data:`RECIPES`) with training seed ``seed`` into ``out``.
 
     ``overrides`` replace recipe arguments (e.g. ``iterations`` for a short run);
-    ``max_wall_s`` stops after the iteration that passes it (an incomplete run, resumable).
-    Returns the saved policy's config.
+    ``max_wall_s`` stops after the iteration that passes it (an incomplete run, resumable);
+    ``rollout_groups`` and ``workers`` / ``scheduler`` / ``client`` run the rollouts in
+    groups, on Dask (:func:`busuq.distillation.distill`). Returns the saved policy's config.
     """
     from busuq.distillation import distill
 
@@ -111,4 +113,6 @@ def train_recipe(name: str, *, out: str | Path, seed: int = 0, mass_variant: str
         raise ValueError(f"unknown recipe argument(s) {unknown}; allowed: {sorted(args)}")
     args.update(overrides)
     return distill(out=out, seed=seed, resume=resume, max_wall_s=max_wall_s, log=log,
-                   tags={"recipe": name, "mass_variant": mass_variant}, **args)
+                   tags={"recipe": name, "mass_variant": mass_variant},
+                   rollout_groups=rollout_groups, workers=workers, scheduler=scheduler,
+                   client=client, **args)

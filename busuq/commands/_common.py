@@ -195,6 +195,29 @@ def positive(name: str, value: float, unit: str) -> float:
     return check_number(name, value, unit, 0.0, math.inf, lo_open=True, hi_open=True)
 
 
+def add_dask_arguments(parser: Any, what: str) -> None:
+    """``--workers N`` and ``--scheduler tcp://host:port``: run ``what`` on Dask."""
+    parser.add_argument("--workers", type=int, default=None,
+                        help=f"run {what} on a local Dask cluster of N worker processes")
+    parser.add_argument("--scheduler", default=None,
+                        help=f"run {what} on the Dask scheduler at tcp://host:port")
+
+
+def dask_options(args: argparse.Namespace) -> dict[str, Any]:
+    """``--workers`` / ``--scheduler`` checked (one of them, a count in 1-256, an address),
+    as the keywords of :func:`busuq.uq.dask_client`."""
+    workers, scheduler = args.workers, args.scheduler
+    if workers is not None and scheduler is not None:
+        raise ValueError("give --workers N or --scheduler tcp://host:port, not both")
+    if workers is not None:
+        from busuq.utils.validation import check_count
+
+        check_count("--workers", workers, 1, 256)
+    if scheduler is not None and not str(scheduler).startswith(("tcp://", "inproc://")):
+        raise ValueError(f"--scheduler={scheduler!r} is not an address like tcp://host:port")
+    return {"workers": workers, "scheduler": scheduler}
+
+
 def json_object(option: str, text: str) -> dict[str, Any]:
     """The JSON object given to ``option``, or ValueError naming the option."""
     try:

@@ -7,7 +7,13 @@ import argparse
 import shlex
 from typing import Any
 
-from busuq.commands._common import check_writable, emit_json, positive
+from busuq.commands._common import (
+    add_dask_arguments,
+    check_writable,
+    dask_options,
+    emit_json,
+    positive,
+)
 from busuq.utils.validation import check_count
 
 #: Controller option flags: flag -> option name.
@@ -87,12 +93,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--checks", type=int, default=None,
                    help="sensitivity: fresh direct evaluations per delay level that check "
                         "the expansion (default 4)")
-    g = p.add_argument_group("cluster (benchmark, sensitivity: the numbers of a serial run, "
-                             "bit for bit)")
-    g.add_argument("--workers", type=int, default=None,
-                   help="evaluate on a local Dask cluster of N worker processes")
-    g.add_argument("--scheduler", default=None,
-                   help="evaluate on an existing Dask scheduler tcp://host:port")
+    add_dask_arguments(p, "--study benchmark / sensitivity (the numbers of a serial run, bit "
+                          "for bit)")
     p.add_argument("--duration-s", type=float, default=None,
                    help="episode duration, s (default: the env's 10 s)")
     p.add_argument("--out", default=None, help="study output folder")
@@ -304,7 +306,7 @@ def _run_benchmark(args: argparse.Namespace) -> int:
     seed = check_count("--seed", DEFAULT_SEED if args.seed is None else args.seed, 0)
     resamples = check_count("--resamples", 10_000 if args.resamples is None else
                             args.resamples, 100)
-    dask = _dask_options(args)
+    dask = dask_options(args)
     buses = [_check_realism(v) for v in _comma_list("--realism", args.realism) or ["ideal"]]
     from busuq.studies.benchmark import check_realisms
 
@@ -385,7 +387,7 @@ def _run_sensitivity(args: argparse.Namespace) -> int:
         sensitivity_study,
     )
 
-    dask = _dask_options(args)
+    dask = dask_options(args)
     policies = _comma_list("--policy", "default" if args.policy is None else args.policy)
     episodes = check_count("--episodes",
                            DEFAULT_EPISODES if args.episodes is None else args.episodes, 1)
@@ -423,14 +425,4 @@ def _run_sensitivity(args: argparse.Namespace) -> int:
     return 0
 
 
-def _dask_options(args: argparse.Namespace) -> dict[str, Any]:
-    """``--workers N`` or ``--scheduler tcp://host:port`` (checked), as keywords."""
-    from busuq.uq import check_dask
 
-    if args.workers is not None and args.scheduler is not None:
-        raise ValueError("give --workers N or --scheduler tcp://host:port, not both")
-    try:
-        check_dask(args.workers, args.scheduler)
-    except ValueError as exc:
-        raise ValueError(f"--{exc}") from None
-    return {"workers": args.workers, "scheduler": args.scheduler}

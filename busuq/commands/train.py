@@ -9,7 +9,13 @@ from __future__ import annotations
 
 import argparse
 
-from busuq.commands._common import emit_json, json_object, positive
+from busuq.commands._common import (
+    add_dask_arguments,
+    dask_options,
+    emit_json,
+    json_object,
+    positive,
+)
 from busuq.utils.validation import check_count
 
 #: the SB3 flags' defaults (``--recipe`` refuses a flag that differs from them)
@@ -39,6 +45,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "fleet; nominal, ass1, estimate: with the mass estimate observed)")
     p.add_argument("--iterations", type=int, default=None,
                    help="--recipe: DAgger iterations (default: the recipe's)")
+    p.add_argument("--rollout-groups", type=int, default=None,
+                   help="--recipe: run each iteration's episodes as this many groups of "
+                        "buses, one task each (default 1: one vector env; a training "
+                        "argument: other groups, other numbers)")
+    add_dask_arguments(p, "--recipe's rollout groups (the numbers of the serial run with the "
+                          "same --rollout-groups)")
     p.add_argument("--algo", choices=("sac", "ppo", "td3"), default=_SB3_DEFAULTS["algo"],
                    help="SB3 algorithm (default sac)")
     p.add_argument("--action-mode", choices=("semi_active", "active"),
@@ -90,9 +102,11 @@ def run(args: argparse.Namespace) -> int:
         if given:
             raise ValueError(f"{', '.join(given)} are SB3 options; --recipe trains with the "
                              f"recipe's own settings (it takes --out, --seed, --mass-variant, "
-                             f"--iterations, --max-wall-s, --resume, --json)")
+                             f"--iterations, --max-wall-s, --resume, --rollout-groups, "
+                             f"--workers, --scheduler, --json)")
         return _run_recipe(args)
-    given = _given(args, {"mass_variant": "real", "iterations": None})
+    given = _given(args, {"mass_variant": "real", "iterations": None,
+                          "rollout_groups": None, "workers": None, "scheduler": None})
     if given:
         raise ValueError(f"{', '.join(given)} need --recipe")
     from busuq.training import DEFAULT_TRAIN_ENV_KWARGS, train
@@ -145,10 +159,14 @@ def _run_recipe(args: argparse.Namespace) -> int:
         over["iterations"] = check_count("--iterations", args.iterations, 1, 99)
     if args.max_wall_s is not None:
         positive("--max-wall-s", args.max_wall_s, "s")
+    groups = 1 if args.rollout_groups is None else check_count("--rollout-groups",
+                                                               args.rollout_groups, 1, 1000)
+    dask = dask_options(args)
     quiet = args.json
     config = train_recipe(args.recipe, out=args.out, seed=args.seed,
                           mass_variant=args.mass_variant, resume=args.resume,
-                          max_wall_s=args.max_wall_s, log=None if quiet else print, **over)
+                          max_wall_s=args.max_wall_s, log=None if quiet else print,
+                          rollout_groups=groups, **dask, **over)
     if args.json:
         emit_json(config)
     else:
