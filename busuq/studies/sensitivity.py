@@ -300,7 +300,9 @@ def sobol_by_delay(model: Callable[[int], Any], joint: Any, names: Sequence[str]
         samples: fit points per level (degree-adaptive by corrected leave-one-out, per
             output, up to the largest degree with twice as many points as terms).
         checks: fresh direct evaluations per level (>= 2).
-        rng_seed: the seed of level ``k``'s generator is ``[*rng_seed, k]``.
+        rng_seed: the seed of every level's generator: the same points (and fresh
+            checks) at every delay level, so that the levels' fits differ only by what
+            the delay changes (an output that does not depend on it gets exactly 0).
         outputs: the outputs' names.
 
     Returns:
@@ -316,7 +318,7 @@ def sobol_by_delay(model: Callable[[int], Any], joint: Any, names: Sequence[str]
     out: dict[str, Any] = {}
     for j, name in enumerate(outputs):
         fits = [pce(models[d].output(j), joint, samples, fit="regression", germ="uniform",
-                    rng=np.random.default_rng([*rng_seed, d]), sampler="sobol",
+                    rng=np.random.default_rng(list(rng_seed)), sampler="sobol",
                     n_validation=checks) for d in DELAY_LEVELS]
         st = stratified_sobol(fits, w)
         var = float(st.variance)
@@ -361,8 +363,8 @@ def _errors(fits: list[Any], w: NDArray, var: float, names: Sequence[str]) -> di
     err = np.array([c["error"] for c in checks])
     direct = np.array([c["direct"] for c in checks])
     pooled = float(np.mean(err**2)) / var if var > 0 else (0.0 if not err.any() else np.inf)
-    return {"loo_error": loo / var if var > 0 else 0.0,
-            "corrected_loo_error": cloo / var if var > 0 else 0.0,
+    return {"loo_error": float(loo / var) if var > 0 else 0.0,
+            "corrected_loo_error": float(cloo / var) if var > 0 else 0.0,
             "check_error": pooled,
             "check_rmse_points": float(np.sqrt(np.mean(err**2))),
             "check_max_abs_error_points": float(np.max(np.abs(err))),
