@@ -12,6 +12,7 @@ from busuq.commands._common import (
     check_writable,
     dask_options,
     emit_json,
+    parse_pair,
     positive,
 )
 from busuq.utils.validation import check_count
@@ -90,6 +91,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--samples", type=int, default=None,
                    help="sensitivity: PCE fit points per actuator-delay level (default: "
                         "twice the terms of the degree-2 expansion)")
+    p.add_argument("--band", default=None, metavar="LO:HI",
+                   help="sensitivity: each realism parameter uniform on [LO, HI] x its "
+                        "as_built profile value (default 0:2)")
     p.add_argument("--checks", type=int, default=None,
                    help="sensitivity: fresh direct evaluations per delay level that check "
                         "the expansion (default 4)")
@@ -145,7 +149,8 @@ def run(args: argparse.Namespace) -> int:
                 f"--study {args.study}" if args.study else "--policy runs (only to --study "
                 "benchmark / sensitivity)")
     if args.study != "sensitivity":
-        _refuse(args, {"--samples": args.samples, "--checks": args.checks},
+        _refuse(args, {"--samples": args.samples, "--checks": args.checks,
+                       "--band": args.band},
                 f"--study {args.study}" if args.study else "--policy runs (only to --study "
                 "sensitivity)")
     if args.study in ("robustness", "mass"):
@@ -395,18 +400,21 @@ def _run_sensitivity(args: argparse.Namespace) -> int:
     checks = check_count("--checks", DEFAULT_CHECKS if args.checks is None else args.checks,
                          2)
     samples = None if args.samples is None else check_count("--samples", args.samples, 3)
+    band = ({} if args.band is None else
+            {"band": parse_pair("--band", args.band, example="0.5:2")})
     options = _check_options(_given_options(args))
     check_writable(f"{args.out}/sensitivity.json", "--out")
     cmd = ["busuq", "evaluate", "--study", "sensitivity", "--policy", ",".join(policies),
            "--out", str(args.out)]
     for flag, value in (("--episodes", args.episodes), ("--seed", args.seed),
                         ("--samples", args.samples), ("--checks", args.checks),
+                        ("--band", args.band),
                         ("--duration-s", args.duration_s),
                         *((f, getattr(args, n)) for f, n in _OPTION_FLAGS.items())):
         if value is not None:
             cmd += [flag, f"{value:g}" if isinstance(value, float) else str(value)]
     res = sensitivity_study(args.out, policies, options=options, episodes=episodes,
-                            seed=seed, samples=samples, checks=checks,
+                            seed=seed, samples=samples, checks=checks, **band,
                             duration_s=args.duration_s, resume=not args.no_resume,
                             progress=not args.json, command=shlex.join(cmd), **dask)
     if args.json:

@@ -76,8 +76,8 @@ DEFAULT_SEED = 2
 DEFAULT_CHECKS = 4
 #: The actuator delay's levels (control periods), equally likely.
 DELAY_LEVELS = (0, 1, 2)
-#: The realism parameters' band: [0, BAND x] the as-built profile's value.
-BAND = 2.0
+#: The realism parameters' band by default: [0, 2 x] the as-built profile's value.
+DEFAULT_BAND = (0.0, 2.0)
 #: The largest near end of the camera window: 2 x the profile's 4.5 m, at most this
 #: fraction of the far end.
 NEAR_OF_FAR = 0.75
@@ -118,9 +118,19 @@ def _settings(env_kwargs: dict[str, Any]) -> Any:
     return EnvSettings.from_kwargs(**{**env_kwargs, "realism": "as_built"})
 
 
-def sensitivity_parameters(env_kwargs: dict[str, Any] | None = None
+def check_band(band: Sequence[float]) -> tuple[float, float]:
+    """``band``: ``(lo, hi)`` factors of the profile's values, 0 <= lo < hi <= 10."""
+    from busuq.utils.validation import check_pair
+
+    lo, hi = check_pair("band", tuple(band), "x the profile", 0.0, 10.0, strict=True)
+    return float(lo), float(hi)
+
+
+def sensitivity_parameters(env_kwargs: dict[str, Any] | None = None,
+                           band: Sequence[float] = DEFAULT_BAND
                            ) -> tuple[list[Parameter], Parameter, dict[str, str]]:
-    """The inputs for a controller that runs with ``env_kwargs`` (its env keywords).
+    """The inputs for a controller that runs with ``env_kwargs`` (its env keywords), each
+    realism parameter uniform on ``[band[0], band[1]]`` x the profile's value.
 
     Returns:
         ``(continuous, delay, left_out)``: the continuous inputs (the mass last), the
@@ -128,33 +138,35 @@ def sensitivity_parameters(env_kwargs: dict[str, Any] | None = None
         with the reason (``{name: why}``).
     """
     s = _settings(dict(env_kwargs or {}))
+    f_lo, f_hi = check_band(band)
     out: list[Parameter] = []
     left: dict[str, str] = {}
 
-    def band(name: str, unit: str, value: float) -> None:
-        out.append(Parameter(name, unit, 0.0, BAND * float(value), float(value),
-                             f"uniform [0, {BAND:g} x profile]"))
+    def within(name: str, unit: str, value: float) -> None:
+        out.append(Parameter(name, unit, f_lo * float(value), f_hi * float(value),
+                             float(value), f"uniform [{f_lo:g}, {f_hi:g}] x profile"))
 
-    band("actuator_time_constant_s", "s", s.actuator_time_constant_s)
+    within("actuator_time_constant_s", "s", s.actuator_time_constant_s)
     sensors = (("accel_noise_std_mps2", "m/s^2"), ("wheel_accel_noise_std_mps2", "m/s^2"),
                ("deflection_noise_std_m", "m"))
     for name, unit in sensors:
         if s.observe_full_state:
             left[name] = "the controller observes the full state (no sensor)"
         else:
-            band(name, unit, getattr(s, name))
+            within(name, unit, getattr(s, name))
     camera = ("preview_noise_std_m", "preview_latency_s", "preview_range_near_m")
     if s.preview == "lookahead":
-        band("preview_noise_std_m", "m", s.preview_noise_std_m)
-        band("preview_latency_s", "s", s.preview_latency_s)
+        within("preview_noise_std_m", "m", s.preview_noise_std_m)
+        within("preview_latency_s", "s", s.preview_latency_s)
         near, far = s.preview_range_m
         from busuq.envs.settings import REALISM_PROFILES
 
         profile_near = float(REALISM_PROFILES["as_built"]["preview_range_m"][0])
-        hi = min(BAND * profile_near, NEAR_OF_FAR * float(far))
-        out.append(Parameter("preview_range_near_m", "m", 0.0, hi, float(near),
-                             f"uniform [0, min({BAND:g} x {profile_near:g}, "
-                             f"{NEAR_OF_FAR:g} x far {float(far):g})]"))
+        hi = min(f_hi * profile_near, NEAR_OF_FAR * float(far))
+        lo = min(f_lo * profile_near, 0.5 * hi)
+        out.append(Parameter("preview_range_near_m", "m", lo, hi, float(near),
+                             f"uniform [{lo:g}, min({f_hi:g} x {profile_near:g}, "
+                             f"{NEAR_OF_FAR:g} x far {float(far):g})] m"))
     else:
         for name in camera:
             left[name] = f"no look-ahead camera (preview={s.preview!r})"
@@ -224,8 +236,15 @@ def evaluate_points(x: NDArray, *, policy: str, options: dict[str, Any],
         wk, wl = np.zeros(len(x)), np.zeros(len(x))
         for i, row in enumerate(np.asarray(x, float)):
             env = {**_point_env(names, row, delay, kw, far), **overrides}
-            r = evaluate_policy(pol, seeds=list(seeds), mass_kg=float(row[mcol]),
-                                env_kwargs=env, batch_size=k)
+            try:
+                r = evaluate_policy(pol, seeds=list(seeds), mass_kg=float(row[mcol]),
+                                    env_kwargs=env, batch_size=k)
+            except ValueError as exc:
+                at = ", ".join(f"{n}={v:.4g}" for n, v in zip(names, row, strict=True))
+                raise ValueError(
+                    f"policy={policy!r} cannot run on the bus at the point {at}, "
+                    f"actuator_delay_steps={delay}: {exc} (a narrower band, --band LO:HI, "
+                    "leaves such buses out)") from None
             wk[i] = r["per_episode"]["wk_accel_rms_mps2"].mean()
             wl[i] = r["per_episode"]["wheel_load_rms_n"].mean()
         ref = evaluate_policy("passive", seeds=list(seeds) * len(x),
@@ -401,14 +420,15 @@ def _policy_hash(name: str) -> str | None:
 
 
 def _one_policy(policy: str, options: dict[str, Any], out: Path, *, episodes: int,
-                seed: int, samples: int | None, checks: int, overrides: dict[str, Any],
-                resume: bool, client: Any, progress: bool) -> dict[str, Any]:
+                seed: int, samples: int | None, checks: int, band: tuple[float, float],
+                overrides: dict[str, Any], resume: bool, client: Any,
+                progress: bool) -> dict[str, Any]:
     from busuq.evaluation import eval_seeds
     from busuq.studies.benchmark import _code_hash, _slug
     from busuq.uq import n_terms
 
     run_as, kw = _resolve(policy, options)
-    cont, delay, left = sensitivity_parameters(kw)
+    cont, delay, left = sensitivity_parameters(kw, band)
     names = tuple(p.name for p in cont)
     n_fit = 2 * n_terms(2, len(names)) if samples is None else check_count(
         "samples", samples, n_terms(1, len(names)) + 1)
@@ -465,6 +485,7 @@ def sensitivity_study(out_dir: str | Path, policies: Sequence[str], *,
                       options: dict[str, Any] | None = None,
                       episodes: int = DEFAULT_EPISODES, seed: int = DEFAULT_SEED,
                       samples: int | None = None, checks: int = DEFAULT_CHECKS,
+                      band: Sequence[float] = DEFAULT_BAND,
                       duration_s: float | None = None, resume: bool = True,
                       workers: int | None = None, scheduler: str | None = None,
                       client: Any = None, progress: bool = False,
@@ -481,6 +502,9 @@ def sensitivity_study(out_dir: str | Path, policies: Sequence[str], *,
         samples: fit points per delay level (default: twice the terms of the degree-2
             expansion in the continuous inputs; at least the degree-1 terms + 1).
         checks: fresh direct evaluations per delay level (>= 2).
+        band: ``(lo, hi)``: each realism parameter uniform on ``[lo, hi]`` x its
+            ``as_built`` profile value (default ``(0, 2)``; the camera's near end on
+            ``[lo x 4.5 m, min(hi x 4.5 m, 0.75 far)]``).
         duration_s: episode duration, s (default: the env's 10 s).
         resume: reuse the points of an earlier run in ``out_dir/points``.
         workers, scheduler, client: evaluate the points on Dask
@@ -508,25 +532,26 @@ def sensitivity_study(out_dir: str | Path, policies: Sequence[str], *,
     check_count("seed", seed, 0)
     check_count("checks", checks, 2, 1000)
     check_dask(workers, scheduler)
+    band = check_band(band)
     overrides: dict[str, Any] = {}
     if duration_s is not None:
         overrides["episode_duration_s"] = check_number("duration_s", duration_s, "s", 0.0,
                                                        600.0, lo_open=True)
     opts = dict(options or {})
     for p in pols:  # every name and option valid before any work
-        _resolve(p, opts)
+        sensitivity_parameters(_resolve(p, opts)[1], band)
     out = Path(out_dir)
     t0 = time.perf_counter()
     dask = workers is not None or scheduler is not None or client is not None
     with (dask_client(workers, scheduler, client) if dask
           else contextlib.nullcontext()) as c:
         studies = [_one_policy(p, opts, out, episodes=episodes, seed=seed, samples=samples,
-                               checks=checks, overrides=overrides, resume=resume, client=c,
-                               progress=progress) for p in pols]
+                               checks=checks, band=band, overrides=overrides,
+                               resume=resume, client=c, progress=progress) for p in pols]
     common = {"study": "sensitivity",
               "settings": {"episodes_per_point": episodes, "seed": seed, "checks": checks,
                            "samples": samples, "duration_s": duration_s,
-                           "band": f"[0, {BAND:g} x the as_built profile's value]",
+                           "band": list(band),
                            "delay_levels": list(DELAY_LEVELS)},
               "executor": "serial" if not dask else "dask",
               "wall_s": time.perf_counter() - t0, "command": command}
@@ -575,8 +600,9 @@ def sensitivity_markdown(result: dict[str, Any], studies: list[dict[str, Any]]) 
         lines += [f"Regenerate: `{result['command']}`", ""]
     lines += [
         "Sobol indices of each controller's W_k change against passive (and of its "
-        "wheel-load change), in points, over the realism parameters of the env in a band "
-        "around the `as_built` profile and the fleet's mass: one least-squares polynomial "
+        "wheel-load change), in points, over the realism parameters of the env, each "
+        f"uniform on [{s['band'][0]:g}, {s['band'][1]:g}] x its `as_built` profile value, "
+        "and the fleet's mass: one least-squares polynomial "
         "chaos expansion (uniform germ, Legendre, degree chosen by the corrected "
         "leave-one-out error) of the continuous inputs per actuator-delay level "
         f"({', '.join(map(str, s['delay_levels']))} control periods, equally likely), "

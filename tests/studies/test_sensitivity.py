@@ -54,6 +54,19 @@ def test_inputs_and_their_ranges() -> None:
     assert full["preview_noise_std_m"].high == pytest.approx(0.006)
     near6, _, _ = _names({"preview": "lookahead", "preview_distance_m": 6.0})
     assert near6["preview_range_near_m"].high == pytest.approx(4.5)  # 0.75 x far 6 m
+    half, _, _ = sensitivity_parameters({"action_mode": "active"}, band=(0.5, 2.0))
+    assert (half[0].low, half[0].high) == (pytest.approx(0.010), pytest.approx(0.040))
+
+
+def test_a_bus_the_controller_cannot_run_on_is_named(tmp_path) -> None:
+    """The as-built LQG has no stable design for body accelerometers ten times better
+    than the profile's: the study stops, naming the point and the cure."""
+    x = np.array([[0.02, 0.003, 0.1, 0.0005, 15_000.0]])
+    names = ("actuator_time_constant_s", "accel_noise_std_mps2",
+             "wheel_accel_noise_std_mps2", "deflection_noise_std_m", "mass_kg")
+    with pytest.raises(ValueError, match=r"accel_noise_std_mps2=0.003.*--band"):
+        sens.evaluate_points(x, policy="lqg", options={}, names=names, delay=1,
+                             seeds=(1,), overrides={"episode_duration_s": 0.1})
 
 
 class _Analytic:
@@ -241,6 +254,8 @@ def test_a_failing_figure_leaves_none_of_the_files(blind, tmp_path, monkeypatch)
     ({"samples": 3}, r"samples=3 .*\[7, "),
     ({"duration_s": -1.0}, r"duration_s=-1.0 s"),
     ({"workers": 0}, r"workers=0"),
+    ({"band": (2.0, 1.0)}, r"band="),
+    ({"band": (0.0, 11.0)}, r"band\[1\]=11.0"),
     ({"options": {"design_realism": "real"}, "policies": ["lqg"]}, "design_realism='real'"),
     ({"options": {"design_mass": "true"}, "policies": ["sh_add"]}, "sh_add"),
 ])
