@@ -389,6 +389,7 @@ def _run_sensitivity(args: argparse.Namespace) -> int:
         DEFAULT_EPISODES,
         DEFAULT_SEED,
         SENSITIVITY_FILES,
+        check_policies,
         sensitivity_study,
     )
 
@@ -403,6 +404,7 @@ def _run_sensitivity(args: argparse.Namespace) -> int:
     band = ({} if args.band is None else
             {"band": parse_pair("--band", args.band, example="0.5:2")})
     options = _check_options(_given_options(args))
+    check_policies(policies, options, **band)  # before any folder is made
     check_writable(f"{args.out}/sensitivity.json", "--out")
     cmd = ["busuq", "evaluate", "--study", "sensitivity", "--policy", ",".join(policies),
            "--out", str(args.out)]

@@ -63,9 +63,10 @@ from numpy.typing import NDArray
 from busuq.utils.atomic import atomic_path
 from busuq.utils.validation import check_count, check_number
 
-__all__ = ["DEFAULT_CHECKS", "DEFAULT_EPISODES", "DEFAULT_SEED", "DELAY_LEVELS",
-           "SENSITIVITY_FILES", "Parameter", "sensitivity_parameters", "sensitivity_study",
-           "sobol_by_delay"]
+__all__ = ["DEFAULT_BAND", "DEFAULT_CHECKS", "DEFAULT_EPISODES", "DEFAULT_SEED",
+           "DELAY_LEVELS", "SENSITIVITY_FILES", "Parameter", "check_band", "check_policies",
+           "evaluate_points", "plot_indices", "sensitivity_markdown", "sensitivity_parameters",
+           "sensitivity_study", "sobol_by_delay"]
 
 #: Episodes per point by default.
 DEFAULT_EPISODES = 4
@@ -481,6 +482,21 @@ def _one_policy(policy: str, options: dict[str, Any], out: Path, *, episodes: in
     }
 
 
+def check_policies(policies: Sequence[str], options: dict[str, Any] | None = None,
+                   band: Sequence[float] = DEFAULT_BAND) -> list[str]:
+    """The policies of a study, each once, every name, option and the band valid (before
+    any work; ValueError names the first bad one)."""
+    pols = list(policies)
+    if not pols:
+        raise ValueError("policies=[] is empty; name at least one controller or policy")
+    twice = sorted({p for p in pols if pols.count(p) > 1})
+    if twice:
+        raise ValueError(f"policies: {twice} named more than once")
+    for p in pols:
+        sensitivity_parameters(_resolve(p, dict(options or {}))[1], band)
+    return pols
+
+
 def sensitivity_study(out_dir: str | Path, policies: Sequence[str], *,
                       options: dict[str, Any] | None = None,
                       episodes: int = DEFAULT_EPISODES, seed: int = DEFAULT_SEED,
@@ -522,24 +538,17 @@ def sensitivity_study(out_dir: str | Path, policies: Sequence[str], *,
     """
     from busuq.uq import check_dask, dask_client
 
-    pols = list(policies)
-    if not pols:
-        raise ValueError("policies=[] is empty; name at least one controller or policy")
-    twice = sorted({p for p in pols if pols.count(p) > 1})
-    if twice:
-        raise ValueError(f"policies: {twice} named more than once")
+    band = check_band(band)
+    opts = dict(options or {})
+    pols = check_policies(policies, opts, band)
     check_count("episodes", episodes, 1, 1000)
     check_count("seed", seed, 0)
     check_count("checks", checks, 2, 1000)
     check_dask(workers, scheduler)
-    band = check_band(band)
     overrides: dict[str, Any] = {}
     if duration_s is not None:
         overrides["episode_duration_s"] = check_number("duration_s", duration_s, "s", 0.0,
                                                        600.0, lo_open=True)
-    opts = dict(options or {})
-    for p in pols:  # every name and option valid before any work
-        sensitivity_parameters(_resolve(p, opts)[1], band)
     out = Path(out_dir)
     t0 = time.perf_counter()
     dask = workers is not None or scheduler is not None or client is not None

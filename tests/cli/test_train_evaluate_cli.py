@@ -141,6 +141,30 @@ def test_train_resume_continues_and_init_model_fine_tunes(tmp_path, capsys):
     ["evaluate", "--study", "benchmark", "--out", "x", "--policies", "skyhook",
      "--design-realism", "ideal"],
     ["evaluate", "--study", "robustness", "--out", "x", "--design-realism", "ideal"],
+    ["evaluate", "--study", "benchmark", "--out", "x", "--realism", "ideal,real"],
+    ["evaluate", "--study", "benchmark", "--out", "x", "--realism", "as_built,as_built"],
+    ["evaluate", "--study", "benchmark", "--out", "x", "--workers", "0"],
+    ["evaluate", "--study", "benchmark", "--out", "x", "--workers", "2", "--scheduler",
+     "tcp://localhost:8786"],
+    ["evaluate", "--study", "benchmark", "--out", "x", "--scheduler", "localhost:8786"],
+    ["evaluate", "--study", "benchmark", "--out", "x", "--samples", "10"],
+    ["evaluate", "--study", "robustness", "--out", "x", "--realism", "as_built"],
+    ["evaluate", "--policy", "sh_add", "--workers", "2"],
+    ["evaluate", "--policy", "sh_add", "--band", "0:2"],
+    ["evaluate", "--study", "sensitivity", "--policy", "sh_add"],
+    ["evaluate", "--study", "sensitivity", "--out", "x", "--policy", "bangbang"],
+    ["evaluate", "--study", "sensitivity", "--out", "x", "--policy", "sh_add,sh_add"],
+    ["evaluate", "--study", "sensitivity", "--out", "x", "--realism", "as_built"],
+    ["evaluate", "--study", "sensitivity", "--out", "x", "--policies", "sh_add"],
+    ["evaluate", "--study", "sensitivity", "--out", "x", "--band", "2:1"],
+    ["evaluate", "--study", "sensitivity", "--out", "x", "--band", "0:11"],
+    ["evaluate", "--study", "sensitivity", "--out", "x", "--checks", "1"],
+    ["evaluate", "--study", "sensitivity", "--out", "x", "--episodes", "0"],
+    ["evaluate", "--study", "sensitivity", "--out", "x", "--policy", "sh_add",
+     "--design-mass", "true"],
+    ["train", "--rollout-groups", "2", "--out", "x"],
+    ["train", "--recipe", "semi_active", "--workers", "0", "--out", "x"],
+    ["train", "--recipe", "semi_active", "--rollout-groups", "0", "--out", "x"],
     ["evaluate", "--policy", "skyhook", "--preview", "lookahead"],
     ["evaluate", "--policy", "default", "--design-mass", "true"],
     ["train", "--timesteps", "0", "--out", "x"],
@@ -297,3 +321,30 @@ def test_evaluate_options_reach_the_controller(capsys) -> None:
     assert none["metrics"] == lqr["metrics"]
     assert wb["metrics"]["wk_accel_rms_mps2"] != lqr["metrics"]["wk_accel_rms_mps2"]
     assert wb["mean_mass_kg"] == lqr["mean_mass_kg"] and wb["eval_seeds"] == lqr["eval_seeds"]
+
+
+def test_benchmark_cli_on_two_buses(tmp_path, capsys) -> None:
+    out = _json(capsys, ["evaluate", "--study", "benchmark", "--out", str(tmp_path),
+                         "--realism", "ideal,as_built", "--policies", "skyhook,clipped_lqr",
+                         "--episodes", "20", "--duration-s", "0.2", "--resamples", "200",
+                         "--json"])
+    assert out["settings"]["realisms"] == ["ideal", "as_built"]
+    assert {g["label"] for g in out["reality_gap"]["as_built"]["rows"]} == {"skyhook",
+                                                                            "clipped_lqr"}
+    assert [d["label"] for d in out["reality_gap"]["as_built"]["ideal_design"]] == [
+        "clipped_lqr[ideal design]"]
+    assert "--realism ideal,as_built" in out["command"]
+    assert (tmp_path / "reality_gap.png").stat().st_size > 0
+
+
+def test_sensitivity_cli_json(tmp_path, capsys) -> None:
+    out = _json(capsys, ["evaluate", "--study", "sensitivity", "--policy", "skyhook",
+                         "--out", str(tmp_path), "--episodes", "1", "--duration-s", "0.2",
+                         "--samples", "8", "--checks", "2", "--band", "0.5:2", "--json"])
+    assert out["study"] == "sensitivity" and out["policy"] == "skyhook"
+    names = {p["name"] for p in out["parameters"]}
+    assert set(out["indices"]["first_order"]) == set(out["indices"]["total"]) == names
+    assert {"loo_error", "check_error", "checks"} <= set(out["error"])
+    assert out["settings"]["band"] == [0.5, 2.0]
+    assert "--band 0.5:2" in out["command"]
+    assert json.loads((tmp_path / "sensitivity.json").read_text())["indices"] == out["indices"]
