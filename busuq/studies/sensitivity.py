@@ -60,7 +60,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from busuq.utils.atomic import atomic_path
+from busuq.utils.atomic import atomic_path, nan_to_none
 from busuq.utils.validation import check_count, check_number
 
 __all__ = ["DEFAULT_BAND", "DEFAULT_CHECKS", "DEFAULT_EPISODES", "DEFAULT_SEED",
@@ -578,7 +578,7 @@ def _write_outputs(out: Path, result: dict[str, Any], studies: list[dict[str, An
     import matplotlib.pyplot as plt
 
     text = sensitivity_markdown(result, studies)
-    blob = json.dumps(result, indent=1, allow_nan=False)
+    blob = json.dumps(nan_to_none(result), indent=1, allow_nan=False)
     with contextlib.ExitStack() as stack:
         tmp = {n: stack.enter_context(atomic_path(out / n, suffix=Path(n).suffix))
                for n in SENSITIVITY_FILES}
