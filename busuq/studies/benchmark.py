@@ -31,6 +31,18 @@ per-decile table), ``improvement.png`` and ``deciles.png``, written together at 
 (its per-episode values, written atomically as each finishes): a later run with the same
 settings, the same controller, env and distribution code and data and the same policy
 files reuses them (resumable). ``busuq evaluate --study benchmark --out DIR`` runs it.
+
+Several buses (``realisms=["ideal", "as_built"]``, ``--realism ideal,as_built``): the same
+episodes on each bus, the rows of each (:func:`benchmark_entries` with ``realism``: on the
+bus as built the model-based controllers designed for it and their ideal designs, a learned
+policy ``NAME`` as ``NAME_as_built`` where that is shipped), each bus's ranked table, and
+each row's reality gap (:func:`reality_gap`: its change on the other bus minus its change
+on the ideal bus, paired over the episodes). Files :func:`benchmark_files`; run files
+``runs/<realism>/LABEL.json`` beside the ideal bus's ``runs/LABEL.json``.
+
+On Dask (``workers`` / ``scheduler`` / ``client``, :func:`busuq.uq.dask_client`) each row
+of each bus is a task and its run file is written as it arrives; every row runs on one BLAS
+thread, so the numbers are the serial run's bit for bit.
 """
 
 from __future__ import annotations
@@ -1132,7 +1144,7 @@ def _gap_lines(result: dict[str, Any], bus: str, gap: dict[str, Any]) -> list[st
         runs = g["training_runs"]
         if g["kind"] == "learned":
             what = g["policy"][bus] + (f" ({runs[bus]} runs)" if runs[bus] > 1 else "")
-            what += " (the same policy)" if g["same_policy"] else ""
+            what += ", the same policy" if g["same_policy"] else ""
         else:
             what = f"designed for {bus}" if g["designed_for_the_bus"] else "the same controller"
         lab = g["label"] + (f" ({runs['ideal']} runs)" if runs["ideal"] > 1 else "")

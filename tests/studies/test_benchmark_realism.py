@@ -262,3 +262,16 @@ def test_a_killed_benchmark_command_resumes(tmp_path) -> None:
     assert main([*args, "--out", str(tmp_path / "fresh"), "--no-resume"]) == 0
     fresh = json.loads((tmp_path / "fresh" / "benchmark.json").read_text())
     assert _numbers(again) == _numbers(fresh)
+
+
+def test_observed_inputs_name_the_camera() -> None:
+    from busuq.studies.benchmark import observed_inputs
+
+    assert observed_inputs({"preview": "lookahead", "realism": "as_built"}) == (
+        "sensors + camera preview 4.5-15 m (noise 3 mm, latency 50 ms)")
+    assert observed_inputs({"preview": "lookahead", "preview_distance_m": 6.0,
+                            "realism": "as_built"}) == (
+        "sensors + camera preview 4.5-6 m (noise 3 mm, latency 50 ms)")
+    assert observed_inputs({"preview": "lookahead"}) == "sensors + preview 6 m"
+    assert observed_inputs({"preview": "wheelbase", "realism": "as_built"}) == (
+        "sensors + wheelbase preview (noise 3 mm)")
