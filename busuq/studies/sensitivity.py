@@ -714,6 +714,6 @@ def plot_indices(studies: list[dict[str, Any]], plt: Any) -> Any:
                                    "light: total)")
         ax.grid(axis="x", alpha=0.3)
     axes[0].set_yticks(y, names, fontsize=8)
-    axes[0].legend(fontsize=8, loc="lower right")
+    axes[1].legend(fontsize=8, loc="best")
     fig.tight_layout()
     return fig
