@@ -9,7 +9,7 @@
   (:func:`busuq.estimation.road_profile.estimate_road` with the bus's corner constants at
   its mass estimate; the applied damping from its commands through the documented lag).
 - :func:`build_map` / :func:`update_map`: the route map
-  (:class:`busuq.estimation.route_map.RouteMap`) from runs.
+  (:class:`busuq.envs.route_map.RouteMap`) from runs.
 
 A run log is a ``.npz`` file (:meth:`RunLog.save`): ``header`` (JSON: ``kind
 "busuq.route_run"``, ``version 1``, the route's name and length, the run's seed, dt, the
@@ -183,12 +183,12 @@ def simulate_runs(route: Any, runs: int, *, seed: int = 0, policy: str = "passiv
 
 def run_profile(log: RunLog, params: Any = None) -> Any:
     """The road under each wheel along the run (a
-    :class:`busuq.estimation.route_map.RunProfile`), from its log alone."""
+    :class:`busuq.envs.route_map.RunProfile`), from its log alone."""
     from busuq.envs.airspring import static_state
     from busuq.envs.params import BusParams
+    from busuq.envs.route_map import RunProfile
     from busuq.envs.settings import EnvSettings
     from busuq.estimation.road_profile import CornerModel, estimate_road
-    from busuq.estimation.route_map import RunProfile
 
     h, a = log.header, log.arrays
     p = params or BusParams()
@@ -235,7 +235,7 @@ def run_profile(log: RunLog, params: Any = None) -> Any:
 
 def build_map(logs: Iterable[RunLog], **map_kwargs: Any) -> Any:
     """A new route map from run logs (the first defines its frame)."""
-    from busuq.estimation.route_map import RouteMap
+    from busuq.envs.route_map import RouteMap
 
     logs = list(logs)
     if not logs:

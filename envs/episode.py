@@ -609,7 +609,7 @@ class EpisodeCore:
         The route map's front-track shape and its std at ``x_map(t_k) + x_j`` (left track's
         P points, right's, then the two stds), where ``x_map`` is the bus's position on the
         map: its true position moved into the map's frame by the map's own frame estimate
-        (:meth:`busuq.estimation.route_map.RouteMap.frame_error_m`) plus the localisation
+        (:meth:`busuq.envs.route_map.RouteMap.frame_error_m`) plus the localisation
         error, a Gauss-Markov process (``map_localisation_std_m``,
         ``map_localisation_time_constant_s``) from the road seed's stream ``(4,)``. Where
         the map has no data the height is 0 and the std :data:`MAP_UNKNOWN_STD_M`.

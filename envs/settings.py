@@ -331,8 +331,8 @@ class EnvSettings:
                              "has its rear tracks)")
 
     def load_route_map(self) -> Any:
-        """The :class:`busuq.estimation.route_map.RouteMap` of ``route_map`` (loaded once)."""
-        from busuq.estimation.route_map import RouteMap, load_route_map
+        """The :class:`busuq.envs.route_map.RouteMap` of ``route_map`` (loaded once)."""
+        from busuq.envs.route_map import RouteMap, load_route_map
 
         cache = self.__dict__.setdefault("_route_cache", {})
         if "map" not in cache:

@@ -145,7 +145,7 @@ def test_route_commands_simulate_build_update_show(tmp_path, capsys):
 
 
 def _perfect_map(route, dx_m=0.02):
-    from busuq.estimation.route_map import RouteMap, RunProfile
+    from busuq.envs.route_map import RouteMap, RunProfile
 
     x = np.arange(0.0, route.length_m, 0.02)
     m = RouteMap(route.length_m, detrend_m=0.0, dx_m=dx_m)
@@ -201,7 +201,7 @@ def test_map_preview_with_a_perfect_map_and_localisation_is_the_look_ahead_previ
      "map_localisation_std_m=-1.0 m"),
 ])
 def test_map_preview_arguments_are_checked(kw, match, tmp_path):
-    from busuq.estimation.route_map import RouteMap
+    from busuq.envs.route_map import RouteMap
 
     RouteMap(ROUTE.length_m).save(tmp_path / "map.npz")
     if kw.get("route_map") == "MAP":

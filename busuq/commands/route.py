@@ -105,7 +105,7 @@ def run_build(args: argparse.Namespace) -> int:
 
 
 def run_update(args: argparse.Namespace) -> int:
-    from busuq.estimation.route_map import load_route_map
+    from busuq.envs.route_map import load_route_map
     from busuq.route import read_run_logs, update_map
 
     m = load_route_map(args.map)
@@ -117,7 +117,7 @@ def run_update(args: argparse.Namespace) -> int:
 
 
 def run_show(args: argparse.Namespace) -> int:
-    from busuq.estimation.route_map import load_route_map
+    from busuq.envs.route_map import load_route_map
 
     m = load_route_map(args.map)
     return _report(m, Path(args.map), args.json)

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from scipy import signal
 
+from busuq.envs.route_map import RouteMap, RunProfile, load_route_map
 from busuq.envs.routes import RouteFeature, RouteRun, make_route
-from busuq.estimation.route_map import RouteMap, RunProfile, load_route_map
 
 ROUTE = make_route(4, length_m=2000.0)
 

@@ -37,7 +37,9 @@ docs/route.md): ``header`` (JSON: ``kind "busuq.route_map"``, ``version 1``, ``d
 ``frame_offsets_m`` (float64 ``(runs, windows)``: each run's position correction at the
 window centres). A 10 km route at 0.1 m is 2.4 MB before compression.
 
-Pure numpy; imports nothing of busuq's env.
+Pure numpy; from busuq only the validators and the atomic writer (it sits in the env's layer
+because the env's map preview reads it; the road estimate it fuses comes from
+:mod:`busuq.estimation.road_profile`, through the application layer, :mod:`busuq.route`).
 """
 
 from __future__ import annotations
