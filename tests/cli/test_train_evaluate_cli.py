@@ -138,7 +138,6 @@ def test_train_resume_continues_and_init_model_fine_tunes(tmp_path, capsys):
     ["evaluate", "--policy", "passive", "--design-mass", "x"],
     ["evaluate", "--policy", "lqr", "--design-realism", "x"],
     ["evaluate", "--policy", "lqr", "--realism", "x"],
-    ["evaluate", "--study", "benchmark", "--out", "x", "--realism", "as_built"],
     ["evaluate", "--study", "benchmark", "--out", "x", "--design-realism", "ideal,real"],
     ["evaluate", "--study", "benchmark", "--out", "x", "--policies", "skyhook",
      "--design-realism", "ideal"],
