@@ -77,8 +77,9 @@ DEFAULT_SEED = 2
 DEFAULT_CHECKS = 4
 #: The actuator delay's levels (control periods), equally likely.
 DELAY_LEVELS = (0, 1, 2)
-#: The realism parameters' band by default: [0, 2 x] the as-built profile's value.
-DEFAULT_BAND = (0.0, 2.0)
+#: The realism parameters' band by default: [0.5, 2] x the as-built profile's value (at
+#: much better sensors than the profile's the as-built LQG has no stable design: docs/env.md)
+DEFAULT_BAND = (0.5, 2.0)
 #: The largest near end of the camera window: 2 x the profile's 4.5 m, at most this
 #: fraction of the far end.
 NEAR_OF_FAR = 0.75

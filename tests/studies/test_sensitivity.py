@@ -27,13 +27,14 @@ def _names(env_kwargs):
 
 
 def test_inputs_and_their_ranges() -> None:
-    """[0, 2x] the as-built profile per action mode; no sensor noise for a full-state
-    controller; the camera's inputs only with the look-ahead preview; the fleet's mass."""
+    """[0.5, 2] x the as-built profile per action mode by default; no sensor noise for a
+    full-state controller; the camera's inputs only with the look-ahead preview; the
+    fleet's mass."""
     semi, delay, left = _names({"action_mode": "semi_active"})
     assert list(semi) == ["actuator_time_constant_s", "accel_noise_std_mps2",
                           "wheel_accel_noise_std_mps2", "deflection_noise_std_m", "mass_kg"]
     assert (semi["actuator_time_constant_s"].low, semi["actuator_time_constant_s"].high) == (
-        0.0, pytest.approx(0.030))
+        pytest.approx(0.0075), pytest.approx(0.030))
     assert semi["accel_noise_std_mps2"].high == pytest.approx(0.06)
     assert semi["wheel_accel_noise_std_mps2"].high == pytest.approx(0.2)
     assert semi["deflection_noise_std_m"].high == pytest.approx(0.001)
@@ -54,8 +55,8 @@ def test_inputs_and_their_ranges() -> None:
     assert full["preview_noise_std_m"].high == pytest.approx(0.006)
     near6, _, _ = _names({"preview": "lookahead", "preview_distance_m": 6.0})
     assert near6["preview_range_near_m"].high == pytest.approx(4.5)  # 0.75 x far 6 m
-    half, _, _ = sensitivity_parameters({"action_mode": "active"}, band=(0.5, 2.0))
-    assert (half[0].low, half[0].high) == (pytest.approx(0.010), pytest.approx(0.040))
+    zero, _, _ = sensitivity_parameters({"action_mode": "active"}, band=(0.0, 2.0))
+    assert (zero[0].low, zero[0].high) == (0.0, pytest.approx(0.040))
 
 
 def test_a_bus_the_controller_cannot_run_on_is_named(tmp_path) -> None:
