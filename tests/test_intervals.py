@@ -72,6 +72,61 @@ def test_bca_agrees_with_scipy_bootstrap() -> None:
     assert ours.high == pytest.approx(res.confidence_interval.high, abs=0.05 * width)
 
 
+def _efron_bca(x, ref, seed, n_resamples, confidence=0.95):
+    """Efron's BCa written out (Efron & Tibshirani 1993, ch. 14) on the same resamples as
+    ``paired_change_interval`` draws (chunks of 2,000 rows of n indices from the seed)."""
+    from math import erf, sqrt
+
+    from scipy.special import ndtri
+
+    n = ref.size
+    gen = np.random.default_rng(seed)
+    boot = []
+    for start in range(0, n_resamples, 2000):
+        b = min(2000, n_resamples - start)
+        idx = gen.integers(0, n, (b, n))
+        boot.append(x[idx].mean(axis=1) / ref[idx].mean(axis=1) - 1.0)
+    boot = np.concatenate(boot)
+    theta = x.mean() / ref.mean() - 1.0
+    z0 = ndtri(np.mean(boot < theta))  # the median bias
+    loo = np.array([np.delete(x, i).mean() / np.delete(ref, i).mean() - 1.0 for i in range(n)])
+    d = loo.mean() - loo
+    a = (d**3).sum() / (6.0 * (d**2).sum() ** 1.5)  # the acceleration
+    alpha = (1.0 - confidence) / 2.0
+    out = []
+    for za in (ndtri(alpha), ndtri(1.0 - alpha)):
+        q = z0 + (z0 + za) / (1.0 - a * (z0 + za))
+        out.append(np.quantile(boot, 0.5 * (1.0 + erf(q / sqrt(2.0)))))
+    return theta, out[0], out[1], z0, a
+
+
+def test_bca_is_efrons_on_the_same_resamples() -> None:
+    """Against the formula written out here, to rounding: a BCa without its acceleration or
+    with its bias correction's sign flipped would be off by a good part of the width."""
+    rng = np.random.default_rng(4)
+    ref = rng.lognormal(0.0, 0.6, 40)
+    x = ref * rng.lognormal(-0.3, 0.5, 40)  # skewed: both corrections matter
+    ours = paired_change_interval(x, ref, rng=9, n_resamples=6000)
+    theta, low, high, z0, a = _efron_bca(x, ref, 9, 6000)
+    assert ours.value == pytest.approx(theta, rel=1e-12)
+    assert ours.low == pytest.approx(low, rel=1e-10, abs=1e-12)
+    assert ours.high == pytest.approx(high, rel=1e-10, abs=1e-12)
+    # the corrections are large enough here that leaving one out moves the interval
+    assert abs(a) > 0.01 and abs(z0) > 0.02
+    width = high - low
+    for z0_m, a_m in ((z0, 0.0), (-z0, a)):
+        from scipy.special import ndtr, ndtri
+
+        qs = [ndtr(z0_m + (z0_m + za) / (1.0 - a_m * (z0_m + za)))
+              for za in (ndtri(0.025), ndtri(0.975))]
+        gen = np.random.default_rng(9)
+        boot = np.concatenate([
+            (lambda idx: x[idx].mean(axis=1) / ref[idx].mean(axis=1) - 1.0)(
+                gen.integers(0, 40, (2000, 40))) for _ in range(3)])
+        mutant = np.quantile(boot, qs)
+        assert max(abs(mutant[0] - ours.low), abs(mutant[1] - ours.high)) > 0.02 * width
+
+
 def test_same_seed_same_interval_and_another_seed_another() -> None:
     x, ref = _synthetic(np.random.default_rng(0), 50, -0.1)
     a = paired_change_interval(x, ref, rng=7, n_resamples=500)

@@ -357,26 +357,30 @@ def decile_groups(mass_kg: NDArray, groups: int = DECILES) -> list[NDArray[np.in
 _CODE_HASH: str | None = None
 
 
+def _source_files() -> list[Path]:
+    """Every Python and C source of busuq (the application, the env, the UQ and the
+    estimation packages, wherever they are installed) and the shipped mass distributions:
+    all a benchmark row can depend on, so no dependency is left out by a list of names."""
+    import busuq
+    import busuq.envs
+    import busuq.estimation
+    import busuq.uq
+    from busuq.assets import ROOT as ASSETS
+
+    files: set[Path] = set()
+    for mod in (busuq, busuq.envs, busuq.uq, busuq.estimation):
+        root = Path(mod.__file__).resolve().parent
+        files |= {p for p in root.rglob("*") if p.suffix in (".py", ".c") and p.is_file()}
+    files |= set((ASSETS / "distributions").glob("*.json"))
+    return sorted(files)
+
+
 def _code_hash() -> str:
-    """sha256 of the controller, evaluation, learned-policy, env and distribution sources and
-    of the shipped mass distributions: a run file from other code or data is not reused."""
+    """sha256 of :func:`_source_files`: a run file from other code or data is not reused."""
     global _CODE_HASH
     if _CODE_HASH is None:
-        import busuq.controllers
-        import busuq.envs
-        import busuq.evaluation
-        import busuq.learned
-        import busuq.uq
-        from busuq.assets import ROOT as ASSETS
-
         h = hashlib.sha256()
-        files: list[Path] = []
-        for mod in (busuq.controllers, busuq.evaluation, busuq.learned, busuq.envs, busuq.uq):
-            f = Path(mod.__file__)
-            files += ([f] if f.name != "__init__.py" else  # a package: all its sources
-                      sorted([*f.parent.rglob("*.py"), *f.parent.rglob("*.c")]))
-        files += sorted((ASSETS / "distributions").glob("*.json"))
-        for src in files:
+        for src in _source_files():
             h.update(src.name.encode())
             h.update(src.read_bytes())
         _CODE_HASH = h.hexdigest()

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import json
 import time
+import zlib
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -184,7 +185,12 @@ def mass_study(out_dir: str | Path, *, runs_dir: str | Path | None = None,
     ref = _evaluate("passive", seeds, batch_size, over)
     groups = decile_groups(ref["mass_kg"])
     edges = [[float(ref["mass_kg"][g].min()), float(ref["mass_kg"][g].max())] for g in groups]
-    rng = np.random.default_rng(bootstrap_seed)
+    def row_rng(recipe: str, label: str) -> np.random.Generator:
+        # one stream per row (as the benchmark's): a row's intervals do not depend on the
+        # rows before it
+        return np.random.default_rng([bootstrap_seed,
+                                      zlib.crc32(f"{recipe}/{label}".encode())])
+
     result: dict[str, Any] = {"episodes": episodes, "seed": seed,
                               "episode_duration_s": duration_s, "reset_seeds":
                               [seeds[0], seeds[-1]], "decile_mass_kg": edges,
@@ -205,6 +211,7 @@ def mass_study(out_dir: str | Path, *, runs_dir: str | Path | None = None,
         name = MODEL_BASED[recipe][0]
         nominal = evaluated[f"{name}[nominal]"][1]["per_episode"]["wk_accel_rms_mps2"]
         for label, (pol, ev) in evaluated.items():
+            rng = row_rng(recipe, label)
             wk = ev["per_episode"]["wk_accel_rms_mps2"]
             load = ev["per_episode"]["wheel_load_rms_n"]
             row = {"policy": str(pol) if not isinstance(pol, tuple) else

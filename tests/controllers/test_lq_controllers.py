@@ -97,23 +97,36 @@ def test_semi_active_controllers_never_command_an_active_force(cls, options):
     kw = cls.env_requirements(**options)
     env = BusAirSuspensionVectorEnv(4, **kw)
     ctrl = cls(env, **options)
+    probe = cls(env, **options)  # the same design and state: reads the desired forces
     c0, c1 = env.settings.damping_range_n_s_per_m
     damper = env.unwrapped.core.damper_sl
     obs, _ = env.reset(seed=[11, 12, 13, 14])
-    coefs, rates = [], []
+    start = np.ones(4, dtype=bool)
+    coefs, wanted = [], []
     for _ in range(env.settings.horizon):  # whole episodes (no bump: none terminates)
-        a, _ = ctrl.predict(obs)
-        obs_prev = obs.astype(np.float64)
+        a, _ = ctrl.predict(obs, episode_start=start)
+        o = obs.astype(np.float64)
+        probe.begin_step(o, start)
+        u = probe.forces(o)  # the force the law wants, along the extension
+        rate = probe.realisation_rate(o, u)  # the rate it is realised at
+        start = np.zeros(4, dtype=bool)
+        # the clipped law, written out here: the desired damper force beyond the reference
+        # damping, realised as -c d' where it opposes d', else the softest damper
+        desired = u - probe.reference_damping_n_s_per_m * rate
+        with np.errstate(divide="ignore", invalid="ignore"):
+            c_law = np.where(desired * rate < 0.0, np.clip(-desired / rate, c0, c1), c0)
         obs, _, term, _, _ = env.step(a)
         assert not term.any()
-        # the coefficients MuJoCo's dampers got this step, and the rate they acted on
-        coefs.append(np.array(env.unwrapped._ctrl[:, damper]))
-        rates.append(obs_prev[:, ctrl.slices["deflection_rate_mps"]])
-    c, rate = np.array(coefs), np.array(rates)
+        coefs.append(np.array(env.unwrapped._ctrl[:, damper]))  # what MuJoCo's dampers got
+        wanted.append(c_law)
+    c, c_law = np.array(coefs), np.array(wanted)
     assert c.shape == (env.settings.horizon, 4, 4)
-    assert np.all((c >= c0) & (c <= c1))
-    assert np.all(-c * rate * rate <= 0.0)  # the damper force -c d' opposes d'
+    assert np.all((c >= c0) & (c <= c1))  # dissipative: -c d' with c > 0 opposes d'
+    # the coefficient is the clipped-optimal one of the desired force (to the action's
+    # float32 rounding)
+    np.testing.assert_allclose(c, c_law, rtol=1e-5, atol=0.05)
     assert np.mean(c > c0 * 1.01) > 0.2  # the dampers are controlled, not left soft
+    assert np.mean((c > c0 * 1.01) & (c < c1 * 0.99)) > 0.05  # and not only bang-bang
 
 
 def test_clipped_lqr_realises_its_force_where_dissipative():

@@ -70,7 +70,7 @@ def test_mpc_solves_the_constrained_program():
                                     episode_duration_s=1.0)
     mpc = ActiveMPC(env, horizon=10, eps=1e-7, max_iter=20000)
     obs = _observations(env, 60, [31, 32])
-    active = 0
+    active, apart = 0, 0
     for o in obs[10::15]:
         pb = mpc.problem(o)
         f = mpc.forces(o)
@@ -79,14 +79,18 @@ def test_mpc_solves_the_constrained_program():
             if np.all(np.abs(pb["v"][i]) <= 1.0):
                 continue
             active += 1
+            # the unconstrained plan's first forces clipped to the limit (the clipped LQR
+            # force): not the constrained optimum, which re-plans around the bounds
+            clipped = 600.0 * np.clip(pb["v"][i][:4], -1.0, 1.0)
+            apart += int(np.abs(f[i] - clipped).max() > 5.0)
             res = minimize(lambda v, d=d, q=pb["q"][i]: 0.5 * v @ d.Pq @ v + q @ v,
                            np.clip(pb["v"][i], -1, 1), jac=lambda v, d=d, q=pb["q"][i]:
                            d.Pq @ v + q, bounds=[(-1.0, 1.0)] * pb["v"].shape[1],
                            method="L-BFGS-B", options={"ftol": 1e-15, "gtol": 1e-12,
                                                       "maxiter": 10000})
             np.testing.assert_allclose(f[i], 600.0 * res.x[:4], atol=1.0)
-            # and the clipped LQR force is not it (the bounds change the whole plan)
     assert active > 0
+    assert apart > 0  # somewhere the bounds change the whole plan, not only its clip
 
 
 def _kkt_residual(Pq, q, v, rows, lo, hi, tol):

@@ -448,3 +448,30 @@ def test_observed_inputs_name_the_privileged_ones() -> None:
         assert observed_inputs({"preview": "wheelbase", "preview_noise_std_m": 0.002,
                                 "observe_full_state": True}) == (
             "full state* + wheelbase preview (noise 2 mm)")
+
+
+@pytest.mark.parametrize("module", ["busuq.learned", "busuq.studies.benchmark",
+                                    "busuq.intervals", "busuq.envs.episode",
+                                    "busuq.utils.validation"])
+def test_a_change_to_any_source_a_row_depends_on_changes_the_cache_key(module, monkeypatch):
+    """Every source of busuq is in the run files' key (a learned-policy module, the
+    benchmark's own runner, the env, the shared validators): a change to any of them
+    leaves no stale cached row."""
+    import importlib
+    from pathlib import Path
+
+    import busuq.studies.benchmark as bm
+
+    target = Path(importlib.import_module(module).__file__).resolve()
+    assert target in bm._source_files()
+    monkeypatch.setattr(bm, "_CODE_HASH", None)
+    before = bm._code_hash()
+    real = Path.read_bytes
+
+    def edited(self):
+        data = real(self)
+        return data + b"\n# edited\n" if self.resolve() == target else data
+
+    monkeypatch.setattr(Path, "read_bytes", edited)
+    monkeypatch.setattr(bm, "_CODE_HASH", None)
+    assert bm._code_hash() != before
