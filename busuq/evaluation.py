@@ -33,10 +33,11 @@ control benchmark :mod:`busuq.studies.benchmark`.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import inspect
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -49,9 +50,9 @@ from busuq.utils.validation import check_choice, check_count, check_number
 __all__ = ["CONTROLLER_OPTIONS", "DESIGN_MASSES", "DESIGN_REALISMS", "EVAL_SEED_BASE",
            "EXTRA_METRICS", "METRICS",
            "PREVIEW_MODES", "check_options", "controller_options", "eval_seeds",
-           "evaluate_policy", "improvement", "load_policy", "load_policy_run", "policy_path",
-           "policy_runs", "record_policy_episodes", "resolve_policy", "shipped_policies",
-           "summarize", "training_status"]
+           "evaluate_policy", "improvement", "load_policy", "load_policy_run",
+           "one_blas_thread", "policy_path", "policy_runs", "record_policy_episodes",
+           "resolve_policy", "shipped_policies", "summarize", "training_status"]
 
 #: First evaluation seed; every training reset seed is below ``2**31``
 #: (:data:`busuq.training.TRAIN_SEED_LIMIT`).
@@ -299,6 +300,21 @@ def eval_seeds(seed: int, episodes: int) -> list[int]:
     check_count("seed", seed, 0)
     check_count("episodes", episodes)
     return [EVAL_SEED_BASE + 1000 * int(seed) + j for j in range(episodes)]
+
+
+@contextlib.contextmanager
+def one_blas_thread() -> Iterator[None]:
+    """Every BLAS call of the block on one thread (``threadpoolctl``), restored afterwards.
+
+    A controller's design (Riccati and Lyapunov solutions, matrix exponentials) gives other
+    bits on two BLAS threads than on one; Dask starts its workers with one
+    (``OMP_NUM_THREADS=1`` and the like). The studies that run on Dask evaluate each unit
+    inside this block, serially too, so that a unit's numbers do not depend on where it ran.
+    """
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        yield
 
 
 def evaluate_policy(policy: Any | str, *, episodes: int = 32, seed: int = 0,

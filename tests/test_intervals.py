@@ -8,7 +8,9 @@ from scipy import stats
 
 from busuq.intervals import (
     hierarchical_change_interval,
+    hierarchical_gap_interval,
     paired_change_interval,
+    paired_gap_interval,
     relative_change,
 )
 
@@ -70,6 +72,61 @@ def test_bca_agrees_with_scipy_bootstrap() -> None:
     assert ours.high == pytest.approx(res.confidence_interval.high, abs=0.05 * width)
 
 
+def _efron_bca(x, ref, seed, n_resamples, confidence=0.95):
+    """Efron's BCa written out (Efron & Tibshirani 1993, ch. 14) on the same resamples as
+    ``paired_change_interval`` draws (chunks of 2,000 rows of n indices from the seed)."""
+    from math import erf, sqrt
+
+    from scipy.special import ndtri
+
+    n = ref.size
+    gen = np.random.default_rng(seed)
+    boot = []
+    for start in range(0, n_resamples, 2000):
+        b = min(2000, n_resamples - start)
+        idx = gen.integers(0, n, (b, n))
+        boot.append(x[idx].mean(axis=1) / ref[idx].mean(axis=1) - 1.0)
+    boot = np.concatenate(boot)
+    theta = x.mean() / ref.mean() - 1.0
+    z0 = ndtri(np.mean(boot < theta))  # the median bias
+    loo = np.array([np.delete(x, i).mean() / np.delete(ref, i).mean() - 1.0 for i in range(n)])
+    d = loo.mean() - loo
+    a = (d**3).sum() / (6.0 * (d**2).sum() ** 1.5)  # the acceleration
+    alpha = (1.0 - confidence) / 2.0
+    out = []
+    for za in (ndtri(alpha), ndtri(1.0 - alpha)):
+        q = z0 + (z0 + za) / (1.0 - a * (z0 + za))
+        out.append(np.quantile(boot, 0.5 * (1.0 + erf(q / sqrt(2.0)))))
+    return theta, out[0], out[1], z0, a
+
+
+def test_bca_is_efrons_on_the_same_resamples() -> None:
+    """Against the formula written out here, to rounding: a BCa without its acceleration or
+    with its bias correction's sign flipped would be off by a good part of the width."""
+    rng = np.random.default_rng(4)
+    ref = rng.lognormal(0.0, 0.6, 40)
+    x = ref * rng.lognormal(-0.3, 0.5, 40)  # skewed: both corrections matter
+    ours = paired_change_interval(x, ref, rng=9, n_resamples=6000)
+    theta, low, high, z0, a = _efron_bca(x, ref, 9, 6000)
+    assert ours.value == pytest.approx(theta, rel=1e-12)
+    assert ours.low == pytest.approx(low, rel=1e-10, abs=1e-12)
+    assert ours.high == pytest.approx(high, rel=1e-10, abs=1e-12)
+    # the corrections are large enough here that leaving one out moves the interval
+    assert abs(a) > 0.01 and abs(z0) > 0.02
+    width = high - low
+    for z0_m, a_m in ((z0, 0.0), (-z0, a)):
+        from scipy.special import ndtr, ndtri
+
+        qs = [ndtr(z0_m + (z0_m + za) / (1.0 - a_m * (z0_m + za)))
+              for za in (ndtri(0.025), ndtri(0.975))]
+        gen = np.random.default_rng(9)
+        boot = np.concatenate([
+            (lambda idx: x[idx].mean(axis=1) / ref[idx].mean(axis=1) - 1.0)(
+                gen.integers(0, 40, (2000, 40))) for _ in range(3)])
+        mutant = np.quantile(boot, qs)
+        assert max(abs(mutant[0] - ours.low), abs(mutant[1] - ours.high)) > 0.02 * width
+
+
 def test_same_seed_same_interval_and_another_seed_another() -> None:
     x, ref = _synthetic(np.random.default_rng(0), 50, -0.1)
     a = paired_change_interval(x, ref, rng=7, n_resamples=500)
@@ -114,3 +171,69 @@ def test_bad_input_is_named(kwargs, match) -> None:
         kw["x"] = np.atleast_2d(np.asarray(kw["x"], float))
         with pytest.raises(ValueError, match=match):
             hierarchical_change_interval(**kw)
+
+
+def test_a_controller_compared_with_itself_has_a_gap_of_exactly_zero() -> None:
+    x, ref = _synthetic(np.random.default_rng(4), 60, -0.3)
+    iv = paired_gap_interval(x, ref, x.copy(), ref.copy(), rng=0, n_resamples=500)
+    assert (iv.value, iv.low, iv.high) == (0.0, 0.0, 0.0)
+    runs = np.stack([x, 0.9 * x, 1.1 * x])
+    iv = hierarchical_gap_interval(runs, ref, runs.copy(), ref, paired_runs=True, rng=0,
+                                   n_resamples=500)
+    assert (iv.value, iv.low, iv.high) == (0.0, 0.0, 0.0)
+
+
+def test_the_gap_is_the_difference_of_the_two_changes() -> None:
+    """The estimate is change(b) - change(a); with ``x_b = x_a + 0.05 ref`` (the reference
+    the same) every resample gives the gap 0.05, and so does the interval."""
+    x, ref = _synthetic(np.random.default_rng(5), 80, -0.3)
+    xb, refb = _synthetic(np.random.default_rng(6), 80, -0.1)
+    iv = paired_gap_interval(x, ref, xb, refb, rng=1, n_resamples=2000)
+    assert iv.value == pytest.approx(relative_change(xb, refb) - relative_change(x, ref),
+                                     abs=1e-14)
+    assert iv.low < iv.value < iv.high
+    point = paired_gap_interval(x, ref, x + 0.05 * ref, ref, rng=1, n_resamples=500)
+    assert point.value == pytest.approx(0.05, abs=1e-12)
+    assert point.low == point.high == point.value
+
+
+def test_the_paired_gap_is_narrower_than_two_independent_intervals() -> None:
+    """A gap between two conditions that share the episodes' variation: the paired interval
+    is far narrower than the two changes' intervals side by side (what pairing buys)."""
+    rng = np.random.default_rng(7)
+    ref = rng.lognormal(0.0, 0.5, 200)
+    x = 0.7 * ref * rng.lognormal(-0.02, 0.2, 200)
+    xb = 1.03 * x * rng.lognormal(-0.5 * 0.02**2, 0.02, 200)
+    gap = paired_gap_interval(x, ref, xb, ref, rng=0, n_resamples=4000)
+    a = paired_change_interval(x, ref, rng=0, n_resamples=4000)
+    assert gap.high - gap.low < 0.5 * (a.high - a.low)
+    assert gap.low <= 0.03 * 0.7 <= gap.high + 0.01
+
+
+def test_the_two_stage_gap_covers_the_truth() -> None:
+    """Two policies of three runs each (different networks: runs drawn independently),
+    with a run effect: the 95 % interval covers the true gap at about its nominal rate."""
+    rng = np.random.default_rng(8)
+    hits, reps = 0, 200
+    for k in range(reps):
+        ref = rng.lognormal(0.0, 0.5, 100)
+        xa = 0.7 * ref * (1 + rng.normal(0, 0.03, (3, 1))) * rng.lognormal(-0.045, 0.3,
+                                                                          (3, 100))
+        xb = 0.75 * ref * (1 + rng.normal(0, 0.03, (3, 1))) * rng.lognormal(-0.045, 0.3,
+                                                                           (3, 100))
+        iv = hierarchical_gap_interval(xa, ref, xb, ref, paired_runs=False, rng=k,
+                                       n_resamples=1000)
+        assert iv.value == pytest.approx(relative_change(xb, ref) - relative_change(xa, ref))
+        hits += iv.low <= 0.05 <= iv.high
+    assert 0.88 <= hits / reps <= 1.0
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"ref_b": np.ones(3)}, "same episodes"),
+    ({"paired_runs": True, "x_b": np.ones((3, 4))}, "as many runs"),
+])
+def test_bad_gap_input_is_named(kwargs, match) -> None:
+    kw = {"x_a": np.ones((2, 4)), "ref_a": np.ones(4), "x_b": np.ones((2, 4)),
+          "ref_b": np.ones(4), "paired_runs": False, **kwargs}
+    with pytest.raises(ValueError, match=match):
+        hierarchical_gap_interval(**kw)
