@@ -149,9 +149,9 @@ def test_grouped_rollouts_keep_each_bus_on_its_realism_draw(tmp_path, scheduler)
     for key in ("x", "y", "w"):
         a = one[key].reshape(n_steps, 7, -1)
         for other in (three, on_dask):
-            b = np.concatenate([g.reshape(n_steps, size, -1) for g, size in zip(
-                np.split(other[key], np.cumsum([3 * n_steps, 2 * n_steps])), (3, 2, 2))],
-                axis=1)
+            groups = np.split(other[key], np.cumsum([3 * n_steps, 2 * n_steps]))
+            b = np.concatenate([g.reshape(n_steps, size, -1)
+                                for g, size in zip(groups, (3, 2, 2), strict=True)], axis=1)
             np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-9, err_msg=key)
     np.testing.assert_allclose(one["wk_rms"], three["wk_rms"], rtol=1e-9)
     np.testing.assert_allclose(one["wk_rms"], on_dask["wk_rms"], rtol=1e-9)
