@@ -216,12 +216,14 @@ def test_the_ppo_readme_names_the_policy_and_the_benchmark_s_numbers():
     assert "PPO.load(" in readme and "obs_scale_folded" in readme
     bench = json.loads((Path(__file__).parents[1] / "docs" / "benchmark" /
                         "benchmark.json").read_text())
-    rows = {c["label"]: c for c in bench["controllers"]}
+    # the ideal bus's table (a two-bus report holds one per bus)
+    rows = {c["label"]: c for c in bench.get("buses", {}).get("ideal", bench)["controllers"]}
     for label in ("ppo_semi_active", "skyhook", "sh_add"):
         wk = 100 * rows[label]["wk_change_vs_passive"]["value"]
         load = 100 * rows[label]["wheel_load_change_vs_passive"]["value"]
         assert f"{wk:.1f} %" in readme and f"{load:+.1f} %" in readme, label
-    assert re.search(r"D9 -26\.1 %", readme)
+    worst = rows["ppo_semi_active"]["worst_decile"]
+    assert f"D{worst['decile']} {100 * worst['wk_change_vs_passive']['value']:.1f} %" in readme
 
 
 # ------------------------------------------------------------- learned: lost readings
