@@ -41,6 +41,14 @@ RUN_LOG_ARRAYS = ("speed_mps", "position_reported_m", "body_accel_mps2", "deflec
                   "deflection_rate_mps", "wheel_accel_mps2", "command")
 #: ... and the truth, for checking only (never read by the road estimate or the map)
 TRUTH_ARRAYS = ("position_m",)
+#: The road estimate's error beyond its own std at low speed: ``SLOW_ERROR_M / (1 + (v /
+#: SLOW_ERROR_SPEED_MPS)^2)`` (the road's shape below 20 m wavelengths lies below the
+#: body's resonance there, where the suspension's sensors barely see it; measured on the
+#: as-built buses' runs of route seed 5, passive: 4.7 mm RMS below 1 m/s, 4.6 mm at
+#: 1-2 m/s, 2.9 mm at 2-4 m/s, 1.5 mm at 4-8 m/s, 0.5-0.75 mm above, against a stated
+#: 0.3-0.6 mm).
+SLOW_ERROR_M = 5e-3
+SLOW_ERROR_SPEED_MPS = 3.0
 
 
 @dataclass
@@ -183,11 +191,18 @@ def simulate_runs(route: Any, runs: int, *, seed: int = 0, policy: str = "passiv
 
 def run_profile(log: RunLog, params: Any = None) -> Any:
     """The road under each wheel along the run (a
-    :class:`busuq.envs.route_map.RunProfile`), from its log alone."""
+    :class:`busuq.envs.route_map.RunProfile`), from its log alone.
+
+    The road: :func:`busuq.estimation.road_profile.estimate_road`, its std with the error
+    it makes at low speed added (:data:`SLOW_ERROR_M`); the positions: the odometry (the
+    logged speed integrated) placed on the route by the logged GNSS-like fix
+    (:func:`busuq.estimation.localisation.fuse_position`).
+    """
     from busuq.envs.airspring import static_state
     from busuq.envs.params import BusParams
     from busuq.envs.route_map import RunProfile
     from busuq.envs.settings import EnvSettings
+    from busuq.estimation.localisation import fuse_position, odometry_m
     from busuq.estimation.road_profile import CornerModel, estimate_road
 
     h, a = log.header, log.arrays
@@ -225,11 +240,12 @@ def run_profile(log: RunLog, params: Any = None) -> Any:
         accel_noise_std_mps2=max(s.accel_noise_std_mps2, floor),
         deflection_noise_std_m=max(s.deflection_noise_std_m, 1e-6),
         wheel_accel_noise_std_mps2=max(s.wheel_accel_noise_std_mps2, floor))
-    x = np.asarray(a["position_reported_m"], float)
-    # the positions must increase (the bus drives forward); the GNSS noise can step back a
-    # little at the creep speed: keep the running maximum plus a hair
-    x = np.maximum.accumulate(x) + np.arange(x.size) * 1e-9
-    return RunProfile(x, est.road_m, est.std_m, float(h["wheelbase_m"]),
+    # where the bus was: its odometry (smooth), placed on the route by its GNSS-like fix
+    fused = fuse_position(np.asarray(a["position_reported_m"], float),
+                          odometry_m(a["speed_mps"], dt), dt)
+    slow = SLOW_ERROR_M / (1.0 + (np.asarray(a["speed_mps"], float) / SLOW_ERROR_SPEED_MPS)**2)
+    std = np.sqrt(est.std_m**2 + slow[None, :] ** 2)
+    return RunProfile(fused.position_m, est.road_m, std, float(h["wheelbase_m"]),
                       f"run {h['run_seed']}")
 
 

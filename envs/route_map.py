@@ -11,26 +11,35 @@ fuses such runs:
    pass; the map of what matters for comfort, 0.5-20 Hz at a bus's speeds).
 2. **Resampling.** The run's samples go onto the map's cells (``dx_m``, 0.1 m), linear
    between consecutive samples, with their variances.
-3. **Alignment** (terrain-based localisation). Over windows of ``window_m`` (hop half of
-   it) the run's front-track shape is matched against the map's by normalised
+3. **Alignment** (terrain-based localisation). A run's positions are smooth along it (its
+   odometry placed on the route by its GNSS-like fix,
+   :func:`busuq.estimation.localisation.fuse_position`): what is left of their error is
+   an offset and a scale error, drifting slowly. Over windows of ``window_m`` (hop half
+   of it) the run's front-track shape is matched against the map's by normalised
    cross-correlation over shifts up to ``max_shift_m`` (sub-cell by a parabola through the
-   peak); the shifts, weighted by their peaks' correlation, are interpolated along the
-   route into the run's position correction ``e(x)`` (the reported position minus the
-   map's frame), and the run is re-binned at ``x - e(x)``. The map's frame is the first
-   run's; the mean of all runs' corrections estimates that frame's own error
-   (:meth:`RouteMap.frame_error_m`: the GNSS errors average out), so a bus's position on
-   the road is ``x_reported - e(x) - f(x)``.
+   peak; each window's standard error from its peak's height and sharpness); a Kalman
+   filter and RTS smoother over the window centres (the correction and its slope as the
+   state, the slope a random walk, false peaks dropped by their residuals) gives the
+   run's position correction ``e(x)`` (its position minus the map's frame) at every
+   sample, and the run is re-binned at ``x - e(x)``. The map's frame is the first run's;
+   the mean of all runs' corrections estimates that frame's own error
+   (:meth:`RouteMap.frame_error_m`: the runs' fixes average out), so a bus's position on
+   the road is ``x - e(x) - f(x)``.
 4. **Fusion.** Each cell: the precision-weighted mean of the map and the run, variances
    ``1 / (1 / v_map + 1 / v_run)`` (independent runs: the error falls as ``1 / sqrt(runs)``).
 5. **Changes.** Where the run disagrees with the map beyond their uncertainties (over
-   windows of ``change_window_m``: the mean of ``(y - m)^2 / (v_y + v_m)``, scaled by the
-   run's own median so that a misestimated noise level does not raise alarms everywhere,
-   above ``change_threshold``), the road has changed (a new pothole, a repaired patch):
+   windows of ``change_window_m``, at the best local shift within ``change_slack_m``: the
+   mean of ``(y - m)^2 / (v_y + v_m)``, ``v_y`` with ``change_relative_std`` of the
+   map's relief nearby added (its departure from its 5 m moving average: the estimate's
+   error grows over a speed bump), scaled by what these residuals typically are over
+   ``change_scale_window_m`` around the place (a road estimate worse than its std says
+   raises them over a whole stretch; a change stands out of its surroundings), above ``change_threshold``; not within ``detrend_m / 2`` of
+   the run's data's ends), the road has changed (a new pothole, a repaired patch):
    those cells take the run's values and variances instead of being averaged with the old
    road, and remember the run (``changed_run``); the next runs fuse there again.
 
 Stored as a ``.npz`` file (:meth:`RouteMap.save`, :func:`load_route_map`; documented in
-docs/route.md): ``header`` (JSON: ``kind "busuq.route_map"``, ``version 1``, ``dx_m``,
+docs/route.md): ``header`` (JSON: ``kind "busuq.route_map"``, ``version 2``, ``dx_m``,
 ``length_m``, ``tracks``, ``runs``, the settings), ``mean_m`` and ``var_m2`` (float32,
 ``(4, cells)``: NaN where no run has passed), ``count`` (uint16, runs per cell),
 ``changed_run`` (int32, the run that last replaced a cell, -1: never) and
@@ -46,6 +55,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -59,7 +69,7 @@ from busuq.utils.validation import check_count, check_number
 __all__ = ["MAP_FORMAT", "TRACKS", "RouteMap", "RunProfile", "load_route_map"]
 
 #: The file format of a route map (the header's ``kind`` and ``version``).
-MAP_FORMAT = {"kind": "busuq.route_map", "version": 1}
+MAP_FORMAT = {"kind": "busuq.route_map", "version": 2}
 #: The map's tracks, in order: the front wheels' lines, then the rear wheels'.
 TRACKS = ("front_left", "front_right", "rear_left", "rear_right")
 
@@ -69,7 +79,9 @@ class RunProfile:
     """One run's road estimate along its reported positions.
 
     Attributes:
-        position_m: ``(T,)`` the reported position of the front axle at each step, m.
+        position_m: ``(T,)`` the front axle's position along the route at each step as the
+            bus knows it, increasing and smooth (its odometry placed on the route by its
+            GNSS-like fix: :func:`busuq.estimation.localisation.fuse_position`), m.
         road_m: ``(4, T)`` the estimated road under FL, FR, RL, RR at each step, m.
         std_m: ``(4, T)`` its standard deviation, m.
         wheelbase_m: the rear wheels are this far behind the front axle, m.
@@ -117,8 +129,23 @@ class RouteMap:
             road).
         window_m: the alignment windows' length, m.
         max_shift_m: the largest position correction the alignment searches, m.
-        change_window_m, change_threshold: the change detection's window and threshold
+        change_window_m, change_threshold: the change detection's window, m, and threshold
             (the window's mean scaled squared residual).
+        change_slack_m: the local shift the change test allows (what is left of the
+            alignment's error), m.
+        change_scale_window_m: the stretch over which the residuals' typical size is
+            taken (module docstring, step 5), m.
+        change_relative_std: the change test adds this share of the map's largest
+            departure from its 5 m moving average within ``change_window_m`` to the run's
+            std (a road estimate's error grows
+            with the road's relief: 2-5 mm over a 66 mm speed bump, measured on the runs
+            of route seed 8 as built).
+        correction_slope_std: the prior std of a run's correction's slope (an odometry's
+            scale error) and how far it may change over ``correction_bend_m`` (m).
+        window_noise_scale, window_noise_floor_m: a window's shift's standard error is
+            ``scale * dx * sqrt(2 (1 - rho) / curvature) + floor`` (``rho`` the peak's
+            correlation, ``curvature`` its second difference per cell^2; calibrated:
+            the shifts' errors on runs of route seed 5).
     """
 
     length_m: float
@@ -129,6 +156,12 @@ class RouteMap:
     change_window_m: float = 1.0
     change_threshold: float = 25.0
     change_slack_m: float = 0.5
+    change_scale_window_m: float = 30.0
+    change_relative_std: float = 0.1
+    correction_slope_std: float = 0.01
+    correction_bend_m: float = 300.0
+    window_noise_scale: float = 0.15
+    window_noise_floor_m: float = 0.003
     mean_m: NDArray = field(default=None, repr=False)
     var_m2: NDArray = field(default=None, repr=False)
     count: NDArray = field(default=None, repr=False)
@@ -147,6 +180,16 @@ class RouteMap:
         check_number("change_window_m", self.change_window_m, "m", self.dx_m, 100.0)
         check_number("change_threshold", self.change_threshold, "", 1.0, 1e6)
         check_number("change_slack_m", self.change_slack_m, "m", 0.0, 10.0)
+        check_number("change_scale_window_m", self.change_scale_window_m, "m",
+                     10 * self.change_window_m, 1000.0)
+        check_number("change_relative_std", self.change_relative_std, "", 0.0, 1.0)
+        check_number("correction_slope_std", self.correction_slope_std, "", 0.0, 0.2,
+                     lo_open=True)
+        check_number("correction_bend_m", self.correction_bend_m, "m", 1.0, 1e6)
+        check_number("window_noise_scale", self.window_noise_scale, "", 0.0, 100.0,
+                     lo_open=True)
+        check_number("window_noise_floor_m", self.window_noise_floor_m, "m", 0.0, 1.0,
+                     lo_open=True)
         n = self.cells
         if self.mean_m is None:
             self.mean_m = np.full((4, n), np.nan, np.float32)
@@ -215,14 +258,23 @@ class RouteMap:
             out[r] = np.where(ok, z[r] - avg, np.nan)
         return out
 
-    def align(self, run: RunProfile) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """The run's position correction ``e`` at each step and at the window centres.
+    def window_shifts(self, run: RunProfile) -> dict[str, NDArray[np.float64]]:
+        """Each alignment window's match of the run against the map.
 
-        Returns ``(e (T,), e_windows (windows,))``, m; zeros while the map is empty.
+        Over windows of ``window_m`` (hop half of it) the run's front-track shape at its
+        positions is matched against the map's by normalised cross-correlation over shifts
+        up to ``max_shift_m`` (sub-cell by a parabola through the peak). Returns arrays
+        over :attr:`windows`: ``shift_m`` (the correction the window's best match says:
+        the run's position minus the map's, m), ``score`` (the peak's correlation, 0 where
+        the window has no data), ``std_m`` (the shift's standard error from the peak's
+        correlation and sharpness, m; inf where unusable).
         """
-        x = np.asarray(run.position_m, float)
+        centres = self.windows
+        shifts = np.zeros(centres.size)
+        scores = np.zeros(centres.size)
+        std = np.full(centres.size, np.inf)
         if self.runs == 0:
-            return np.zeros(x.size), np.zeros(self.windows.size)
+            return {"shift_m": shifts, "score": scores, "std_m": std}
         q = np.asarray(run.road_m, float)
         s = np.asarray(run.std_m, float)
         shape, _ = self._bin(run.track_positions(), q, s)
@@ -230,9 +282,7 @@ class RouteMap:
         front_map = np.nan_to_num(self.mean_m[:2].astype(float))
         cw = int(round(self.window_m / self.dx_m))
         ms = int(round(self.max_shift_m / self.dx_m))
-        centres = self.windows
-        shifts = np.zeros(centres.size)
-        weights = np.zeros(centres.size)
+        lags = np.arange(-ms, ms + 1)
         for w_i, c in enumerate(centres):
             i0 = int(round((c - self.window_m / 2) / self.dx_m))
             if i0 - ms < 0 or i0 + cw + ms > self.cells:
@@ -240,32 +290,64 @@ class RouteMap:
             a = front_run[:, i0:i0 + cw]
             if not np.any(a):
                 continue
-            scores = np.empty(2 * ms + 1)
-            for j, lag in enumerate(range(-ms, ms + 1)):
-                b = front_map[:, i0 + lag:i0 + lag + cw]
-                den = np.sqrt((a * a).sum() * (b * b).sum())
-                scores[j] = (a * b).sum() / den if den > 0 else 0.0
-            j = int(np.argmax(scores))
-            frac = 0.0
+            # the map's windows at every lag at once: (lags, 2, cw)
+            idx = i0 + lags[:, None] + np.arange(cw)[None, :]
+            b = front_map[:, idx].transpose(1, 0, 2)
+            den = np.sqrt((a * a).sum() * (b * b).sum(axis=(1, 2)))
+            sc = np.where(den > 0, (a[None] * b).sum(axis=(1, 2)) / np.where(den > 0, den, 1.0),
+                          0.0)
+            j = int(np.argmax(sc))
+            frac, curv = 0.0, 0.0
             if 0 < j < 2 * ms:  # a parabola through the peak and its neighbours
-                y0, y1, y2 = scores[j - 1], scores[j], scores[j + 1]
+                y0, y1, y2 = sc[j - 1], sc[j], sc[j + 1]
                 d = y0 - 2 * y1 + y2
-                frac = 0.5 * (y0 - y2) / d if d < 0 else 0.0
+                if d < 0:
+                    frac, curv = 0.5 * (y0 - y2) / d, -d
             # the run's features sit (j - ms) cells ahead of the map's: it reported them
             # that much too far back, so its positions are that much too small
             shifts[w_i] = -(j - ms + frac) * self.dx_m
-            weights[w_i] = max(scores[j], 0.0)
-        good = weights > 0.3
-        # a window's shift far from its neighbours' median is a false peak (the position
-        # error is smooth along the route): dropped
-        if good.sum() >= 3:
-            idx = np.flatnonzero(good)
-            med = np.array([np.median(shifts[idx[max(0, i - 2):i + 3]])
-                            for i in range(idx.size)])
-            good[idx[np.abs(shifts[idx] - med) > 1.0]] = False
-        if not good.any():
+            scores[w_i] = max(sc[j], 0.0)
+            if curv > 0 and 0 < sc[j] < 1:
+                # the peak's width in cells where its correlation falls by its own
+                # shortfall from 1 (a sharp, high peak: a small error)
+                std[w_i] = self.window_noise_scale * self.dx_m * math.sqrt(
+                    2.0 * (1.0 - sc[j]) / curv) + self.window_noise_floor_m
+        return {"shift_m": shifts, "score": scores, "std_m": std}
+
+    def align(self, run: RunProfile) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The run's position correction ``e`` at each step and at the window centres.
+
+        The windows' shifts (:meth:`window_shifts`) are measurements of a correction that
+        varies smoothly along the route (the run's positions are odometry placed by the
+        fix: off by an offset and a scale error that drift slowly): a Kalman filter and
+        Rauch-Tung-Striebel smoother over the window centres with the correction and its
+        slope as the state (the slope a random walk: it may change by
+        ``correction_slope_std`` over ``correction_bend_m``) and each window's standard
+        error as its measurement noise; windows with a poor peak (correlation below 0.3) or
+        a residual beyond 4 standard deviations of the smoothed correction (a false peak)
+        are dropped and the smoother run again. Returns ``(e (T,), e_windows
+        (windows,))``, m; zeros while the map is empty.
+        """
+        x = np.asarray(run.position_m, float)
+        centres = self.windows
+        if self.runs == 0:
             return np.zeros(x.size), np.zeros(centres.size)
-        e_w = np.interp(centres, centres[good], shifts[good])
+        w = self.window_shifts(run)
+        z, r = w["shift_m"], w["std_m"] ** 2
+        use = (w["score"] > 0.3) & np.isfinite(r)
+        if not use.any():
+            return np.zeros(x.size), np.zeros(centres.size)
+        for _ in range(4):
+            e_w, var_w = _smooth_offsets(centres, z, np.where(use, r, np.inf),
+                                         slope_std=self.correction_slope_std,
+                                         bend_m=self.correction_bend_m,
+                                         offset_std_m=self.max_shift_m / 2)
+            bad = use & ((z - e_w) ** 2 > 16.0 * (r + var_w))
+            if not bad.any():
+                break
+            # the worst ones first: one false peak pulls its neighbours' residuals too
+            worst = np.flatnonzero(bad)[np.argsort(-((z - e_w) ** 2 / (r + var_w))[bad])]
+            use[worst[:max(1, worst.size // 2)]] = False
         return np.interp(x, centres, e_w), e_w
 
     def update(self, run: RunProfile) -> dict[str, Any]:
@@ -283,9 +365,15 @@ class RouteMap:
         both = np.isfinite(y) & np.isfinite(m)
         changed = np.zeros(m.shape, dtype=bool)
         if both.any():
-            z2 = np.where(both, (y - m) ** 2 / (vy + v), np.nan)
-            scale = np.nanmedian(z2) / 0.455 if np.any(np.isfinite(z2)) else 1.0
             cw = max(1, int(round(self.change_window_m / self.dx_m)))
+            # the estimate's error that grows with the road's relief (the bus's nonlinear
+            # response to a speed bump): a share of the map's largest departure from its
+            # 5 m moving average nearby
+            short = _moving_average(np.nan_to_num(m), int(round(2.5 / self.dx_m)))
+            relief = _running_max(np.abs(np.nan_to_num(m) - short), cw)
+            vy = vy + (self.change_relative_std * relief) ** 2
+            z2 = np.where(both, (y - m) ** 2 / (vy + v), np.nan)
+            scale = self._residual_scale(z2)
             slack = int(round(self.change_slack_m / self.dx_m))
             kernel = np.ones(cw) / cw
             for r in range(4):
@@ -297,7 +385,7 @@ class RouteMap:
                     ms = np.roll(m[r], -lag)
                     vs = np.roll(v[r], -lag)
                     ok = np.isfinite(y[r]) & np.isfinite(ms)
-                    zr = np.where(ok, (y[r] - ms) ** 2 / (vy[r] + vs), 0.0) / max(scale, 1e-12)
+                    zr = np.where(ok, (y[r] - ms) ** 2 / (vy[r] + vs), 0.0) / scale[r]
                     cnt = np.convolve(ok.astype(float), kernel, "same")
                     mean_z2 = np.where(cnt > 0.5, np.convolve(zr, kernel, "same")
                                        / np.maximum(cnt, 1e-12), np.inf)
@@ -305,7 +393,7 @@ class RouteMap:
                 hot = np.isfinite(best) & (best > self.change_threshold)
                 # a hot window marks its cells (dilated by the window)
                 changed[r] = np.convolve(hot.astype(float), np.ones(cw), "same") > 0
-            changed &= both
+            changed &= both & ~self._near_ends(y)
         fresh = np.isfinite(y) & ~np.isfinite(m)
         fuse = both & ~changed
         new_m, new_v = m.copy(), v.copy()
@@ -327,7 +415,49 @@ class RouteMap:
         self.history.append({"run": self.runs - 1, "label": run.label,
                              "correction_rms_m": float(np.sqrt(np.mean(e**2))),
                              "changed_m": spans})
-        return {"correction_m": e, "changed_m": spans}
+        return {"correction_m": e, "position_m": np.asarray(run.position_m, float) - e,
+                "changed_m": spans}
+
+    def _near_ends(self, y: NDArray) -> NDArray[np.bool_]:
+        """``(4, cells)``: the cells within ``detrend_m / 2`` of where the run's data on the
+        track begins or ends (its shape there depends on where its data ends: the moving
+        average is one-sided), which the change test leaves out."""
+        out = np.zeros(y.shape, dtype=bool)
+        half = int(round(self.detrend_m / self.dx_m / 2))
+        for r in range(y.shape[0]):
+            idx = np.flatnonzero(np.isfinite(y[r]))
+            if idx.size and half:
+                out[r, :idx[0] + half] = True
+                out[r, idx[-1] - half + 1:] = True
+        return out
+
+    def _residual_scale(self, z2: NDArray) -> NDArray[np.float64]:
+        """``(4, cells)``: what the scaled squared residuals ``z2`` of a run against the map
+        typically are around each cell: their median over ``change_scale_window_m``
+        centred there (at least the whole track's), over the median of a chi-square of one
+        degree (0.455). Where the run's estimate is worse than its std says (the road
+        estimate at a stop's creep speed: a few mm, not its stated tenths) the residuals are
+        large over the whole slow stretch, and a change is one that stands out of its
+        surroundings.
+        """
+        out = np.ones(z2.shape)
+        half = max(1, int(round(self.change_scale_window_m / self.dx_m / 2)))
+        hop = max(1, int(round(1.0 / self.dx_m)))  # the median every metre, then linear
+        n = z2.shape[1]
+        for r in range(z2.shape[0]):
+            ok = np.isfinite(z2[r])
+            if not ok.any():
+                continue
+            whole = float(np.median(z2[r, ok]))
+            centres = np.arange(0, n, hop)
+            padded = np.pad(z2[r], half, constant_values=np.nan)
+            win = np.lib.stride_tricks.sliding_window_view(padded, 2 * half + 1)[centres]
+            have = np.isfinite(win).sum(axis=1) > half // 2
+            med = np.full(centres.size, whole)
+            if have.any():
+                med[have] = np.nanmedian(win[have], axis=1)
+            out[r] = np.maximum(np.interp(np.arange(n), centres, med), whole) / 0.455
+        return np.maximum(out, 1e-12)
 
     def frame_error_m(self, x_m: ArrayLike) -> NDArray[np.float64]:
         """The map's frame error at ``x_m`` (the first run's GNSS error, as every later
@@ -360,7 +490,13 @@ class RouteMap:
                 "detrend_m": self.detrend_m, "window_m": self.window_m,
                 "max_shift_m": self.max_shift_m, "change_window_m": self.change_window_m,
                 "change_threshold": self.change_threshold,
-                "change_slack_m": self.change_slack_m, "tracks": list(TRACKS),
+                "change_slack_m": self.change_slack_m,
+                "change_scale_window_m": self.change_scale_window_m,
+                "change_relative_std": self.change_relative_std,
+                "correction_slope_std": self.correction_slope_std,
+                "correction_bend_m": self.correction_bend_m,
+                "window_noise_scale": self.window_noise_scale,
+                "window_noise_floor_m": self.window_noise_floor_m, "tracks": list(TRACKS),
                 "runs": self.runs, "history": self.history}
 
     def save(self, path: str | Path) -> Path:
@@ -392,14 +528,18 @@ def load_route_map(path: str | Path) -> RouteMap:
         head = json.loads(str(arrays["header"]))
     except json.JSONDecodeError as exc:
         raise ValueError(f"route map {str(p)!r}: header is not JSON ({exc})") from None
+    if head.get("kind") == MAP_FORMAT["kind"] and head.get("version") == 1:
+        raise ValueError(f"route map {str(p)!r}: format version 1 (its runs were aligned by "
+                         "15 m windows on their reported positions, its frame the first "
+                         "run's GNSS error); this version reads version "
+                         f"{MAP_FORMAT['version']}: build the map again from its run logs "
+                         "(busuq.route.build_map)")
     if head.get("kind") != MAP_FORMAT["kind"] or head.get("version") != MAP_FORMAT["version"]:
         raise ValueError(f"route map {str(p)!r}: header kind/version "
                          f"{head.get('kind')!r}/{head.get('version')!r} is not "
                          f"{MAP_FORMAT['kind']!r}/{MAP_FORMAT['version']}")
     try:
-        kw = {k: head[k] for k in ("length_m", "dx_m", "detrend_m", "window_m", "max_shift_m",
-                                   "change_window_m", "change_threshold", "change_slack_m",
-                                   "runs", "history")}
+        kw = {k: head[k] for k in _HEADER_SETTINGS + ("runs", "history")}
     except KeyError as exc:
         raise ValueError(f"route map {str(p)!r}: header lacks {exc}") from None
     try:
@@ -410,6 +550,27 @@ def load_route_map(path: str | Path) -> RouteMap:
         raise ValueError(f"route map {str(p)!r}: {exc}") from None
 
 
+#: The settings a map's header holds (:class:`RouteMap`'s arguments).
+_HEADER_SETTINGS = ("length_m", "dx_m", "detrend_m", "window_m", "max_shift_m",
+                    "change_window_m", "change_threshold", "change_slack_m",
+                    "change_scale_window_m", "change_relative_std", "correction_slope_std",
+                    "correction_bend_m", "window_noise_scale", "window_noise_floor_m")
+
+
+def _moving_average(a: NDArray, half: int) -> NDArray[np.float64]:
+    """``(rows, n)``: each row's mean over ``half`` cells either side (zeros beyond)."""
+    c = np.concatenate([np.zeros((a.shape[0], 1)), np.cumsum(a, axis=1)], axis=1)
+    i = np.arange(a.shape[1])
+    lo, hi = np.maximum(i - half, 0), np.minimum(i + half + 1, a.shape[1])
+    return (c[:, hi] - c[:, lo]) / (hi - lo)
+
+
+def _running_max(a: NDArray, width: int) -> NDArray[np.float64]:
+    """``(rows, n)``: each row's maximum over ``width`` cells either side."""
+    padded = np.pad(a, ((0, 0), (width, width)), constant_values=0.0)
+    return np.lib.stride_tricks.sliding_window_view(padded, 2 * width + 1, axis=1).max(axis=2)
+
+
 def _spans(mask: NDArray[np.bool_], dx: float) -> list[list[float]]:
     """``[[start_m, end_m], ...]`` of the runs of True in ``mask``."""
     if not mask.any():
@@ -418,3 +579,45 @@ def _spans(mask: NDArray[np.bool_], dx: float) -> list[list[float]]:
     starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
     return [[round(float(a * dx), 3), round(float((b - 1) * dx), 3)]
             for a, b in zip(starts, ends, strict=True)]
+
+
+def _smooth_offsets(s_m: NDArray, z_m: NDArray, r_m2: NDArray, *, slope_std: float,
+                    bend_m: float, offset_std_m: float
+                    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Kalman filter and RTS smoother of a correction ``e(s)`` measured at ``s_m``.
+
+    State ``[e, e']`` with ``e'`` a random walk (intensity ``slope_std^2 / bend_m`` per m:
+    the slope moves by ``slope_std`` over ``bend_m``), prior ``e ~ N(0, offset_std_m^2)``,
+    ``e' ~ N(0, slope_std^2)``; measurements ``z = e + N(0, r)`` (``r = inf``: none there).
+    Returns the smoothed ``e`` and its variance at ``s_m`` (sorted ascending).
+    """
+    n = s_m.size
+    q = slope_std**2 / bend_m
+    xf = np.zeros((n, 2))
+    Pf = np.zeros((n, 2, 2))
+    xp = np.zeros((n, 2))
+    Pp = np.zeros((n, 2, 2))
+    x = np.zeros(2)
+    P = np.diag([offset_std_m**2, slope_std**2])
+    F = np.eye(2)
+    for k in range(n):
+        if k:
+            d = s_m[k] - s_m[k - 1]
+            F = np.array([[1.0, d], [0.0, 1.0]])
+            x = F @ x
+            P = F @ P @ F.T + q * np.array([[d**3 / 3, d**2 / 2], [d**2 / 2, d]])
+        xp[k], Pp[k] = x, P
+        if np.isfinite(r_m2[k]):
+            S = P[0, 0] + r_m2[k]
+            K = P[:, 0] / S
+            x = x + K * (z_m[k] - x[0])
+            P = P - np.outer(K, P[0])
+        xf[k], Pf[k] = x, P
+    xs, Ps = xf.copy(), Pf.copy()
+    for k in range(n - 2, -1, -1):
+        d = s_m[k + 1] - s_m[k]
+        F = np.array([[1.0, d], [0.0, 1.0]])
+        C = Pf[k] @ F.T @ np.linalg.inv(Pp[k + 1])
+        xs[k] = xf[k] + C @ (xs[k + 1] - xp[k + 1])
+        Ps[k] = Pf[k] + C @ (Ps[k + 1] - Pp[k + 1]) @ C.T
+    return xs[:, 0], Ps[:, 0, 0]

@@ -2,7 +2,9 @@
 
 Runs are the route's true road under each wheel plus a smooth estimation error (2 Hz
 low-passed noise of a given std, as a road estimate's error is) at positions off by a
-known offset; the truth is the route itself (:mod:`busuq.envs.routes`).
+known offset, or at the positions the run's own localisation gives (its odometry with a
+scale error, placed by its GNSS-like fix); the truth is the route itself
+(:mod:`busuq.envs.routes`).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from scipy import signal
 
 from busuq.envs.route_map import RouteMap, RunProfile, load_route_map
 from busuq.envs.routes import RouteFeature, RouteRun, make_route
+from busuq.estimation.localisation import fuse_position, odometry_m
 
 ROUTE = make_route(4, length_m=2000.0)
 
@@ -26,6 +29,27 @@ def _run(seed: int, offset_m: float, noise_m: float = 1.5e-3, route=ROUTE) -> Ru
     e *= noise_m / e.std()
     return RunProfile(run.x_m + offset_m, q + e + 0.02, np.full(q.shape, noise_m),
                       route.wheelbase_m, f"run {seed}")
+
+
+def _located_run(seed: int, route=ROUTE, noise_m: float = 1.5e-3,
+                 slow_noise_m: float = 5e-3) -> tuple[RunProfile, RouteRun]:
+    """A run at the positions its own localisation gives: the run's GNSS-like error (1.5 m /
+    30 s Gauss-Markov and the odometry's drift since the last stop) and an odometry 0.5 %
+    off, fused; its road estimate worse than it says where the bus is slow (``slow_noise_m /
+    (1 + (v / 2.5 m/s)^2)`` more, as the estimates from the bus's sensors were measured:
+    4.7 mm below 1 m/s, 3 mm at 2-4 m/s, 1.5 mm at 4-8 m/s)."""
+    run = RouteRun(route, seed)
+    rng = np.random.default_rng(seed + 7)
+    odo = odometry_m(run.v_mps, run.dt_s) * (1.0 + 0.005 * rng.choice([-1.0, 1.0]))
+    x = fuse_position(run.x_reported_m, odo, run.dt_s).position_m
+    q = route.wheel_heights(run.x_m).T
+    b, a = signal.butter(2, 2.0, fs=100.0)
+    e = signal.lfilter(b, a, rng.standard_normal(q.shape), axis=1)
+    e *= noise_m / e.std()
+    slow = signal.lfilter(b, a, rng.standard_normal(q.shape), axis=1)
+    slow *= slow_noise_m / slow.std() / (1.0 + (run.v_mps / 2.5) ** 2)
+    return RunProfile(x, q + e + slow, np.full(q.shape, noise_m), route.wheelbase_m,
+                      f"run {seed}"), run
 
 
 def _truth(m: RouteMap) -> np.ndarray:
@@ -115,3 +139,65 @@ def test_map_file_round_trip_and_bad_files(tmp_path):
         RunProfile(np.zeros(2), np.zeros((4, 2)), np.zeros((4, 2)), 8.85)
     with pytest.raises(ValueError, match="max_shift_m"):
         RouteMap(100.0, window_m=10.0, max_shift_m=6.0)
+    with pytest.raises(ValueError, match="correction_bend_m=0.0 m"):
+        RouteMap(100.0, correction_bend_m=0.0)
+    # a map of the earlier format: refused, saying what to do
+    import json
+
+    old = dict(np.load(path))
+    head = json.loads(str(old["header"]))
+    old["header"] = np.array(json.dumps({**head, "version": 1}))
+    np.savez(tmp_path / "v1.npz", **old)
+    with pytest.raises(ValueError, match="format version 1.*build the map again"):
+        load_route_map(tmp_path / "v1.npz")
+
+
+def test_alignment_recovers_a_smoothly_varying_offset():
+    m = RouteMap(ROUTE.length_m)
+    m.update(_run(600, 0.0))
+    run = _run(601, 0.0)
+    x = np.asarray(run.track_positions()[0])
+    # the run's positions off by an offset, a scale error and a slow wave: 0.6-3.6 m
+    offset = 1.5 + 0.001 * (x - 1000.0) + 0.8 * np.sin(2 * np.pi * x / 700.0)
+    moved = RunProfile(x + offset, run.road_m, run.std_m, run.wheelbase_m)
+    e, _ = m.align(moved)
+    inside = (x > 30.0) & (x < ROUTE.length_m - 30.0)
+    err = (e - offset)[inside]
+    assert np.sqrt(np.mean(err**2)) < 0.02 and np.abs(err).max() < 0.06
+    # a constant offset's interpolation between window shifts would miss it by decimetres:
+    # the correction is not constant
+    assert np.ptp(e[inside]) > 2.0
+
+
+def test_no_false_change_under_the_runs_real_localisation_and_a_real_change_is_found():
+    route = make_route(9, length_m=1000.0)
+    m = RouteMap(route.length_m)
+    runs = []
+    for r in range(8):
+        prof, run = _located_run(700 + r, route, noise_m=5e-4)
+        out = m.update(prof)
+        assert out["changed_m"] == [], (r, out["changed_m"])  # no false change
+        runs.append((prof, run))
+        if r == 0:
+            frame = (run.x_m, out["position_m"])
+        else:  # aligned to the map's frame within centimetres
+            err = out["position_m"] - np.interp(run.x_m, *frame)
+            assert np.sqrt(np.mean(err**2)) < 0.05, r
+    # the position on the road: the map's frame is estimated from the runs' fixes, each
+    # ~1.1 m off over a 1 km run (a 120 s average of the 30 s Gauss-Markov error), so
+    # ~0.4 m after 8 runs (benchmarks/route_alignment.py measures it after 15)
+    for prof, run in runs:
+        assert np.sqrt(np.mean((m.localise(prof) - run.x_m) ** 2)) < 0.6
+    # a real change, mid-route and just after a stop (where the bus is slow), is found
+    # there and nowhere else
+    stop = route.stops_m[1]
+    add = [RouteFeature("pothole", 507.3, 0.5, -0.03, "right"),
+           RouteFeature("patch", stop + 25.0, 2.0, 0.006, "left")]
+    prof, _ = _located_run(800, route.with_features(add=add), noise_m=5e-4)
+    spans = m.update(prof)["changed_m"]
+    for f in add:
+        assert any(s - 1.5 <= f.position_m + f.length_m and e + 1.5 >= f.position_m
+                   for s, e in spans), (f, spans)
+    for s, e in spans:  # (a span: the change's cells, dilated by the window and the slack)
+        assert any(f.position_m - 2.0 <= s and e <= f.position_m + f.length_m + 2.0
+                   for f in add), (s, e)
