@@ -33,10 +33,11 @@ fuses such runs:
    map's relief nearby added (its departure from its 5 m moving average: the estimate's
    error grows over a speed bump), scaled by what these residuals typically are over
    ``change_scale_window_m`` around the place (a road estimate worse than its std says
-   raises them over a whole stretch; a change stands out of its surroundings), above ``change_threshold``; not within ``detrend_m / 2`` of
-   the run's data's ends), the road has changed (a new pothole, a repaired patch):
-   those cells take the run's values and variances instead of being averaged with the old
-   road, and remember the run (``changed_run``); the next runs fuse there again.
+   raises them over a whole stretch; a change stands out of its surroundings), above
+   ``change_threshold``; not within ``detrend_m / 2`` of the run's data's ends), the road
+   has changed (a new pothole, a repaired patch): those cells take the run's values and
+   variances instead of being averaged with the old road, and remember the run
+   (``changed_run``); the next runs fuse there again.
 
 Stored as a ``.npz`` file (:meth:`RouteMap.save`, :func:`load_route_map`; documented in
 docs/route.md): ``header`` (JSON: ``kind "busuq.route_map"``, ``version 2``, ``dx_m``,
