@@ -134,7 +134,9 @@ class ModelBasedController(Controller):
 
     @classmethod
     def _weights(cls, mode: str, **given: float | None) -> LQWeights:
-        base = {**cls.DEFAULT_WEIGHTS["none"], **cls.DEFAULT_WEIGHTS.get(mode, {})}
+        # the map preview has the look-ahead's layout and range: its weights too
+        key = "lookahead" if mode == "map" else mode
+        base = {**cls.DEFAULT_WEIGHTS["none"], **cls.DEFAULT_WEIGHTS.get(key, {})}
         return LQWeights(**{k: base[k] if v is None else v for k, v in given.items()})
 
     @classmethod
@@ -473,7 +475,9 @@ class PreviewLQR(LQR):
 
     Args:
         env: the env (active, full state, the env's ``preview`` equal to ``preview``).
-        preview: ``"lookahead"`` (default), ``"wheelbase"`` or ``"none"``.
+        preview: ``"lookahead"`` (default), ``"wheelbase"``, ``"map"`` (a route's map
+            preview: as ``lookahead``, the map trusted as far as its std allows,
+            :mod:`busuq.controllers.preview`) or ``"none"``.
         preview_distance_m, preview_points: the env's preview settings this controller asks
             for (:meth:`env_requirements`; None: the env's own, 6 m and 10 points on the
             ideal bus); the env's must match.

@@ -21,6 +21,22 @@ preview controllers use, ``r_{k+n}`` for ``n = 0, 1, ..., N`` per wheel (FL, FR,
   length ``N`` serves every speed and wheel (its last gain is the geometric tail).
 
 ``preview="none"``: ``N = 0``, the road now only (the LQR).
+
+``preview="map"`` (a route's map preview: the camera's layout, then the map's std at the
+same points) is ``lookahead`` with the map's heights taken as far as the map is trusted:
+a point whose std ``s_j`` exceeds ``map_trust_std_m`` (default 0.01 m: a built map's std is
+a few tenths of a mm, the camera's noise 3 mm, the map's where it has no data 0.05 m) is
+blended with the random-walk prediction from the road now, ``w r_map + (1 - w) a^{n_j}
+r_0`` with ``w = (map_trust_std_m / s_j)^2`` and ``n_j = x_j / (v dt)`` (``w = 1`` at
+or below it): a perfect map is the look-ahead preview, an unknown or bad one tends to the
+no-preview prediction.
+
+The sequence's length is capped by time: ``N <= preview_horizon_s / dt`` (default 5 s: the
+rear wheels' reach ``(L + D) / v`` at the env's lowest speeds, 3 m/s, is 4.95 s with the
+6 m look-ahead, so nothing changes there; the preview gains have long decayed by then; at
+a route's 0.5 m/s creep the reach would be 30 s, 3,000 steps): beyond ``N`` the
+random-walk tail, as beyond the reach. On a route the sequence is sized for its creep
+speed from the start.
 """
 
 from __future__ import annotations
@@ -35,7 +51,11 @@ from busuq.utils.validation import check_choice, check_count, check_number
 __all__ = ["PREVIEW_MODES", "CameraRoadPreview", "RoadPreview", "preview_requirements"]
 
 #: Preview modes of the env and the preview controllers.
-PREVIEW_MODES: tuple[str, ...] = ("none", "lookahead", "wheelbase")
+PREVIEW_MODES: tuple[str, ...] = ("none", "lookahead", "wheelbase", "map")
+#: The longest preview sequence, s (the preview gains have decayed by then).
+PREVIEW_HORIZON_S = 5.0
+#: The map preview's std up to which its heights are taken as they are, m.
+MAP_TRUST_STD_M = 0.01
 
 
 def preview_requirements(preview: str, preview_distance_m: float | None,
@@ -48,7 +68,7 @@ def preview_requirements(preview: str, preview_distance_m: float | None,
     out["preview"] = preview
     if preview_points is not None:
         out["preview_points"] = check_count("preview_points", preview_points, 1, 100)
-    if preview == "lookahead" and preview_distance_m is not None:
+    if preview in ("lookahead", "map") and preview_distance_m is not None:
         out["preview_distance_m"] = check_number("preview_distance_m", preview_distance_m, "m",
                                                  0.0, 50.0, lo_open=True)
     return out
@@ -59,20 +79,30 @@ class RoadPreview:
 
     Args:
         env: the unwrapped env (``settings``, ``obs_slices``, ``preview_distances_m``).
-        mode: ``"none"``, ``"lookahead"`` or ``"wheelbase"`` (must be the env's).
+        mode: ``"none"``, ``"lookahead"``, ``"wheelbase"`` or ``"map"`` (must be the
+            env's).
         road_leak: ``a`` of the random-walk model beyond the known future.
         preview_distance_m, preview_points: the controller's choices (None: the env's); a
             value different from the env's is an error.
+        preview_horizon_s: the longest sequence, s (module docstring).
+        map_trust_std_m: ``preview="map"``: the std up to which the map is taken as it is,
+            m (module docstring).
 
     Attributes:
         n_steps: ``N``, the number of steps ahead of :meth:`samples` (grows if a row's speed
-            needs more).
+            needs more, up to ``preview_horizon_s``).
     """
 
     def __init__(self, env: Any, mode: str, road_leak: float, *,
                  preview_distance_m: float | None = None,
-                 preview_points: int | None = None) -> None:
+                 preview_points: int | None = None,
+                 preview_horizon_s: float = PREVIEW_HORIZON_S,
+                 map_trust_std_m: float = MAP_TRUST_STD_M) -> None:
         preview_requirements(mode, preview_distance_m, preview_points)
+        self.horizon_s = check_number("preview_horizon_s", preview_horizon_s, "s", 0.0, 60.0,
+                                      lo_open=True)
+        self.map_trust_std_m = check_number("map_trust_std_m", map_trust_std_m, "m", 0.0,
+                                            1.0, lo_open=True)
         s = env.settings
         have = getattr(s, "preview", "none")
         if mode != have:
@@ -81,6 +111,7 @@ class RoadPreview:
         self.mode = mode
         self.a = float(road_leak)
         self.dt = float(s.control_period_s)
+        self.max_steps = max(1, int(np.floor(self.horizon_s / self.dt + 1e-9)))
         self.slices = env.obs_slices
         self.wheelbase_m = float(s.bus_params().wheelbase_m)
         self.n_steps = 0
@@ -98,7 +129,9 @@ class RoadPreview:
         self.x = x
         L = self.wheelbase_m
         v_min = float(s.speed_range_mps[0])
-        if mode == "lookahead":
+        if getattr(s, "road", None) == "route":  # a route's runs creep through its stops
+            v_min = min(v_min, 0.5)
+        if mode in ("lookahead", "map"):
             self.front_range_m, self.rear_range_m = float(x[-1]), float(x[-1]) + L
             self.nodes = np.r_[0.0, x]  # node 0: the road under the front wheel now
         else:
@@ -109,8 +142,8 @@ class RoadPreview:
     def _ensure(self, v_min: float) -> None:
         """Size ``N`` and the history for speeds down to ``v_min``."""
         n = int(np.floor(self.rear_range_m / (v_min * self.dt) + 1e-9))
-        self.n_steps = max(self.n_steps, n)
-        if self.mode == "lookahead":
+        self.n_steps = min(max(self.n_steps, n), self.max_steps)
+        if self.mode in ("lookahead", "map"):
             h = int(np.ceil(self.wheelbase_m / (v_min * self.dt))) + 2
             if self._hist.shape[1] < h:
                 grown = np.zeros((self._hist.shape[0], h, 2))
@@ -127,8 +160,8 @@ class RoadPreview:
     def samples(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
         """``(n, N + 1, 4)``: ``r_{k+n}`` per wheel (FL, FR, RL, RR), m.
 
-        In ``lookahead`` mode this also records the road under the front wheels now: call it
-        once per control step.
+        In ``lookahead`` and ``map`` mode this also records the road under the front wheels
+        now: call it once per control step.
         """
         road = obs[:, self.slices["road_m"]]
         n = obs.shape[0]
@@ -139,7 +172,8 @@ class RoadPreview:
             raise ValueError(f"speed_mps={v.min()!r} m/s: the preview needs a positive speed")
         self._ensure(float(v.min()))
         N, dt, L = self.n_steps, self.dt, self.wheelbase_m
-        if self.mode == "lookahead":
+        ahead_mode = self.mode in ("lookahead", "map")
+        if ahead_mode:
             if self._hist.shape[0] != n:
                 self.reset_rows(np.ones(n, dtype=bool))
             self._hist[:, 1:] = self._hist[:, :-1].copy()
@@ -148,27 +182,43 @@ class RoadPreview:
         vdt = v * dt
         left = obs[:, self.slices["preview_left_m"]]
         right = obs[:, self.slices["preview_right_m"]]
+        if self.mode == "map":
+            left, right = self._trusted(obs, road, vdt, left, right)
         # the nodes' values per wheel (n, 4, P + 1): node 0 is the road now under the front
         # wheel of the track (lookahead) or under the rear wheel (wheelbase)
-        first = road[:, :2] if self.mode == "lookahead" else road[:, 2:]
+        first = road[:, :2] if ahead_mode else road[:, 2:]
         track = np.stack([np.c_[first[:, 0], left], np.c_[first[:, 1], right]], axis=1)
         values = track[:, [0, 1, 0, 1]]
         offset = np.array([0.0, 0.0, -L, -L])
         x = steps[None, :, None] * vdt[:, None, None] + offset  # (n, N + 1, 4)
         seq = self._interp(values, x)
-        if self.mode == "lookahead":  # the rear wheels' road the front wheels crossed
+        if ahead_mode:  # the rear wheels' road the front wheels crossed
             past = x < 0.0
             past[:, :, :2] = False
             if past.any():
                 seq = np.where(past, self._history(-x / vdt[:, None, None]), seq)
         seq[:, 0, :] = road
         reach = np.array([self.front_range_m] * 2 + [self.rear_range_m] * 2)
-        known = np.floor(reach[None, :] / vdt[:, None] + 1e-9).astype(int)  # (n, 4)
+        known = np.minimum(np.floor(reach[None, :] / vdt[:, None] + 1e-9).astype(int),
+                           N)  # (n, 4)
         last = np.take_along_axis(seq, known[:, None, :], axis=1)  # (n, 1, 4)
         ahead = steps[None, :, None] - known[:, None, :]
         if self._apow.size <= N:
             self._apow = self.a ** np.arange(N + 1)
         return np.where(ahead <= 0, seq, last * self._apow[np.maximum(ahead, 0)])
+
+    def _trusted(self, obs: NDArray, road: NDArray, vdt: NDArray, left: NDArray,
+                 right: NDArray) -> tuple[NDArray, NDArray]:
+        """The map's heights blended with the random-walk prediction from the road now
+        where their std exceeds ``map_trust_std_m`` (module docstring)."""
+        out = []
+        for side, track, name in ((0, left, "preview_std_left_m"),
+                                  (1, right, "preview_std_right_m")):
+            std = obs[:, self.slices[name]]
+            w = np.minimum(1.0, (self.map_trust_std_m / np.maximum(std, 1e-12)) ** 2)
+            predicted = road[:, side:side + 1] * self.a ** (self.x[None, :] / vdt[:, None])
+            out.append(np.where(w >= 1.0, track, w * track + (1.0 - w) * predicted))
+        return out[0], out[1]
 
     def _interp(self, values: NDArray, x: NDArray) -> NDArray:
         """Linear interpolation of ``values (n, 4, P + 1)`` on :attr:`nodes` at
