@@ -49,6 +49,15 @@ TRUTH_ARRAYS = ("position_m",)
 #: 0.3-0.6 mm).
 SLOW_ERROR_M = 5e-3
 SLOW_ERROR_SPEED_MPS = 3.0
+#: ... and on a rough road: ``ROUGH_ERROR_SHARE / (1 + (v / ROUGH_ERROR_SPEED_MPS)^1.5)``
+#: of the road's local roughness (the RMS of its shape over 10 m,
+#: :func:`busuq.estimation.road_profile.local_roughness_m`; the estimate's random walk
+#: assumes one roughness, a class C road's). Measured on the runs of route seeds 5, 8 and 12
+#: (passive, as built): the error on stretches of 10-20 mm roughness is 6.2 mm RMS below
+#: 2 m/s, 5.1 mm at 2-4 m/s, 3.3 mm at 4-7 m/s, 1.4 mm at 7-10 m/s and 0.9 mm above, on
+#: stretches below 3 mm 1.6, 1.3, 1.2, 0.5 and 0.4 mm.
+ROUGH_ERROR_SHARE = 0.45
+ROUGH_ERROR_SPEED_MPS = 4.0
 
 
 @dataclass
@@ -194,7 +203,8 @@ def run_profile(log: RunLog, params: Any = None) -> Any:
     :class:`busuq.envs.route_map.RunProfile`), from its log alone.
 
     The road: :func:`busuq.estimation.road_profile.estimate_road`, its std with the error
-    it makes at low speed added (:data:`SLOW_ERROR_M`); the positions: the odometry (the
+    it makes at low speed (:data:`SLOW_ERROR_M`) and on a rough road
+    (:data:`ROUGH_ERROR_SHARE`) added; the positions: the odometry (the
     logged speed integrated) placed on the route by the logged GNSS-like fix
     (:func:`busuq.estimation.localisation.fuse_position`).
     """
@@ -203,7 +213,7 @@ def run_profile(log: RunLog, params: Any = None) -> Any:
     from busuq.envs.route_map import RunProfile
     from busuq.envs.settings import EnvSettings
     from busuq.estimation.localisation import fuse_position, odometry_m
-    from busuq.estimation.road_profile import CornerModel, estimate_road
+    from busuq.estimation.road_profile import CornerModel, estimate_road, local_roughness_m
 
     h, a = log.header, log.arrays
     p = params or BusParams()
@@ -243,8 +253,11 @@ def run_profile(log: RunLog, params: Any = None) -> Any:
     # where the bus was: its odometry (smooth), placed on the route by its GNSS-like fix
     fused = fuse_position(np.asarray(a["position_reported_m"], float),
                           odometry_m(a["speed_mps"], dt), dt)
-    slow = SLOW_ERROR_M / (1.0 + (np.asarray(a["speed_mps"], float) / SLOW_ERROR_SPEED_MPS)**2)
-    std = np.sqrt(est.std_m**2 + slow[None, :] ** 2)
+    v = np.asarray(a["speed_mps"], float)
+    slow = SLOW_ERROR_M / (1.0 + (v / SLOW_ERROR_SPEED_MPS) ** 2)
+    share = ROUGH_ERROR_SHARE / (1.0 + (v / ROUGH_ERROR_SPEED_MPS) ** 1.5)
+    rough = share[None, :] * local_roughness_m(fused.position_m, est.road_m)
+    std = np.sqrt(est.std_m**2 + slow[None, :] ** 2 + rough**2)
     return RunProfile(fused.position_m, est.road_m, std, float(h["wheelbase_m"]),
                       f"run {h['run_seed']}")
 

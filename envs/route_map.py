@@ -30,14 +30,15 @@ fuses such runs:
 5. **Changes.** Where the run disagrees with the map beyond their uncertainties (over
    windows of ``change_window_m``, at the best local shift within ``change_slack_m``: the
    mean of ``(y - m)^2 / (v_y + v_m)``, ``v_y`` with ``change_relative_std`` of the
-   map's relief nearby added (its departure from its 5 m moving average: the estimate's
-   error grows over a speed bump), scaled by what these residuals typically are over
-   ``change_scale_window_m`` around the place (a road estimate worse than its std says
-   raises them over a whole stretch; a change stands out of its surroundings), above
-   ``change_threshold``; not within ``detrend_m / 2`` of the run's data's ends), the road
-   has changed (a new pothole, a repaired patch): those cells take the run's values and
-   variances instead of being averaged with the old road, and remember the run
-   (``changed_run``); the next runs fuse there again.
+   map's relief nearby beyond ``change_relief_floor_m`` added (its departure from its
+   5 m moving average: the estimate's error grows over a speed bump or a sharp edge),
+   scaled by what these residuals typically are over ``change_scale_window_m`` around
+   the place (a road estimate worse than its std says raises them over a whole stretch;
+   a change stands out of its surroundings), above ``change_threshold``; not within
+   ``detrend_m / 2`` of the run's data's ends), the road has changed (a new pothole, a
+   repaired patch): those cells take the run's values and variances instead of being
+   averaged with the old road, and remember the run (``changed_run``); the next runs
+   fuse there again.
 
 Stored as a ``.npz`` file (:meth:`RouteMap.save`, :func:`load_route_map`; documented in
 docs/route.md): ``header`` (JSON: ``kind "busuq.route_map"``, ``version 2``, ``dx_m``,
@@ -136,11 +137,12 @@ class RouteMap:
             alignment's error), m.
         change_scale_window_m: the stretch over which the residuals' typical size is
             taken (module docstring, step 5), m.
-        change_relative_std: the change test adds this share of the map's largest
-            departure from its 5 m moving average within ``change_window_m`` to the run's
-            std (a road estimate's error grows
-            with the road's relief: 2-5 mm over a 66 mm speed bump, measured on the runs
-            of route seed 8 as built).
+        change_relative_std, change_relief_floor_m: the change test adds this share of
+            the map's largest departure from its 5 m moving average within
+            ``change_window_m``, beyond ``change_relief_floor_m`` (m), to the run's std
+            (a road estimate's error grows with the road's relief: 2-5 mm over a 66 mm
+            speed bump or a 25 mm edge of a class D road, measured on the runs of route
+            seeds 8 and 12 as built).
         correction_slope_std: the prior std of a run's correction's slope (an odometry's
             scale error) and how far it may change over ``correction_bend_m`` (m).
         window_noise_scale, window_noise_floor_m: a window's shift's standard error is
@@ -158,7 +160,8 @@ class RouteMap:
     change_threshold: float = 25.0
     change_slack_m: float = 0.5
     change_scale_window_m: float = 30.0
-    change_relative_std: float = 0.1
+    change_relative_std: float = 0.15
+    change_relief_floor_m: float = 0.005
     correction_slope_std: float = 0.01
     correction_bend_m: float = 300.0
     window_noise_scale: float = 0.15
@@ -184,6 +187,7 @@ class RouteMap:
         check_number("change_scale_window_m", self.change_scale_window_m, "m",
                      10 * self.change_window_m, 1000.0)
         check_number("change_relative_std", self.change_relative_std, "", 0.0, 1.0)
+        check_number("change_relief_floor_m", self.change_relief_floor_m, "m", 0.0, 1.0)
         check_number("correction_slope_std", self.correction_slope_std, "", 0.0, 0.2,
                      lo_open=True)
         check_number("correction_bend_m", self.correction_bend_m, "m", 1.0, 1e6)
@@ -372,7 +376,8 @@ class RouteMap:
             # 5 m moving average nearby
             short = _moving_average(np.nan_to_num(m), int(round(2.5 / self.dx_m)))
             relief = _running_max(np.abs(np.nan_to_num(m) - short), cw)
-            vy = vy + (self.change_relative_std * relief) ** 2
+            excess = np.maximum(relief - self.change_relief_floor_m, 0.0)
+            vy = vy + (self.change_relative_std * excess) ** 2
             z2 = np.where(both, (y - m) ** 2 / (vy + v), np.nan)
             scale = self._residual_scale(z2)
             slack = int(round(self.change_slack_m / self.dx_m))
@@ -494,6 +499,7 @@ class RouteMap:
                 "change_slack_m": self.change_slack_m,
                 "change_scale_window_m": self.change_scale_window_m,
                 "change_relative_std": self.change_relative_std,
+                "change_relief_floor_m": self.change_relief_floor_m,
                 "correction_slope_std": self.correction_slope_std,
                 "correction_bend_m": self.correction_bend_m,
                 "window_noise_scale": self.window_noise_scale,
@@ -554,7 +560,8 @@ def load_route_map(path: str | Path) -> RouteMap:
 #: The settings a map's header holds (:class:`RouteMap`'s arguments).
 _HEADER_SETTINGS = ("length_m", "dx_m", "detrend_m", "window_m", "max_shift_m",
                     "change_window_m", "change_threshold", "change_slack_m",
-                    "change_scale_window_m", "change_relative_std", "correction_slope_std",
+                    "change_scale_window_m", "change_relative_std", "change_relief_floor_m",
+                    "correction_slope_std",
                     "correction_bend_m", "window_noise_scale", "window_noise_floor_m")
 
 

@@ -41,7 +41,7 @@ from scipy import linalg
 from busuq.utils.validation import check_number
 
 __all__ = ["ISO8608_GD_N0_M3", "CornerModel", "RoadEstimate", "estimate_road",
-           "road_walk_intensity"]
+           "local_roughness_m", "road_walk_intensity"]
 
 #: ISO 8608 displacement PSD G_d(n0) by class (geometric mean of the class), m^3; n0 = 0.1
 #: cycles/m (the same table as the env's roads; the estimator does not import the env).
@@ -287,3 +287,45 @@ def estimate_road(corners: list[CornerModel] | CornerModel, *, dt_s: float,
     std = np.sqrt(np.maximum(var, 0.0)).T.reshape(shape)
     filt = xf[:, :, 4].T.reshape(shape)
     return RoadEstimate(road_m=road, std_m=std, filtered_m=filt)
+
+
+def local_roughness_m(position_m: ArrayLike, road_m: ArrayLike, *, detrend_m: float = 20.0,
+                      window_m: float = 10.0, dx_m: float = 0.1) -> NDArray[np.float64]:
+    """The RMS of a road's shape around each sample: ``(..., T)`` m.
+
+    ``road_m (..., T)`` sampled at ``position_m (T,)`` (increasing), resampled every
+    ``dx_m``; its shape (minus its moving average over ``detrend_m``), squared, averaged
+    over ``window_m`` centred on each sample. A road estimate's error grows with it (the
+    random walk assumes one roughness; a rougher road moves faster than it allows).
+
+    Example:
+        >>> x = np.linspace(0.0, 100.0, 2001)
+        >>> r = local_roughness_m(x, 0.01 * np.sin(2 * np.pi * x / 2.0))
+        >>> round(float(r[1000]), 4)
+        0.007
+    """
+    x = np.asarray(position_m, float)
+    q = np.asarray(road_m, float)
+    check_number("detrend_m", detrend_m, "m", 0.1, 1e4)
+    check_number("window_m", window_m, "m", 0.1, 1e4)
+    check_number("dx_m", dx_m, "m", 1e-3, 10.0)
+    if x.ndim != 1 or q.shape[-1] != x.size or x.size < 2 or np.any(np.diff(x) <= 0):
+        raise ValueError(f"position_m must be an increasing (T,) array and road_m (..., T); "
+                         f"got {x.shape} and {q.shape}")
+    grid = np.arange(x[0], x[-1] + dx_m / 2, dx_m)
+    flat = q.reshape(-1, x.size)
+    out = np.empty(flat.shape)
+
+    def moving_mean(a: NDArray, half: int) -> NDArray:
+        c = np.concatenate([[0.0], np.cumsum(a)])
+        i = np.arange(a.size)
+        lo, hi = np.maximum(i - half, 0), np.minimum(i + half + 1, a.size)
+        return (c[hi] - c[lo]) / (hi - lo)
+
+    h_trend = max(1, int(round(detrend_m / dx_m / 2)))
+    h_win = max(1, int(round(window_m / dx_m / 2)))
+    for r in range(flat.shape[0]):
+        g = np.interp(grid, x, flat[r])
+        shape = g - moving_mean(g, h_trend)
+        out[r] = np.interp(x, grid, np.sqrt(moving_mean(shape**2, h_win)))
+    return out.reshape(q.shape)
