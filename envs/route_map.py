@@ -31,7 +31,8 @@ fuses such runs:
    windows of ``change_window_m``, at the best local shift within ``change_slack_m``: the
    mean of ``(y - m)^2 / (v_y + v_m)``, ``v_y`` with ``change_relative_std`` of the
    map's relief nearby beyond ``change_relief_floor_m`` added (its departure from its
-   5 m moving average: the estimate's error grows over a speed bump or a sharp edge),
+   5 m moving average, under the wheel or the other axle's: the estimate's error grows
+   over a speed bump or a sharp edge),
    scaled by what these residuals typically are over ``change_scale_window_m`` around
    the place (a road estimate worse than its std says raises them over a whole stretch;
    a change stands out of its surroundings), above ``change_threshold``; not within
@@ -137,12 +138,15 @@ class RouteMap:
             alignment's error), m.
         change_scale_window_m: the stretch over which the residuals' typical size is
             taken (module docstring, step 5), m.
-        change_relative_std, change_relief_floor_m: the change test adds this share of
-            the map's largest departure from its 5 m moving average within
-            ``change_window_m``, beyond ``change_relief_floor_m`` (m), to the run's std
-            (a road estimate's error grows with the road's relief: 2-5 mm over a 66 mm
-            speed bump or a 25 mm edge of a class D road, measured on the runs of route
-            seeds 8 and 12 as built).
+        change_relative_std, change_relief_floor_m, change_relief_window_m,
+            change_axle_floor_m: the change test adds this share of the map's largest
+            departure from its 5 m moving average to the run's std: within
+            ``change_window_m`` of the wheel beyond ``change_relief_floor_m`` (m), and
+            within ``change_relief_window_m`` (m) under the other axle's wheel on its side
+            beyond ``change_axle_floor_m`` (m) (a road estimate's error grows with the
+            road's relief: 2-5 mm over a 66 mm speed bump or a 25 mm edge of a class D
+            road, and 3 mm under the front wheel for 6 m after the rear one crossed a
+            63 mm bump; measured on the runs of route seeds 8, 12 and 14 as built).
         correction_slope_std: the prior std of a run's correction's slope (an odometry's
             scale error) and how far it may change over ``correction_bend_m`` (m).
         window_noise_scale, window_noise_floor_m: a window's shift's standard error is
@@ -162,6 +166,8 @@ class RouteMap:
     change_scale_window_m: float = 30.0
     change_relative_std: float = 0.15
     change_relief_floor_m: float = 0.005
+    change_relief_window_m: float = 8.0
+    change_axle_floor_m: float = 0.02
     correction_slope_std: float = 0.01
     correction_bend_m: float = 300.0
     window_noise_scale: float = 0.15
@@ -188,6 +194,8 @@ class RouteMap:
                      10 * self.change_window_m, 1000.0)
         check_number("change_relative_std", self.change_relative_std, "", 0.0, 1.0)
         check_number("change_relief_floor_m", self.change_relief_floor_m, "m", 0.0, 1.0)
+        check_number("change_relief_window_m", self.change_relief_window_m, "m", 0.0, 100.0)
+        check_number("change_axle_floor_m", self.change_axle_floor_m, "m", 0.0, 1.0)
         check_number("correction_slope_std", self.correction_slope_std, "", 0.0, 0.2,
                      lo_open=True)
         check_number("correction_bend_m", self.correction_bend_m, "m", 1.0, 1e6)
@@ -372,11 +380,20 @@ class RouteMap:
         if both.any():
             cw = max(1, int(round(self.change_window_m / self.dx_m)))
             # the estimate's error that grows with the road's relief (the bus's nonlinear
-            # response to a speed bump): a share of the map's largest departure from its
-            # 5 m moving average nearby
-            short = _moving_average(np.nan_to_num(m), int(round(2.5 / self.dx_m)))
-            relief = _running_max(np.abs(np.nan_to_num(m) - short), cw)
-            excess = np.maximum(relief - self.change_relief_floor_m, 0.0)
+            # response to a speed bump, a sharp edge): a share of the map's largest
+            # departure from its 5 m moving average nearby, under this wheel or under the
+            # other axle's on its side (the body carries its response across)
+            dev = np.abs(np.nan_to_num(m) - _moving_average(np.nan_to_num(m),
+                                                            int(round(2.5 / self.dx_m))))
+            own = _running_max(dev, cw)
+            wide = _running_max(dev, max(cw, int(round(self.change_relief_window_m
+                                                       / self.dx_m))))
+            k = int(round(run.wheelbase_m / self.dx_m))
+            other = np.zeros_like(own)  # the other axle's wheel: L behind or ahead
+            other[:2, k:] = wide[2:, :own.shape[1] - k]
+            other[2:, :own.shape[1] - k] = wide[:2, k:]
+            excess = np.maximum(np.maximum(own - self.change_relief_floor_m, 0.0),
+                                np.maximum(other - self.change_axle_floor_m, 0.0))
             vy = vy + (self.change_relative_std * excess) ** 2
             z2 = np.where(both, (y - m) ** 2 / (vy + v), np.nan)
             scale = self._residual_scale(z2)
@@ -500,6 +517,8 @@ class RouteMap:
                 "change_scale_window_m": self.change_scale_window_m,
                 "change_relative_std": self.change_relative_std,
                 "change_relief_floor_m": self.change_relief_floor_m,
+                "change_relief_window_m": self.change_relief_window_m,
+                "change_axle_floor_m": self.change_axle_floor_m,
                 "correction_slope_std": self.correction_slope_std,
                 "correction_bend_m": self.correction_bend_m,
                 "window_noise_scale": self.window_noise_scale,
@@ -561,6 +580,7 @@ def load_route_map(path: str | Path) -> RouteMap:
 _HEADER_SETTINGS = ("length_m", "dx_m", "detrend_m", "window_m", "max_shift_m",
                     "change_window_m", "change_threshold", "change_slack_m",
                     "change_scale_window_m", "change_relative_std", "change_relief_floor_m",
+                    "change_relief_window_m", "change_axle_floor_m",
                     "correction_slope_std",
                     "correction_bend_m", "window_noise_scale", "window_noise_floor_m")
 
