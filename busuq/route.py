@@ -33,7 +33,7 @@ from busuq.utils.atomic import atomic_path
 from busuq.utils.validation import check_count, check_number
 
 __all__ = ["RUN_LOG_ARRAYS", "RUN_LOG_FORMAT", "RunLog", "build_map", "load_run_log",
-           "read_run_logs", "run_profile", "simulate_runs", "update_map"]
+           "read_run_logs", "run_profile", "simulate_runs", "stop_indices", "update_map"]
 
 RUN_LOG_FORMAT = {"kind": "busuq.route_run", "version": 1}
 #: The arrays of a run log: what the bus records every control step (corners FL, FR, RL, RR)
@@ -206,7 +206,8 @@ def run_profile(log: RunLog, params: Any = None) -> Any:
     it makes at low speed (:data:`SLOW_ERROR_M`) and on a rough road
     (:data:`ROUGH_ERROR_SHARE`) added; the positions: the odometry (the
     logged speed integrated) placed on the route by the logged GNSS-like fix
-    (:func:`busuq.estimation.localisation.fuse_position`).
+    (:func:`busuq.estimation.localisation.fuse_position`), its own dead reckoning
+    re-anchored at the run's stops (:func:`stop_indices`).
     """
     from busuq.envs.airspring import static_state
     from busuq.envs.params import BusParams
@@ -252,7 +253,8 @@ def run_profile(log: RunLog, params: Any = None) -> Any:
         wheel_accel_noise_std_mps2=max(s.wheel_accel_noise_std_mps2, floor))
     # where the bus was: its odometry (smooth), placed on the route by its GNSS-like fix
     fused = fuse_position(np.asarray(a["position_reported_m"], float),
-                          odometry_m(a["speed_mps"], dt), dt)
+                          odometry_m(a["speed_mps"], dt), dt,
+                          anchors=stop_indices(a["speed_mps"]))
     v = np.asarray(a["speed_mps"], float)
     slow = SLOW_ERROR_M / (1.0 + (v / SLOW_ERROR_SPEED_MPS) ** 2)
     share = ROUGH_ERROR_SHARE / (1.0 + (v / ROUGH_ERROR_SPEED_MPS) ** 1.5)
@@ -260,6 +262,16 @@ def run_profile(log: RunLog, params: Any = None) -> Any:
     std = np.sqrt(est.std_m**2 + slow[None, :] ** 2 + rough**2)
     return RunProfile(fused.position_m, est.road_m, std, float(h["wheelbase_m"]),
                       f"run {h['run_seed']}")
+
+
+def stop_indices(speed_mps: Any, creep_speed_mps: float = 0.5) -> NDArray[np.int64]:
+    """The samples where a run passes its stops: the middle of each stretch at its creep
+    speed (within 0.05 m/s; the bus rolls through a stop at it), ``(stops,)``."""
+    v = np.asarray(speed_mps, float)
+    slow = np.r_[False, v <= creep_speed_mps + 0.05, False].astype(np.int8)
+    d = np.diff(slow)
+    starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+    return ((starts + ends - 1) // 2).astype(np.int64)
 
 
 def build_map(logs: Iterable[RunLog], **map_kwargs: Any) -> Any:

@@ -13,7 +13,10 @@ and scale to the fix by generalised least squares under the fix's Gauss-Markov e
 fix decimated to ``step_s`` and prewhitened with its AR(1) coefficient ``a = exp(-step /
 tau)``: ``z_k - a z_{k-1}`` is white), so the fused position is smooth (as the odometry)
 and as near the route as the whole run's fix allows (its error an affine function of the
-distance, ~1 m for a 100 s run, less the longer the run). A route map's alignment
+distance, ~1 m for a 100 s run, less the longer the run). Where the reported position is
+itself dead-reckoned between anchors (a bus's localisation re-anchored at its stops,
+drifting by a scale error times the distance since), that drift is one more regressor
+(``anchors``). A route map's alignment
 (:mod:`busuq.envs.route_map`) corrects what is left.
 
 Pure numpy; numbers in, numbers out.
@@ -68,7 +71,9 @@ class FusedPosition:
 
 def fuse_position(reported_m: ArrayLike, odometry: ArrayLike, dt_s: float, *,
                   gnss_std_m: float = 1.5, gnss_time_constant_s: float = 30.0,
-                  step_s: float = 1.0, scale_prior_std: float = 0.01) -> FusedPosition:
+                  step_s: float = 1.0, scale_prior_std: float = 0.01,
+                  anchors: ArrayLike | None = None,
+                  anchor_drift_std: float = 0.002) -> FusedPosition:
     """The odometry placed on the route by the fix (module docstring).
 
     Args:
@@ -81,6 +86,13 @@ def fuse_position(reported_m: ArrayLike, odometry: ArrayLike, dt_s: float, *,
             longer), s.
         scale_prior_std: the prior std of the odometry's scale error (keeps a short run's
             scale near 1), dimensionless.
+        anchors: the sample indices where the reported position's own dead reckoning
+            restarts (a bus's localisation knows where it is at its stops: its error
+            there is the fix's alone, then it drifts by a scale error times the distance
+            since), or None: the reported error is the Gauss-Markov process alone. With
+            anchors, that drift's scale is fitted too (one more regressor, the odometry
+            since the last anchor).
+        anchor_drift_std: the prior std of that drift's scale, dimensionless.
 
     Returns:
         :class:`FusedPosition`.
@@ -106,17 +118,30 @@ def fuse_position(reported_m: ArrayLike, odometry: ArrayLike, dt_s: float, *,
     # z - s = c + beta s + n, n Gauss-Markov: prewhitened rows (the first one as it is, the
     # others z_k - a z_{k-1}), each with the innovation's std
     y = z[k] - s[k]
-    X = np.stack([np.ones(k.size), s[k]], axis=1)
+    cols = [np.ones(k.size), s[k]]
+    if anchors is not None:
+        idx = np.unique(np.r_[0, np.asarray(anchors, int)])
+        if idx.min() < 0 or idx.max() >= z.size:
+            raise ValueError(f"anchors must be sample indices in [0, {z.size - 1}], got "
+                             f"{idx.min()}..{idx.max()}")
+        check_number("anchor_drift_std", anchor_drift_std, "", 0.0, 1.0, lo_open=True)
+        last = idx[np.searchsorted(idx, np.arange(z.size), side="right") - 1]
+        cols.append((s - s[last])[k])
+    X = np.stack(cols, axis=1)
     yw = np.r_[y[0], y[1:] - a * y[:-1]]
     Xw = np.vstack([X[:1], X[1:] - a * X[:-1]])
     w = np.r_[1.0, np.full(k.size - 1, 1.0 / math.sqrt(1.0 - a * a))] / sigma
     A = Xw * w[:, None]
     b = yw * w
-    # the scale's prior as one more row
-    A = np.vstack([A, [0.0, 1.0 / sp]])
-    b = np.r_[b, 0.0]
+    # the scales' priors as more rows
+    prior = np.zeros((X.shape[1] - 1, X.shape[1]))
+    prior[0, 1] = 1.0 / sp
+    if X.shape[1] == 3:
+        prior[1, 2] = 1.0 / anchor_drift_std
+    A = np.vstack([A, prior])
+    b = np.r_[b, np.zeros(prior.shape[0])]
     info = A.T @ A
-    c, beta = np.linalg.solve(info, A.T @ b)
+    c, beta = np.linalg.solve(info, A.T @ b)[:2]
     cov = np.linalg.inv(info)
     return FusedPosition(position_m=c + (1.0 + beta) * s, offset_m=float(c),
                          scale=float(beta), offset_std_m=float(math.sqrt(cov[0, 0])),

@@ -12,17 +12,23 @@ from busuq.envs.routes import RouteRun, make_route
 from busuq.estimation import localisation, road_profile
 from busuq.estimation.localisation import fuse_position, odometry_m
 from busuq.estimation.road_profile import local_roughness_m
+from busuq.route import stop_indices
 
 ROUTE = make_route(3, length_m=2000.0)
 
 
-@pytest.mark.parametrize("odometry_error", [0.0, 0.01, -0.005])
-def test_the_fused_position_is_smooth_and_near_the_route(odometry_error):
+@pytest.mark.parametrize("odometry_error, anchored", [(0.0, False), (0.01, False),
+                                                      (-0.005, True)])
+def test_the_fused_position_is_smooth_and_near_the_route(odometry_error, anchored):
     errs, scales = [], []
     for seed in range(6):
         run = RouteRun(ROUTE, seed)
         odo = odometry_m(run.v_mps, run.dt_s) * (1.0 + odometry_error)
-        f = fuse_position(run.x_reported_m, odo, run.dt_s)
+        # anchored: the reported position's own dead reckoning restarts at the stops
+        stops = stop_indices(run.v_mps) if anchored else None
+        if anchored:
+            np.testing.assert_allclose(run.x_m[stops], ROUTE.stops_m, atol=0.2)
+        f = fuse_position(run.x_reported_m, odo, run.dt_s, anchors=stops)
         err = f.position_m - run.x_m
         # smooth: its error changes by the odometry's scale error per step, not by the
         # fix's wandering (the reported position jumps by decimetres at the stops)
@@ -46,6 +52,8 @@ def test_bad_inputs_are_refused_by_name():
         fuse_position(x, x, 0.01, gnss_std_m=0.0)
     with pytest.raises(ValueError, match="same size|one size"):
         fuse_position(x, x[:5], 0.01)
+    with pytest.raises(ValueError, match="anchors must be sample indices"):
+        fuse_position(x, x, 0.01, anchors=[20])
     with pytest.raises(ValueError, match="speed_mps must be finite and >= 0"):
         odometry_m([1.0, -1.0], 0.01)
     with pytest.raises(ValueError, match="increasing"):
