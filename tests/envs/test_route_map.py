@@ -159,16 +159,14 @@ def test_alignment_recovers_a_smoothly_varying_offset():
     m.update(_run(600, 0.0))
     run = _run(601, 0.0)
     x = np.asarray(run.track_positions()[0])
-    # the run's positions off by an offset, a scale error and a slow wave: 0.6-3.6 m
+    # the run's positions off by an offset, a scale error and a slow wave: 0.2-2.9 m
     offset = 1.5 + 0.001 * (x - 1000.0) + 0.8 * np.sin(2 * np.pi * x / 700.0)
     moved = RunProfile(x + offset, run.road_m, run.std_m, run.wheelbase_m)
     e, _ = m.align(moved)
     inside = (x > 30.0) & (x < ROUTE.length_m - 30.0)
     err = (e - offset)[inside]
     assert np.sqrt(np.mean(err**2)) < 0.02 and np.abs(err).max() < 0.06
-    # a constant offset's interpolation between window shifts would miss it by decimetres:
-    # the correction is not constant
-    assert np.ptp(e[inside]) > 2.0
+    assert np.ptp(e[inside]) > 2.0  # (the correction varies along the run by metres)
 
 
 def test_no_false_change_under_the_runs_real_localisation_and_a_real_change_is_found():
