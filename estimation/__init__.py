@@ -6,7 +6,9 @@ format, validation, preprocessing), :mod:`~busuq.estimation.rls`,
 :mod:`~busuq.estimation.physics` (least squares and features), :mod:`~busuq.estimation.dnn`
 (paper DNN and physics-informed ensemble; imports torch), :mod:`~busuq.estimation.calibrate`,
 :mod:`~busuq.estimation.fleet`, :mod:`~busuq.estimation.evaluate`,
-:mod:`~busuq.estimation.model_io` (model directories, :class:`MassModel`).
+:mod:`~busuq.estimation.model_io` (model directories, :class:`MassModel`); for route
+memory :mod:`~busuq.estimation.road_profile` (the road from the suspension's sensors) and
+:mod:`~busuq.estimation.localisation` (the position from odometry and a GNSS-like fix).
 
 Depends on numpy, scipy and torch only; never on ``busuq.envs`` or ``busuq.uq``.
 """
