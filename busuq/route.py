@@ -33,7 +33,7 @@ from busuq.utils.atomic import atomic_path
 from busuq.utils.validation import check_count, check_number
 
 __all__ = ["RUN_LOG_ARRAYS", "RUN_LOG_FORMAT", "RunLog", "build_map", "load_run_log",
-           "read_run_logs", "run_profile", "simulate_runs", "update_map"]
+           "read_run_logs", "run_profile", "simulate_runs", "stop_indices", "update_map"]
 
 RUN_LOG_FORMAT = {"kind": "busuq.route_run", "version": 1}
 #: The arrays of a run log: what the bus records every control step (corners FL, FR, RL, RR)
@@ -41,6 +41,23 @@ RUN_LOG_ARRAYS = ("speed_mps", "position_reported_m", "body_accel_mps2", "deflec
                   "deflection_rate_mps", "wheel_accel_mps2", "command")
 #: ... and the truth, for checking only (never read by the road estimate or the map)
 TRUTH_ARRAYS = ("position_m",)
+#: The road estimate's error beyond its own std at low speed: ``SLOW_ERROR_M / (1 + (v /
+#: SLOW_ERROR_SPEED_MPS)^2)`` (the road's shape below 20 m wavelengths lies below the
+#: body's resonance there, where the suspension's sensors barely see it; measured on the
+#: as-built buses' runs of route seed 5, passive: 4.7 mm RMS below 1 m/s, 4.6 mm at
+#: 1-2 m/s, 2.9 mm at 2-4 m/s, 1.5 mm at 4-8 m/s, 0.5-0.75 mm above, against a stated
+#: 0.3-0.6 mm).
+SLOW_ERROR_M = 5e-3
+SLOW_ERROR_SPEED_MPS = 3.0
+#: ... and on a rough road: ``ROUGH_ERROR_SHARE / (1 + (v / ROUGH_ERROR_SPEED_MPS)^1.5)``
+#: of the road's local roughness (the RMS of its shape over 10 m,
+#: :func:`busuq.estimation.road_profile.local_roughness_m`; the estimate's random walk
+#: assumes one roughness, a class C road's). Measured on the runs of route seeds 5, 8 and 12
+#: (passive, as built): the error on stretches of 10-20 mm roughness is 6.2 mm RMS below
+#: 2 m/s, 5.1 mm at 2-4 m/s, 3.3 mm at 4-7 m/s, 1.4 mm at 7-10 m/s and 0.9 mm above, on
+#: stretches below 3 mm 1.6, 1.3, 1.2, 0.5 and 0.4 mm.
+ROUGH_ERROR_SHARE = 0.45
+ROUGH_ERROR_SPEED_MPS = 4.0
 
 
 @dataclass
@@ -183,12 +200,21 @@ def simulate_runs(route: Any, runs: int, *, seed: int = 0, policy: str = "passiv
 
 def run_profile(log: RunLog, params: Any = None) -> Any:
     """The road under each wheel along the run (a
-    :class:`busuq.envs.route_map.RunProfile`), from its log alone."""
+    :class:`busuq.envs.route_map.RunProfile`), from its log alone.
+
+    The road: :func:`busuq.estimation.road_profile.estimate_road`, its std with the error
+    it makes at low speed (:data:`SLOW_ERROR_M`) and on a rough road
+    (:data:`ROUGH_ERROR_SHARE`) added; the positions: the odometry (the
+    logged speed integrated) placed on the route by the logged GNSS-like fix
+    (:func:`busuq.estimation.localisation.fuse_position`), its own dead reckoning
+    re-anchored at the run's stops (:func:`stop_indices`).
+    """
     from busuq.envs.airspring import static_state
     from busuq.envs.params import BusParams
     from busuq.envs.route_map import RunProfile
     from busuq.envs.settings import EnvSettings
-    from busuq.estimation.road_profile import CornerModel, estimate_road
+    from busuq.estimation.localisation import fuse_position, odometry_m
+    from busuq.estimation.road_profile import CornerModel, estimate_road, local_roughness_m
 
     h, a = log.header, log.arrays
     p = params or BusParams()
@@ -225,12 +251,27 @@ def run_profile(log: RunLog, params: Any = None) -> Any:
         accel_noise_std_mps2=max(s.accel_noise_std_mps2, floor),
         deflection_noise_std_m=max(s.deflection_noise_std_m, 1e-6),
         wheel_accel_noise_std_mps2=max(s.wheel_accel_noise_std_mps2, floor))
-    x = np.asarray(a["position_reported_m"], float)
-    # the positions must increase (the bus drives forward); the GNSS noise can step back a
-    # little at the creep speed: keep the running maximum plus a hair
-    x = np.maximum.accumulate(x) + np.arange(x.size) * 1e-9
-    return RunProfile(x, est.road_m, est.std_m, float(h["wheelbase_m"]),
+    # where the bus was: its odometry (smooth), placed on the route by its GNSS-like fix
+    fused = fuse_position(np.asarray(a["position_reported_m"], float),
+                          odometry_m(a["speed_mps"], dt), dt,
+                          anchors=stop_indices(a["speed_mps"]))
+    v = np.asarray(a["speed_mps"], float)
+    slow = SLOW_ERROR_M / (1.0 + (v / SLOW_ERROR_SPEED_MPS) ** 2)
+    share = ROUGH_ERROR_SHARE / (1.0 + (v / ROUGH_ERROR_SPEED_MPS) ** 1.5)
+    rough = share[None, :] * local_roughness_m(fused.position_m, est.road_m)
+    std = np.sqrt(est.std_m**2 + slow[None, :] ** 2 + rough**2)
+    return RunProfile(fused.position_m, est.road_m, std, float(h["wheelbase_m"]),
                       f"run {h['run_seed']}")
+
+
+def stop_indices(speed_mps: Any, creep_speed_mps: float = 0.5) -> NDArray[np.int64]:
+    """The samples where a run passes its stops: the middle of each stretch at its creep
+    speed (within 0.05 m/s; the bus rolls through a stop at it), ``(stops,)``."""
+    v = np.asarray(speed_mps, float)
+    slow = np.r_[False, v <= creep_speed_mps + 0.05, False].astype(np.int8)
+    d = np.diff(slow)
+    starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+    return ((starts + ends - 1) // 2).astype(np.int64)
 
 
 def build_map(logs: Iterable[RunLog], **map_kwargs: Any) -> Any:
