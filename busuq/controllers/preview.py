@@ -31,10 +31,11 @@ r_0`` with ``w = (map_trust_std_m / s_j)^2`` and ``n_j = x_j / (v dt)`` (``w = 1
 or below it): a perfect map is the look-ahead preview, an unknown or bad one tends to the
 no-preview prediction.
 
-The sequence's length is capped by time: ``N <= preview_horizon_s / dt`` (default 5 s: the
-rear wheels' reach ``(L + D) / v`` at the env's lowest speeds, 3 m/s, is 4.95 s with the
-6 m look-ahead, so nothing changes there; the preview gains have long decayed by then; at
-a route's 0.5 m/s creep the reach would be 30 s, 3,000 steps): beyond ``N`` the
+The sequence's length is capped by time: ``N <= preview_horizon_s / dt`` (default 8 s: the
+rear wheels' reach ``(L + D) / v`` at the slowest speed the env and the recipes use, 3 m/s,
+is 4.95 s with the 6 m look-ahead and 7.95 s with the as-built camera's 15 m, so nothing
+changes there; the preview gains have long decayed by then; at a route's 0.5 m/s creep
+the reach would be 30-48 s, 3,000-4,800 steps): beyond ``N`` the
 random-walk tail, as beyond the reach. On a route the sequence is sized for its creep
 speed from the start.
 """
@@ -53,7 +54,7 @@ __all__ = ["PREVIEW_MODES", "CameraRoadPreview", "RoadPreview", "preview_require
 #: Preview modes of the env and the preview controllers.
 PREVIEW_MODES: tuple[str, ...] = ("none", "lookahead", "wheelbase", "map")
 #: The longest preview sequence, s (the preview gains have decayed by then).
-PREVIEW_HORIZON_S = 5.0
+PREVIEW_HORIZON_S = 8.0
 #: The map preview's std up to which its heights are taken as they are, m.
 MAP_TRUST_STD_M = 0.01
 
