@@ -73,6 +73,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="fix the sprung mass, kg (default: drawn from --mass-dist)")
     p.add_argument("--mass-dist", default=None,
                    help="mass distribution: real (default), ass1, ass2 or a file")
+    p.add_argument("--speed-range", default=None, metavar="LO:HI",
+                   help="--policy: the episodes' speeds, m/s, drawn uniformly (the env's "
+                        "speed_range_mps, within 1-40 m/s; LO = HI for one speed; default: "
+                        "the policy's env, 8:20)")
+    p.add_argument("--road-classes", default=None, metavar="A,B,...",
+                   help="--policy: the ISO 8608 road classes the episodes draw from (the "
+                        "env's road_classes, A-H; default: the policy's env, A,B,C)")
     p.add_argument("--recipes", default=None,
                    help="mass study: comma-separated recipes (default semi_active,active)")
     p.add_argument("--study", choices=("benchmark", "robustness", "mass", "sensitivity"),
@@ -161,7 +168,10 @@ def run(args: argparse.Namespace) -> int:
                 "--policy or --study benchmark / robustness")
     if args.study is not None:
         _refuse(args, {"--allow-incomplete": args.allow_incomplete,
-                       "--rrd-episodes": args.rrd_episodes}, f"--study {args.study}")
+                       "--rrd-episodes": args.rrd_episodes,
+                       "--speed-range": args.speed_range,
+                       "--road-classes": args.road_classes},
+                f"--study {args.study} (its episodes are the study's own)")
     if args.study not in ("benchmark", "sensitivity"):
         _refuse(args, {"--workers": args.workers, "--scheduler": args.scheduler},
                 f"--study {args.study}" if args.study else "--policy runs (only to --study "
@@ -191,7 +201,30 @@ def run(args: argparse.Namespace) -> int:
             "--policy runs (only to --study)")
     if args.realism is not None:
         overrides["realism"] = _check_realism(args.realism)
+    overrides.update(_episode_ranges(args))
     return _run_policy(args, overrides)
+
+
+def _episode_ranges(args: argparse.Namespace) -> dict[str, Any]:
+    """``--speed-range`` and ``--road-classes`` as the env's ``speed_range_mps`` and
+    ``road_classes``, checked against the env's own ranges (ValueError naming the
+    option)."""
+    from busuq.envs.roads import ISO8608_GD_N0_M3
+    from busuq.utils.validation import check_pair
+
+    out: dict[str, Any] = {}
+    if args.speed_range is not None:
+        pair = parse_pair("--speed-range", args.speed_range, "m/s", example="3:8",
+                          ordered=False)
+        out["speed_range_mps"] = check_pair("--speed-range", pair, "m/s", 1.0, 40.0)
+    classes = _comma_list("--road-classes", args.road_classes)
+    if classes is not None:
+        bad = [c for c in classes if c not in ISO8608_GD_N0_M3]
+        if bad:
+            raise ValueError(f"--road-classes {args.road_classes!r}: {bad} not ISO 8608 "
+                             f"classes; allowed: {','.join(ISO8608_GD_N0_M3)}")
+        out["road_classes"] = tuple(classes)
+    return out
 
 
 def _check_realism(value: str) -> str:
@@ -274,6 +307,12 @@ def _run_policy(args: argparse.Namespace, overrides: dict[str, Any]) -> int:
     _refuse_unused_preview_options(options, policy_kw)
     incomplete = training_status(policy)
     kw = {**policy_kw, **overrides}
+    memory = getattr(policy, "memory", None)  # a learned preview policy's road memory
+    if memory is not None and "speed_range_mps" in overrides and \
+            overrides["speed_range_mps"][0] < memory.min_speed_mps:
+        raise ValueError(f"--speed-range {args.speed_range!r}: {name}'s road memory covers "
+                         f"speeds from {memory.min_speed_mps:g} m/s (its training env's); "
+                         f"allowed LO >= {memory.min_speed_mps:g} m/s")
     if args.mass_dist is not None:
         kw["mass_dist"] = args.mass_dist
     paired = name != "passive"
@@ -289,7 +328,9 @@ def _run_policy(args: argparse.Namespace, overrides: dict[str, Any]) -> int:
     report = {"policy": name, "options": options, "episodes": res["episodes"],
               "seed": seed, "mass_kg": args.mass_kg,
               "mass_dist": kw.get("mass_dist", "real"),
-              "realism": kw.get("realism", "ideal"), "metrics": metrics,
+              "realism": kw.get("realism", "ideal"),
+              **{k: list(kw[k]) for k in ("speed_range_mps", "road_classes") if k in kw},
+              "metrics": metrics,
               "mean_mass_kg": float(res["mass_kg"].mean()),
               "terminated_episodes": int(res["terminated"].sum()),
               "eval_seeds": [int(res["seeds"][0]), int(res["seeds"][-1])]}

@@ -456,3 +456,46 @@ def test_mass_study_result_has_no_nan(tmp_path):
     _write_outputs(tmp_path, res)
     got = _strict((tmp_path / "mass_study.json").read_text())
     assert got["recipes"]["active"]["x"]["wk_change"]["value"] is None
+
+
+# --------------------------------------------------- where the buses drive: speed, roads
+def test_speed_range_and_road_classes_set_the_episodes(capsys):
+    """``--speed-range`` and ``--road-classes`` reach the env: every episode's speed lies
+    in the range and its class is one of those given (the output says which were used),
+    and a fixed speed (LO = HI) is one speed."""
+    from busuq.evaluation import eval_seeds, evaluate_policy
+
+    assert main(["evaluate", "--policy", "sh_add", "--episodes", "6", "--duration-s", "0.2",
+                 "--speed-range", "3:5", "--road-classes", "D,E", "--json"]) == 0
+    out = _strict(capsys.readouterr().out)
+    assert out["speed_range_mps"] == [3.0, 5.0] and out["road_classes"] == ["D", "E"]
+    # the same episodes, seen from the evaluator
+    res = evaluate_policy("sh_add", seeds=eval_seeds(0, 6), env_kwargs={
+        "speed_range_mps": (3.0, 5.0), "road_classes": ("D", "E"), "episode_duration_s": 0.2})
+    assert np.all((res["speed_mps"] >= 3.0) & (res["speed_mps"] <= 5.0))
+    assert set(res["road_class"]) <= {"D", "E"}
+    from busuq.evaluation import summarize
+
+    assert out["metrics"] == pytest.approx(summarize(res), rel=1e-12)  # the CLI ran them
+    assert main(["evaluate", "--policy", "passive", "--episodes", "3", "--duration-s", "0.2",
+                 "--speed-range", "6:6", "--json"]) == 0
+    assert _strict(capsys.readouterr().out)["speed_range_mps"] == [6.0, 6.0]
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--policy", "sh_add", "--speed-range", "8:3"], ["--speed-range", "below min 8"]),
+    (["--policy", "sh_add", "--speed-range", "0.5:8"], ["--speed-range[0]=0.5", "[1, 40]"]),
+    (["--policy", "sh_add", "--speed-range", "fast"], ["--speed-range 'fast'", "LO:HI"]),
+    (["--policy", "sh_add", "--road-classes", "A,Z"], ["--road-classes", "'Z'", "A,B,C"]),
+    (["--policy", "semi_active_preview", "--speed-range", "3:8"],
+     ["--speed-range '3:8'", "road memory", "LO >= 8 m/s"]),
+    (["--study", "benchmark", "--out", "b", "--speed-range", "3:8"],
+     ["--speed-range", "--study benchmark"]),
+])
+def test_bad_speed_ranges_and_road_classes_are_refused_before_any_work(
+        argv, words, no_work, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert main(["evaluate", "--episodes", "20", *argv]) == 2
+    err = _one_line(capsys)
+    assert all(w in err for w in words), err
+    assert list(tmp_path.iterdir()) == []
