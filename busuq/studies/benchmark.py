@@ -85,7 +85,7 @@ from busuq.intervals import (
     paired_change_interval,
     paired_gap_interval,
 )
-from busuq.utils.atomic import atomic_open, atomic_path
+from busuq.utils.atomic import atomic_open, atomic_path, jsonable
 from busuq.utils.validation import check_choice, check_count, check_number
 
 __all__ = ["BENCHMARK_FILES", "DEFAULT_DESIGN_MASSES", "DEFAULT_EPISODES", "DEFAULT_PREVIEWS",
@@ -402,19 +402,9 @@ def _slug(label: str) -> str:
 
 
 def _jsonable(v: Any) -> Any:
-    if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return _jsonable(v.tolist())
-    if isinstance(v, (np.bool_,)):
-        return bool(v)
-    if isinstance(v, np.integer):
-        return int(v)
-    if isinstance(v, np.floating):
-        return float(v)
-    return v
+    """JSON types (:func:`busuq.utils.atomic.jsonable`); a non-finite number is an error
+    (a row's metric must exist)."""
+    return jsonable(v, non_finite="raise")
 
 
 class _Progress:

@@ -50,7 +50,7 @@ from busuq.studies.uq_study import (
     run_uq,
     table4,
 )
-from busuq.utils.atomic import atomic_open, atomic_path, write_json
+from busuq.utils.atomic import atomic_open, atomic_path, jsonable, write_json
 
 DISTS = ("real", "ass1", "ass2")
 LABELS = {"real": "Real", "ass1": "Ass1", "ass2": "Ass2"}
@@ -223,17 +223,8 @@ def _plot_peaks(peaks: dict[str, dict[str, Any]], path: Path) -> str:
 
 
 def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, (np.floating, float)):
-        return float(obj) if np.isfinite(obj) else None
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    return obj
+    """JSON types, a non-finite number as null (:func:`busuq.utils.atomic.jsonable`)."""
+    return jsonable(obj)
 
 
 def run_paper_study(out_dir: str | os.PathLike, *, params: BusParams | None = None,

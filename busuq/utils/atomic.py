@@ -40,7 +40,7 @@ from pathlib import Path
 from typing import IO, Any
 
 __all__ = ["PendingFile", "atomic_open", "atomic_path", "check_writable", "interrupts_deferred",
-           "nan_to_none", "write_files", "write_json", "write_text"]
+           "jsonable", "nan_to_none", "write_files", "write_json", "write_text"]
 
 
 def _umask() -> int:
@@ -202,6 +202,37 @@ def nan_to_none(obj: Any) -> Any:
         return {k: nan_to_none(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [nan_to_none(v) for v in obj]
+    return obj
+
+
+def jsonable(obj: Any, *, non_finite: str = "null", _path: str = "") -> Any:
+    """``obj`` as JSON types, recursively: dict keys as str, tuples and NumPy arrays as
+    lists, NumPy scalars as Python numbers and bools.
+
+    ``non_finite``: what a NaN or an infinite float becomes: ``"null"`` (None: a missing
+    value) or ``"raise"`` (a ValueError naming where it is: a number that should exist).
+
+    Example:
+        >>> import numpy as np
+        >>> jsonable({"x": np.arange(2), 3: (np.float64(0.5), np.bool_(True)),
+        ...           "gap": float("nan")})
+        {'x': [0, 1], '3': [0.5, True], 'gap': None}
+    """
+    if non_finite not in ("null", "raise"):
+        raise ValueError(f"non_finite={non_finite!r}: expected 'null' or 'raise'")
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v, non_finite=non_finite, _path=f"{_path}[{k!r}]")
+                for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v, non_finite=non_finite, _path=f"{_path}[{i}]")
+                for i, v in enumerate(obj)]
+    if hasattr(obj, "tolist") and hasattr(obj, "dtype"):  # a NumPy array or scalar
+        return jsonable(obj.tolist(), non_finite=non_finite, _path=_path)
+    if isinstance(obj, float) and not math.isfinite(obj):
+        if non_finite == "raise":
+            raise ValueError(f"a non-finite value {obj!r} at {_path or 'the top'}: "
+                             f"strict JSON has none")
+        return None
     return obj
 
 

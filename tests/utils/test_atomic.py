@@ -128,3 +128,36 @@ def test_write_files_writes_all_or_nothing(tmp_path) -> None:
         write_json(out / "e.json", {"x": float("nan")})
     assert not (out / "e.json").exists()
     assert write_text(out / "f.txt", "é").read_text(encoding="utf-8") == "é"
+
+
+# ----------------------------------------------------------------- JSON types, one way
+def test_jsonable_gives_json_types_and_treats_non_finite_values_as_asked():
+    import json
+
+    import numpy as np
+
+    from busuq.utils.atomic import jsonable
+
+    obj = {"a": np.arange(3), 2: (np.float32(0.25), np.bool_(False), np.int64(7)),
+           "nested": [{"x": np.float64("nan")}, float("inf")], "s": "text", "n": None}
+    out = jsonable(obj)
+    assert out == {"a": [0, 1, 2], "2": [0.25, False, 7],
+                   "nested": [{"x": None}, None], "s": "text", "n": None}
+    assert type(out["2"][1]) is bool and type(out["2"][2]) is int
+    json.dumps(out, allow_nan=False)  # strict JSON
+    with pytest.raises(ValueError, match=r"nan at \['nested'\]\[0\]\['x'\]"):
+        jsonable(obj, non_finite="raise")
+    assert jsonable({"ok": np.ones(2)}, non_finite="raise") == {"ok": [1.0, 1.0]}
+    with pytest.raises(ValueError, match="non_finite='zero'"):
+        jsonable(1.0, non_finite="zero")
+
+
+def test_the_benchmark_refuses_a_non_finite_metric_and_the_paper_study_writes_null():
+    import numpy as np
+
+    from busuq.studies.benchmark import _jsonable as bench
+    from busuq.studies.paper_study import _jsonable as paper
+
+    with pytest.raises(ValueError, match="non-finite"):
+        bench({"row": {"wk": np.float64("nan")}})
+    assert paper({"mmr": np.float64("inf")}) == {"mmr": None}
