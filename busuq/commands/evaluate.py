@@ -168,8 +168,8 @@ def run(args: argparse.Namespace) -> int:
                 "--policy or --study benchmark / robustness")
     if args.study is not None:
         _refuse(args, {"--allow-incomplete": args.allow_incomplete,
-                       "--rrd-episodes": args.rrd_episodes,
-                       "--speed-range": args.speed_range,
+                       "--rrd-episodes": args.rrd_episodes}, f"--study {args.study}")
+        _refuse(args, {"--speed-range": args.speed_range,
                        "--road-classes": args.road_classes},
                 f"--study {args.study} (its episodes are the study's own)")
     if args.study not in ("benchmark", "sensitivity"):
