@@ -16,7 +16,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Controller", "SemiActiveController", "env_settings", "realisable_ratio"]
+__all__ = ["Controller", "SemiActiveController", "coefficient_action", "env_settings",
+           "realisable_ratio"]
 
 
 def env_settings(env: Any) -> Any:
@@ -104,8 +105,15 @@ class SemiActiveController(Controller):
         """Damper coefficients ``(n, 4)`` N s/m for observations ``(n, dim)``."""
 
     def actions(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
-        c = np.clip(self.coefficients(obs), self.c_min, self.c_max)
-        return np.clip(2.0 * (c - self.c_min) / (self.c_max - self.c_min) - 1.0, -1.0, 1.0)
+        return coefficient_action(self.coefficients(obs), self.c_min, self.c_max)
+
+
+def coefficient_action(c: NDArray, c_min: float, c_max: float) -> NDArray:
+    """The env's semi-active action of damper coefficients ``c`` (N s/m), clipped to the
+    damping range: ``a = 2 (c - c_min) / (c_max - c_min) - 1`` in [-1, 1] (the inverse of
+    the env's ``c = c_min + (a + 1) (c_max - c_min) / 2``)."""
+    c = np.clip(c, c_min, c_max)
+    return np.clip(2.0 * (c - c_min) / (c_max - c_min) - 1.0, -1.0, 1.0)
 
 
 def realisable_ratio(num: NDArray, den: NDArray) -> NDArray:

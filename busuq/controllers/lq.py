@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from busuq.controllers.base import Controller, realisable_ratio
+from busuq.controllers.base import Controller, coefficient_action, realisable_ratio
 from busuq.controllers.linear import (
     ROAD_LEAK_RAD_PER_S,
     ActuatorTracker,
@@ -530,8 +530,7 @@ class _Clipped:
         return clipped_coefficients(desired, rate, self.c_min, self.c_max)
 
     def actions(self, obs: NDArray) -> NDArray:
-        c = self.coefficients(obs)
-        return np.clip(2.0 * (c - self.c_min) / (self.c_max - self.c_min) - 1.0, -1.0, 1.0)
+        return coefficient_action(self.coefficients(obs), self.c_min, self.c_max)
 
 
 #: the clipped laws' default weights (seeds 100-163, docs/env.md): a larger force weight

@@ -47,6 +47,7 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from busuq.controllers.base import coefficient_action
 from busuq.controllers.linear import LQDesign
 from busuq.controllers.lq import (
     _CLIPPED_WEIGHTS,
@@ -437,5 +438,4 @@ class SemiActiveMPC(MPC):
         return clipped_coefficients(desired, rate, self.c_min, self.c_max)
 
     def actions(self, obs: NDArray) -> NDArray:
-        c = self.coefficients(obs)
-        return np.clip(2.0 * (c - self.c_min) / (self.c_max - self.c_min) - 1.0, -1.0, 1.0)
+        return coefficient_action(self.coefficients(obs), self.c_min, self.c_max)

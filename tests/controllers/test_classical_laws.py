@@ -145,3 +145,17 @@ def test_controller_bases_refuse_incomplete_subclasses():
         NoCoefficients(env)
     with pytest.raises(TypeError, match="actions"):
         NoActions(env)
+
+
+def test_coefficient_action_inverts_the_env_s_damper_mapping_and_clips():
+    """One coefficient-to-action scaling for every semi-active controller: the inverse of the
+    env's ``c = c_min + (a + 1) (c_max - c_min) / 2`` (written out here), clipped to the
+    damping range."""
+    from busuq.controllers.base import coefficient_action
+
+    c_min, c_max = 1_000.0, 30_000.0
+    a = np.linspace(-1.0, 1.0, 41)
+    c = c_min + (a + 1.0) / 2.0 * (c_max - c_min)
+    np.testing.assert_allclose(coefficient_action(c, c_min, c_max), a, atol=1e-12)
+    out = coefficient_action(np.array([[0.0, 500.0, 40_000.0, 15_500.0]]), c_min, c_max)
+    np.testing.assert_allclose(out, [[-1.0, -1.0, 1.0, 0.0]], atol=1e-12)
