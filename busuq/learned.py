@@ -178,6 +178,33 @@ class FeatureSpec:
                              f"heave observer fits the period between the last two frames)")
 
 
+def _uniform_points(distances_m: NDArray, *, increasing: bool) -> tuple[NDArray, float]:
+    """The preview's positions ``(P,)`` and their spacing ``h`` (1 for one point), checked:
+    a non-empty 1-D array (``increasing``: strictly), uniformly spaced."""
+    x = np.asarray(distances_m, float)
+    if increasing:
+        if x.ndim != 1 or x.size < 1 or np.any(np.diff(x) <= 0):
+            raise ValueError(f"distances_m has shape {x.shape}; expected (P,) increasing, "
+                             f"P >= 1")
+    elif x.ndim != 1 or x.size < 1:
+        raise ValueError(f"distances_m has shape {x.shape}; expected (P,) with P >= 1")
+    h = float(x[1] - x[0]) if x.size > 1 else 1.0
+    if x.size > 2 and not np.allclose(np.diff(x), h, rtol=1e-9, atol=1e-12):
+        raise ValueError("distances_m must be uniformly spaced")
+    return x, h
+
+
+def _check_memory_speed(speed: NDArray, min_speed_mps: float) -> None:
+    """A road memory covers speeds from its training env's lowest: slower rows refused."""
+    slow = speed < min_speed_mps * (1.0 - 1e-9)
+    if np.any(slow):
+        raise ValueError(
+            f"speed_mps={float(np.min(speed[slow])):g} m/s is below the slowest speed "
+            f"this policy's road memory covers, {min_speed_mps:g} m/s (the lower "
+            f"end of its training env's speed_range_mps); allowed range "
+            f"[{min_speed_mps:g}, inf) m/s")
+
+
 class RoadMemory:
     """The road a preview has shown, per row and track, resampled for each wheel.
 
@@ -196,14 +223,8 @@ class RoadMemory:
 
     def __init__(self, distances_m: NDArray, wheelbase_m: float, dt_s: float,
                  min_speed_mps: float) -> None:
-        x = np.asarray(distances_m, float)
-        if x.ndim != 1 or x.size < 1:
-            raise ValueError(f"distances_m has shape {x.shape}; expected (P,) with P >= 1")
-        self.x = x
-        self.x1 = float(x[0])
-        self.h = float(x[1] - x[0]) if x.size > 1 else 1.0
-        if x.size > 2 and not np.allclose(np.diff(x), self.h, rtol=1e-9, atol=1e-12):
-            raise ValueError("distances_m must be uniformly spaced")
+        self.x, self.h = _uniform_points(distances_m, increasing=False)
+        self.x1 = float(self.x[0])
         self.L = float(wheelbase_m)
         self.dt = float(dt_s)
         self.min_speed_mps = check_number("min_speed_mps", min_speed_mps, "m/s", 0.0, 100.0,
@@ -234,13 +255,7 @@ class RoadMemory:
         """
         n, _, q = x_rel.shape
         p = self.x.size
-        slow = speed < self.min_speed_mps * (1.0 - 1e-9)
-        if np.any(slow):
-            raise ValueError(
-                f"speed_mps={float(np.min(speed[slow])):g} m/s is below the slowest speed "
-                f"this policy's road memory covers, {self.min_speed_mps:g} m/s (the lower "
-                f"end of its training env's speed_range_mps); allowed range "
-                f"[{self.min_speed_mps:g}, inf) m/s")
+        _check_memory_speed(speed, self.min_speed_mps)
         # ahead of x_1: the preview, linear between its points, held beyond the last
         u = np.clip((x_rel - self.x1) / self.h, 0.0, p - 1.0)
         j0 = np.minimum(np.floor(u).astype(np.int64), max(p - 2, 0))
@@ -296,14 +311,8 @@ class RoadMap:
 
     def __init__(self, distances_m: NDArray, wheelbase_m: float, dt_s: float,
                  min_speed_mps: float, latency_s: float = 0.0) -> None:
-        x = np.asarray(distances_m, float)
-        if x.ndim != 1 or x.size < 1 or np.any(np.diff(x) <= 0):
-            raise ValueError(f"distances_m has shape {x.shape}; expected (P,) increasing, "
-                             f"P >= 1")
+        x, self.h = _uniform_points(distances_m, increasing=True)
         self.x = x
-        self.h = float(x[1] - x[0]) if x.size > 1 else 1.0
-        if x.size > 2 and not np.allclose(np.diff(x), self.h, rtol=1e-9, atol=1e-12):
-            raise ValueError("distances_m must be uniformly spaced")
         self.L = float(wheelbase_m)
         self.dt = float(dt_s)
         self.min_speed_mps = check_number("min_speed_mps", min_speed_mps, "m/s", 0.0, 100.0,
@@ -327,18 +336,9 @@ class RoadMap:
         self.wy[rows] = 0.0
         self.k[rows] = -1
 
-    def _check_speed(self, speed: NDArray) -> None:
-        slow = speed < self.min_speed_mps * (1.0 - 1e-9)
-        if np.any(slow):
-            raise ValueError(
-                f"speed_mps={float(np.min(speed[slow])):g} m/s is below the slowest speed "
-                f"this policy's road memory covers, {self.min_speed_mps:g} m/s (the lower "
-                f"end of its training env's speed_range_mps); allowed range "
-                f"[{self.min_speed_mps:g}, inf) m/s")
-
     def push(self, preview: NDArray, speed: NDArray) -> None:
         """Record the step's preview ``(n, 2, P)`` (left, right track) at speeds ``(n,)``."""
-        self._check_speed(speed)
+        _check_memory_speed(speed, self.min_speed_mps)
         n = preview.shape[0]
         rows = np.arange(n)
         self.k += 1
@@ -369,7 +369,7 @@ class RoadMap:
         farthest point's beyond them, and 0 before the nearest point (the road the camera
         has not seen: before the episode, and in its first steps the near field).
         """
-        self._check_speed(speed)
+        _check_memory_speed(speed, self.min_speed_mps)
         n = x_rel.shape[0]
         k = self.k[:, None, None]
         cell = (np.maximum(speed, 1e-6) * self.dt)[:, None, None]

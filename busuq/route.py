@@ -19,7 +19,6 @@ sensors) and the arrays of :data:`RUN_LOG_ARRAYS`.
 
 from __future__ import annotations
 
-import io
 import json
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
@@ -29,7 +28,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from busuq.utils.atomic import atomic_path
+from busuq.utils.atomic import write_npz
 from busuq.utils.validation import check_count, check_number
 
 __all__ = ["RUN_LOG_ARRAYS", "RUN_LOG_FORMAT", "RunLog", "build_map", "load_run_log",
@@ -74,15 +73,11 @@ class RunLog:
     truth: dict[str, Any] = field(default_factory=dict)
 
     def save(self, path: str | Path) -> Path:
-        buf = io.BytesIO()
-        np.savez_compressed(buf, header=np.array(json.dumps(
+        return write_npz(path, header=np.array(json.dumps(
             {**RUN_LOG_FORMAT, **self.header, "truth": {
                 k: v for k, v in self.truth.items() if not isinstance(v, np.ndarray)}},
             allow_nan=False)), **self.arrays,
             **{f"truth_{k}": v for k, v in self.truth.items() if isinstance(v, np.ndarray)})
-        with atomic_path(path) as tmp:
-            Path(tmp).write_bytes(buf.getvalue())
-        return Path(path)
 
 
 def load_run_log(path: str | Path) -> RunLog:

@@ -56,7 +56,6 @@ because the env's map preview reads it; the road estimate it fuses comes from
 
 from __future__ import annotations
 
-import io
 import json
 import math
 from dataclasses import dataclass, field
@@ -66,7 +65,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from busuq.utils.atomic import atomic_path
+from busuq.utils.atomic import write_npz
 from busuq.utils.validation import check_count, check_number
 
 __all__ = ["MAP_FORMAT", "TRACKS", "RouteMap", "RunProfile", "load_route_map"]
@@ -527,14 +526,9 @@ class RouteMap:
 
     def save(self, path: str | Path) -> Path:
         """Write the map (atomically) as ``.npz``; returns the path."""
-        buf = io.BytesIO()
-        np.savez_compressed(buf, header=np.array(json.dumps(self.header(), allow_nan=False)),
-                            mean_m=self.mean_m, var_m2=self.var_m2, count=self.count,
-                            changed_run=self.changed_run,
-                            frame_offsets_m=self.frame_offsets_m)
-        with atomic_path(path) as tmp:
-            Path(tmp).write_bytes(buf.getvalue())
-        return Path(path)
+        return write_npz(path, header=np.array(json.dumps(self.header(), allow_nan=False)),
+                         mean_m=self.mean_m, var_m2=self.var_m2, count=self.count,
+                         changed_run=self.changed_run, frame_offsets_m=self.frame_offsets_m)
 
 
 def load_route_map(path: str | Path) -> RouteMap:

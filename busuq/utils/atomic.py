@@ -40,7 +40,8 @@ from pathlib import Path
 from typing import IO, Any
 
 __all__ = ["PendingFile", "atomic_open", "atomic_path", "check_writable", "interrupts_deferred",
-           "jsonable", "nan_to_none", "write_files", "write_json", "write_text"]
+           "jsonable", "nan_to_none", "write_bytes", "write_files", "write_json", "write_npz",
+           "write_text"]
 
 
 def _umask() -> int:
@@ -234,6 +235,25 @@ def jsonable(obj: Any, *, non_finite: str = "null", _path: str = "") -> Any:
                              f"strict JSON has none")
         return None
     return obj
+
+
+def write_npz(path: str | os.PathLike, **arrays: Any) -> Path:
+    """Write ``arrays`` as a compressed ``.npz`` to ``path`` exactly (NumPy appends no
+    suffix: the archive is built in memory), atomically; returns the path."""
+    import io
+
+    import numpy as np
+
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **arrays)
+    return write_bytes(path, buf.getvalue())
+
+
+def write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically; returns the path."""
+    with atomic_path(path) as tmp:
+        Path(tmp).write_bytes(data)
+    return Path(path)
 
 
 def write_json(path: str | os.PathLike, obj: Any, *, indent: int = 2) -> Path:

@@ -161,3 +161,15 @@ def test_the_benchmark_refuses_a_non_finite_metric_and_the_paper_study_writes_nu
     with pytest.raises(ValueError, match="non-finite"):
         bench({"row": {"wk": np.float64("nan")}})
     assert paper({"mmr": np.float64("inf")}) == {"mmr": None}
+
+
+def test_write_npz_writes_the_path_given_and_nothing_else(tmp_path):
+    import numpy as np
+
+    from busuq.utils.atomic import write_npz
+
+    path = tmp_path / "map.bin"  # no .npz suffix: NumPy would append one to a file name
+    assert write_npz(path, a=np.arange(3), b=np.array("text")) == path
+    with np.load(path, allow_pickle=False) as z:
+        assert list(z["a"]) == [0, 1, 2] and str(z["b"]) == "text"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["map.bin"]
