@@ -74,6 +74,23 @@ def test_a_run_drives_from_stop_to_stop_and_reports_an_erroneous_position():
     assert RouteRun(ROUTE, 7).x_reported_m.tolist() == run.x_reported_m.tolist()
 
 
+def test_a_run_crosses_a_speed_bump_at_its_bump_speed():
+    bump = RouteFeature("speed_bump", 320.0, 3.7, 0.068, "both")
+    route = ROUTE.with_features(add=[bump])
+    fast = (14.0, 15.0)
+    run = RouteRun(route, 3, cruise_speed_range_mps=fast)
+    on = (run.x_m >= 320.0) & (run.x_m - route.wheelbase_m <= 323.7)  # either axle on it
+    assert run.v_mps[on].max() <= 4.0 + 0.01  # within the speed table's 5 cm grid
+    # braked into it at 1.3 m/s^2 from 14-15 m/s (about 80 m), not before
+    assert run.v_mps[(run.x_m > 150.0) & (run.x_m < 200.0)].min() > 13.9
+    accel = np.diff(run.v_mps) / run.dt_s
+    assert accel.max() < 1.0 + 1e-6 and accel.min() > -1.3 - 1e-6
+    free = RouteRun(route, 3, cruise_speed_range_mps=fast, bump_speed_mps=None)
+    assert free.v_mps[(free.x_m >= 320.0) & (free.x_m <= 323.7)].min() > 13.9
+    with pytest.raises(ValueError, match="bump_speed_mps=0.2 m/s"):
+        RouteRun(route, 3, bump_speed_mps=0.2)
+
+
 def test_the_env_drives_a_route_to_its_end():
     env = BusAirSuspensionEnv(road="route", route=ROUTE, episode_duration_s=200.0,
                               preview="lookahead", preview_points=4)
