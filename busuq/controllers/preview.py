@@ -191,17 +191,21 @@ class RoadPreview:
         track = np.stack([np.c_[first[:, 0], left], np.c_[first[:, 1], right]], axis=1)
         values = track[:, [0, 1, 0, 1]]
         offset = np.array([0.0, 0.0, -L, -L])
-        x = steps[None, :, None] * vdt[:, None, None] + offset  # (n, N + 1, 4)
-        seq = self._interp(values, x)
-        if ahead_mode:  # the rear wheels' road the front wheels crossed
-            past = x < 0.0
-            past[:, :, :2] = False
-            if past.any():
-                seq = np.where(past, self._history(-x / vdt[:, None, None]), seq)
-        seq[:, 0, :] = road
         reach = np.array([self.front_range_m] * 2 + [self.rear_range_m] * 2)
         known = np.minimum(np.floor(reach[None, :] / vdt[:, None] + 1e-9).astype(int),
-                           N)  # (n, 4)
+                           N)  # (n, 4): the last step each wheel's preview reaches
+        # only the steps within each wheel's reach are interpolated (at a route's creep
+        # speed all N, at 10 m/s about 120 of 800); past it, the random-walk prediction
+        r_i, k_i, w_i = np.nonzero(steps[None, :, None] <= known[:, None, :])
+        x = k_i * vdt[r_i] + offset[w_i]
+        vals = self._interp(values, r_i, w_i, x)
+        if ahead_mode:  # the rear wheels' road the front wheels crossed
+            past = (x < 0.0) & (w_i >= 2)
+            if past.any():
+                vals[past] = self._history(r_i[past], w_i[past], -x[past] / vdt[r_i[past]])
+        seq = np.empty((n, N + 1, 4))
+        seq[r_i, k_i, w_i] = vals
+        seq[:, 0, :] = road
         last = np.take_along_axis(seq, known[:, None, :], axis=1)  # (n, 1, 4)
         ahead = steps[None, :, None] - known[:, None, :]
         if self._apow.size <= N:
@@ -221,26 +225,25 @@ class RoadPreview:
             out.append(np.where(w >= 1.0, track, w * track + (1.0 - w) * predicted))
         return out[0], out[1]
 
-    def _interp(self, values: NDArray, x: NDArray) -> NDArray:
-        """Linear interpolation of ``values (n, 4, P + 1)`` on :attr:`nodes` at
-        ``x (n, m, 4)`` (clamped to the nodes' range)."""
+    def _interp(self, values: NDArray, rows: NDArray, wheels: NDArray,
+                x: NDArray) -> NDArray:
+        """Linear interpolation of ``values (n, 4, P + 1)`` on :attr:`nodes`: row
+        ``rows[e]``, wheel ``wheels[e]`` at ``x[e]`` (clamped to the nodes' range)."""
         nodes = self.nodes
         xc = np.clip(x, nodes[0], nodes[-1])
         i = np.clip(np.searchsorted(nodes, xc, side="right") - 1, 0, nodes.size - 2)
         w = (xc - nodes[i]) / (nodes[i + 1] - nodes[i])
-        rows = np.arange(x.shape[0])[:, None, None]
-        wheels = np.arange(4)[None, None, :]
         lo = values[rows, wheels, i]
         return lo + w * (values[rows, wheels, i + 1] - lo)
 
-    def _history(self, m: NDArray) -> NDArray:
-        """The front road of each wheel's track ``m`` steps ago (fractional, ``(n, k, 4)``)."""
+    def _history(self, rows: NDArray, wheels: NDArray, m: NDArray) -> NDArray:
+        """The front road of wheel ``wheels[e]``'s track ``m[e]`` steps ago in row
+        ``rows[e]`` (fractional)."""
         hist = self._hist  # (n, H, 2)
         mc = np.clip(m, 0.0, hist.shape[1] - 1.0)
         i = np.minimum(np.floor(mc).astype(int), hist.shape[1] - 2)
         w = mc - i
-        rows = np.arange(m.shape[0])[:, None, None]
-        tracks = np.array([0, 1, 0, 1])[None, None, :]
+        tracks = wheels % 2
         lo = hist[rows, i, tracks]
         return lo + w * (hist[rows, i + 1, tracks] - lo)
 
