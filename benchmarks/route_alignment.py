@@ -38,20 +38,8 @@ from pathlib import Path
 import numpy as np
 
 from busuq.envs.route_map import RouteMap
-from busuq.envs.routes import RouteFeature, make_route
-from busuq.route import load_run_log, run_profile, simulate_runs
-
-
-def _changed(route):
-    """The route with three changes: a pothole mid-route, a patch just after a stop, a
-    manhole removed; and the changes' spans along the route."""
-    mid = round(0.5 * route.length_m + 7.3, 1)
-    stop = next(s for s in route.stops_m[1:-1]) if len(route.stops_m) > 2 else 100.0
-    add = [RouteFeature("pothole", mid, 0.5, -0.03, "right"),
-           RouteFeature("patch", round(stop + 15.0, 1), 2.0, 0.006, "left")]
-    gone = [f for f in route.features if f.kind == "manhole"][:1]
-    spans = [(f.position_m, f.position_m + f.length_m) for f in add + gone]
-    return route.with_features(add=add, remove=gone), spans
+from busuq.envs.routes import make_route
+from busuq.route import example_change, load_run_log, run_profile, simulate_runs
 
 
 def _logs(route, runs: int, seed: int, folder: Path, changed=None) -> list:
@@ -75,7 +63,7 @@ def main() -> None:
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args()
     route = make_route(args.route, length_m=args.length_m)
-    changed, spans = _changed(route)
+    changed, spans = example_change(route)
     base = Path(args.cache) / f"route{args.route}_{args.length_m:g}"
     logs = _logs(route, args.runs, args.seed, base / "same")
     logs_c = _logs(route, args.change_runs, args.seed + 100_000, base / "changed", changed)

@@ -31,7 +31,8 @@ from numpy.typing import NDArray
 from busuq.utils.atomic import write_npz
 from busuq.utils.validation import check_count, check_number
 
-__all__ = ["RUN_LOG_ARRAYS", "RUN_LOG_FORMAT", "RunLog", "build_map", "load_run_log",
+__all__ = ["RUN_LOG_ARRAYS", "RUN_LOG_FORMAT", "RunLog", "build_map", "example_change",
+           "load_run_log",
            "read_run_logs", "run_profile", "simulate_runs", "stop_indices", "update_map"]
 
 RUN_LOG_FORMAT = {"kind": "busuq.route_run", "version": 1}
@@ -289,3 +290,21 @@ def update_map(route_map: Any, logs: Iterable[RunLog]) -> Any:
                              f"{route_map.length_m} m")
         route_map.update(run_profile(log))
     return route_map
+
+
+def example_change(route: Any) -> tuple[Any, list[tuple[float, float]]]:
+    """The road of ``route`` changed three ways, and the changes' spans ``(start, end)`` m:
+    a 30 mm pothole (0.5 m, right) 7.3 m past mid-route, a raised 6 mm patch (2 m, left)
+    15 m after the first inner stop (where the bus is slow; 100 m without one), and the
+    route's first manhole cover removed (if it has one). The studies' and the alignment
+    benchmark's road change."""
+    from busuq.envs.routes import RouteFeature, load_route
+
+    r = load_route(route)
+    mid = round(0.5 * r.length_m + 7.3, 1)
+    stop = r.stops_m[1] if len(r.stops_m) > 2 else 100.0
+    add = [RouteFeature("pothole", mid, 0.5, -0.03, "right"),
+           RouteFeature("patch", round(stop + 15.0, 1), 2.0, 0.006, "left")]
+    gone = [f for f in r.features if f.kind == "manhole"][:1]
+    spans = [(f.position_m, f.position_m + f.length_m) for f in add + gone]
+    return r.with_features(add=add, remove=gone), spans

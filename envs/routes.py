@@ -22,7 +22,8 @@ pothole, a repaired patch): the road changes there and nowhere else.
 A :class:`RouteRun` is one traversal of a route (its own seed): the speed profile from stop
 to stop (accelerating at ``accel_mps2`` to the leg's cruise speed, drawn per run from
 ``cruise_speed_range_mps`` (6-15 m/s by default, a city bus), braking at ``brake_mps2``
-into the next stop and to ``bump_speed_mps`` over a speed bump; the dwell is skipped and
+into the next stop, to ``bump_speed_mps`` over a speed bump and to ``rough_speed_mps`` on
+a class D or worse segment; the dwell is skipped and
 the bus rolls through a stop at ``creep_speed_mps``), its
 true position ``x(t)``, and the position its own localisation reports, ``x(t) + g(t) +
 o(t)``: a GNSS-like error ``g`` (a first-order Gauss-Markov process, ``gnss_std_m`` about
@@ -381,6 +382,11 @@ class RouteRun:
             bus driver takes them at the lower end; at the 6-15 m/s cruise of a leg the
             66-70 mm humps of a generated route hit the bump stops: route seed 16's runs at
             8.7-9.5 m/s end 12 m past its 67 mm hump).
+        rough_speed_mps: the highest speed on a poor road (ISO 8608 class D and worse),
+            m/s (braked to before the segment, held until the rear axle is off it;
+            ``None``: no limit). Default 7 m/s (25 km/h: a driver slows on a poor road; at
+            9 m/s a laden bus (19 t) on route seed 16's class D stretch reaches its bump
+            stops).
         gnss_std_m, gnss_time_constant_s: the GNSS-like error's std and correlation time.
         odometry_scale_std: std of the odometry's scale error (a fraction).
         start_m: where along the route the run starts (at a stop before it), m.
@@ -397,6 +403,7 @@ class RouteRun:
     brake_mps2: float = 1.3
     creep_speed_mps: float = 0.5
     bump_speed_mps: float | None = 4.0
+    rough_speed_mps: float | None = 7.0
     gnss_std_m: float = 1.5
     gnss_time_constant_s: float = 30.0
     odometry_scale_std: float = 0.002
@@ -410,9 +417,9 @@ class RouteRun:
         check_number("accel_mps2", self.accel_mps2, "m/s^2", 0.0, 5.0, lo_open=True)
         check_number("brake_mps2", self.brake_mps2, "m/s^2", 0.0, 8.0, lo_open=True)
         check_number("creep_speed_mps", self.creep_speed_mps, "m/s", 0.0, lo, lo_open=True)
-        if self.bump_speed_mps is not None:
-            check_number("bump_speed_mps", self.bump_speed_mps, "m/s", self.creep_speed_mps,
-                         hi)
+        for name in ("bump_speed_mps", "rough_speed_mps"):
+            if getattr(self, name) is not None:
+                check_number(name, getattr(self, name), "m/s", self.creep_speed_mps, 40.0)
         check_number("gnss_std_m", self.gnss_std_m, "m", 0.0, 50.0)
         check_number("gnss_time_constant_s", self.gnss_time_constant_s, "s", 0.0, 1e4,
                      lo_open=True)
@@ -433,16 +440,11 @@ class RouteRun:
         until = stops[leg + 1] - xs
         v = np.minimum.reduce([cruise[leg], np.sqrt(2 * self.accel_mps2 * since),
                                np.sqrt(2 * self.brake_mps2 * np.maximum(until, 0.0))])
-        if self.bump_speed_mps is not None:  # braked to the bump's speed, held over it
-            vb2 = self.bump_speed_mps ** 2
-            for f in r.features:
-                if f.kind != "speed_bump":
-                    continue
-                start, end = f.position_m, f.position_m + f.length_m + r.wheelbase_m
-                to = np.maximum(start - xs, 0.0)  # braking before it
-                past = np.maximum(xs - end, 0.0)  # accelerating after it
-                v = np.minimum(v, np.sqrt(vb2 + 2 * self.brake_mps2 * to
-                                          + 2 * self.accel_mps2 * past))
+        for start, end, cap in self._slow_zones():  # braked to the zone's speed, held
+            to = np.maximum(start - xs, 0.0)  # braking before it
+            past = np.maximum(xs - end, 0.0)  # accelerating after it
+            v = np.minimum(v, np.sqrt(cap**2 + 2 * self.brake_mps2 * to
+                                      + 2 * self.accel_mps2 * past))
         v = np.maximum(v, self.creep_speed_mps)
         # time along the route (trapezoid of dx / v), then x(t) on the run's grid
         t_of_x = np.concatenate([[0.0], np.cumsum(dx * 2.0 / (v[1:] + v[:-1]))])
@@ -466,6 +468,21 @@ class RouteRun:
             arr.flags.writeable = False
             self.tables[name] = arr
         self.tables["odometry_scale"] = scale
+
+    def _slow_zones(self) -> list[tuple[float, float, float]]:
+        """``(start, end, speed)`` of the stretches the bus slows for (the front axle's
+        positions, to the rear axle's leaving them), m and m/s."""
+        r = self.route
+        out = []
+        if self.bump_speed_mps is not None:
+            out += [(f.position_m, f.position_m + f.length_m + r.wheelbase_m,
+                     self.bump_speed_mps) for f in r.features if f.kind == "speed_bump"]
+        if self.rough_speed_mps is not None:
+            ends = [float(s) for s, _ in r.segments[1:]] + [r.length_m]
+            out += [(float(s), e + r.wheelbase_m, self.rough_speed_mps)
+                    for (s, c), e in zip(r.segments, ends, strict=True)
+                    if _CLASSES.index(c) >= _CLASSES.index("D")]
+        return out
 
     @staticmethod
     def longest_duration_s(route: Route, dt_s: float = 0.01) -> float:

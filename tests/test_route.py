@@ -91,6 +91,17 @@ def test_a_run_crosses_a_speed_bump_at_its_bump_speed():
         RouteRun(route, 3, bump_speed_mps=0.2)
 
 
+def test_a_run_slows_to_its_rough_speed_on_a_poor_road():
+    rough = Route.from_dict({**ROUTE.to_dict(), "features": [],
+                             "segments": [[0.0, "A"], [250.0, "D"], [400.0, "B"]]})
+    run = RouteRun(rough, 3, cruise_speed_range_mps=(14.0, 15.0))
+    on = (run.x_m >= 250.0) & (run.x_m - rough.wheelbase_m <= 400.0)
+    assert run.v_mps[on].max() <= 7.0 + 0.01
+    assert run.v_mps[(run.x_m > 100.0) & (run.x_m < 150.0)].min() > 13.9  # brakes later
+    free = RouteRun(rough, 3, cruise_speed_range_mps=(14.0, 15.0), rough_speed_mps=None)
+    assert free.v_mps[(free.x_m >= 250.0) & (free.x_m <= 400.0)].min() > 13.9
+
+
 def test_the_env_drives_a_route_to_its_end():
     env = BusAirSuspensionEnv(road="route", route=ROUTE, episode_duration_s=200.0,
                               preview="lookahead", preview_points=4)

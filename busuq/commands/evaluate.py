@@ -1,5 +1,5 @@
-"""``busuq evaluate``: metrics of a controller on evaluation roads, the control benchmark, or
-the robustness study.
+"""``busuq evaluate``: metrics of a controller on evaluation roads, or a study: the control
+benchmark, the robustness, mass and sensitivity studies, the route memory's study.
 
 ``--policy`` shows its progress in episodes on stderr (unless ``--json``); Ctrl-C ends it
 with one line and exit code 130.
@@ -82,12 +82,34 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "env's road_classes, A-H; default: the policy's env, A,B,C)")
     p.add_argument("--recipes", default=None,
                    help="mass study: comma-separated recipes (default semi_active,active)")
-    p.add_argument("--study", choices=("benchmark", "robustness", "mass", "sensitivity"),
+    p.add_argument("--study", choices=("benchmark", "robustness", "mass", "sensitivity",
+                                       "route"),
                    default=None,
                    help="run a study instead (needs --out): the control benchmark, the "
-                        "robustness study, the learned policies' mass study, or the "
+                        "robustness study, the learned policies' mass study, the "
                         "sensitivity of --policy (a comma list) to the bus's imperfections "
-                        "and mass (Sobol indices by polynomial chaos)")
+                        "and mass (Sobol indices by polynomial chaos), or the route "
+                        "memory's study (a fleet maps a route; the next buses ride on the "
+                        "map, against no preview and the camera)")
+    p.add_argument("--route", default=None,
+                   help="route study: the route, a seed (generated --length-m long) or a "
+                        "route file (default 16)")
+    p.add_argument("--length-m", type=float, default=None,
+                   help="route study: the generated route's length, m, 100-100000 "
+                        "(default 1000)")
+    p.add_argument("--fleet-runs", type=int, default=None,
+                   help="route study: the fleet's runs that build the map (default 20)")
+    p.add_argument("--change-runs", type=int, default=None,
+                   help="route study: the fleet's runs after the road changes (default 5; "
+                        "0: no change)")
+    p.add_argument("--curve-runs", default=None, metavar="K,K,...",
+                   help="route study: the map states evaluated, in runs fused (default "
+                        "1,2,3,5,10,15,20 up to --fleet-runs, and --fleet-runs)")
+    p.add_argument("--modes", default=None, metavar="semi_active,active",
+                   help="route study: the action modes (default both)")
+    p.add_argument("--fleet-policy", default=None,
+                   help="route study: the controller the map-building fleet drives with "
+                        "(default passive)")
     p.add_argument("--runs", default=None,
                    help="mass study: folder of the policies trained per load assumption, "
                         "RUNS/<variant>/<recipe> (variants nominal, ass1, estimate; real "
@@ -184,6 +206,15 @@ def run(args: argparse.Namespace) -> int:
     if args.study in ("robustness", "mass"):
         _refuse(args, {"--realism": args.realism},
                 f"--study {args.study} (it evaluates the ideal bus)")
+    if args.study != "route":
+        _refuse(args, {"--route": args.route, "--length-m": args.length_m,
+                       "--fleet-runs": args.fleet_runs, "--change-runs": args.change_runs,
+                       "--curve-runs": args.curve_runs, "--modes": args.modes,
+                       "--fleet-policy": args.fleet_policy},
+                f"--study {args.study}" if args.study else "--policy runs (only to --study "
+                "route)")
+    else:
+        return _run_route(args)
     if args.study == "sensitivity":
         _refuse(args, {"--realism": args.realism},
                 "--study sensitivity (it varies the bus around the as-built profile)")
@@ -571,3 +602,66 @@ def _run_sensitivity(args: argparse.Namespace) -> int:
 
 
 
+
+
+def _run_route(args: argparse.Namespace) -> int:
+    if not args.out:
+        raise ValueError("--study route needs --out DIR")
+    _refuse(args, {**{f: getattr(args, n) for f, n in _OPTION_FLAGS.items()},
+                   "--mass-kg": args.mass_kg, "--mass-dist": args.mass_dist,
+                   "--rrd": args.rrd, "--per-decile": args.per_decile,
+                   "--episodes-per-dist": args.episodes_per_dist, "--policy": args.policy,
+                   "--policies": args.policies, "--realism": args.realism,
+                   "--duration-s": args.duration_s},
+            "--study route (its buses drive the route as built with the rows of "
+            "busuq.studies.route_study.ROUTE_MODES; choose them with --modes)")
+    from busuq.studies.route_study import ROUTE_FILES, route_study
+
+    route: Any = 16 if args.route is None else args.route
+    if isinstance(route, str) and route.strip().lstrip("-").isdigit():
+        route = int(route)
+    curve = None
+    if args.curve_runs is not None:
+        items = _comma_list("--curve-runs", args.curve_runs) or []
+        try:
+            curve = [int(k) for k in items]
+        except ValueError:
+            raise ValueError(f"--curve-runs {args.curve_runs!r}: give whole numbers of "
+                             "runs, e.g. 1,5,20") from None
+    kwargs = {"route": route, "length_m": 1000.0 if args.length_m is None else args.length_m,
+              "runs": 20 if args.fleet_runs is None else args.fleet_runs,
+              "eval_runs": 8 if args.episodes is None else args.episodes,
+              "change_runs": 5 if args.change_runs is None else args.change_runs,
+              "curve_runs": curve, "seed": 0 if args.seed is None else args.seed,
+              "modes": tuple(_comma_list("--modes", args.modes) or ("semi_active", "active")),
+              "fleet_policy": "passive" if args.fleet_policy is None else args.fleet_policy,
+              "n_resamples": 10_000 if args.resamples is None else args.resamples}
+    from busuq.studies.route_study import check_arguments
+
+    check_arguments(**kwargs)  # every argument named before any folder is made
+    check_out_folder(args.out, "--out")
+    cmd = ["busuq", "evaluate", "--study", "route", "--out", str(args.out)]
+    for flag, value in (("--route", args.route), ("--length-m", args.length_m),
+                        ("--fleet-runs", args.fleet_runs), ("--episodes", args.episodes),
+                        ("--change-runs", args.change_runs),
+                        ("--curve-runs", args.curve_runs), ("--seed", args.seed),
+                        ("--modes", args.modes), ("--fleet-policy", args.fleet_policy),
+                        ("--resamples", args.resamples)):
+        if value is not None:
+            cmd += [flag, f"{value:g}" if isinstance(value, float) else str(value)]
+    res = route_study(args.out, **kwargs, resume=not args.no_resume, progress=not args.json,
+                      command=shlex.join(cmd))
+    if args.json:
+        emit_json({**res, "out": str(args.out)})
+        return 0
+    print(f"wrote {args.out}/" + ", ".join(ROUTE_FILES) + f" ({res['wall_s']:.0f} s)")
+    for mode in kwargs["modes"]:
+        r = res[mode]
+        for key in ("all", "slow", "fast"):
+            b = r if key == "all" else r[key]
+            frac = b["map_gain_fraction"]
+            print(f"  {mode:<11} {key:<4} camera {b['camera_gain_points']['value']:+5.1f}, "
+                  f"map {b['map_gain_points'][-1]['value']:+5.1f} points over "
+                  f"{r['baseline']} ({'-' if frac is None else f'{100 * frac:.0f} %'} of "
+                  "the camera's gain)")
+    return 0
