@@ -31,8 +31,8 @@ from numpy.typing import NDArray
 from busuq.utils.atomic import write_npz
 from busuq.utils.validation import check_count, check_number
 
-__all__ = ["RUN_LOG_ARRAYS", "RUN_LOG_FORMAT", "RunLog", "build_map", "example_change",
-           "load_run_log",
+__all__ = ["MAP_PREVIEW", "ROUTE_ENTITY", "RUN_LOG_ARRAYS", "RUN_LOG_FORMAT", "RunLog",
+           "build_map", "example_change", "load_run_log", "record_route_run",
            "read_run_logs", "run_profile", "simulate_runs", "stop_indices", "update_map"]
 
 RUN_LOG_FORMAT = {"kind": "busuq.route_run", "version": 1}
@@ -308,3 +308,188 @@ def example_change(route: Any) -> tuple[Any, list[tuple[float, float]]]:
     gone = [f for f in r.features if f.kind == "manhole"][:1]
     spans = [(f.position_m, f.position_m + f.length_m) for f in add + gone]
     return r.with_features(add=add, remove=gone), spans
+
+
+#: The map preview busuq's route tools hand a preview controller: 15 m ahead (the as-built
+#: camera's far end) every 0.25 m (the map's 0.1 m cells resolve a 0.3-0.6 m pothole; 10
+#: points over 15 m would not).
+MAP_PREVIEW: dict[str, Any] = {"preview": "map", "preview_distance_m": 15.0,
+                               "preview_points": 60}
+#: The entity of a route recording's road, map and bus position (:func:`record_route_run`).
+ROUTE_ENTITY = "route"
+
+
+def record_route_run(path: str | Path, route: Any, *, policy: str = "passive",
+                     action_mode: str = "semi_active", preview: str | None = None,
+                     route_map: Any = None, realism: str = "as_built", seed: int = 0,
+                     height_scale: float = 20.0) -> dict[str, Any]:
+    """One run of a bus on ``route`` recorded to rerun: the bus, the true road and the map.
+
+    The bus as :class:`busuq.envs.recording.RecordEpisodes` records an episode (the 3D bus
+    over the road under its wheels, laid out by its travel; its series, observations,
+    actions, rewards) under ``episodes/``; beside it, under ``route/``:
+
+    - ``route/profile/true`` and ``route/profile/map``: the front tracks' road shape along
+      the whole route (the true road minus its moving average over the map's
+      ``detrend_m``, as the map keeps it; the map's mean where it has data), as static 3D
+      lines, heights times ``height_scale``, the left track at y = +0.87 m and the right
+      at -0.87 m, the route 10 m beside the bus;
+    - ``route/bus``: a marker at the bus's front axle on that route over time;
+    - ``route/series/{true_m, map_m, map_std_m}``: the shape under the front wheels (left,
+      right) over time, true and from the map at the bus's position in the map's frame
+      (:meth:`~busuq.envs.route_map.RouteMap.frame_error_m`), and the map's std there;
+      ``route/series/position_m`` and ``speed_mps``.
+
+    Args:
+        path: the ``.rrd`` file (written atomically: nothing on an error).
+        route: a route file, a seed or a :class:`~busuq.envs.routes.Route`.
+        policy: a controller name (:data:`busuq.controllers.CONTROLLERS`).
+        action_mode: ``"semi_active"`` or ``"active"``.
+        preview: the controller's preview (``"lookahead"``: the camera; ``"map"``: needs
+            ``route_map``), or None.
+        route_map: a map file or :class:`~busuq.envs.route_map.RouteMap` (shown, and read
+            by the map preview), or None.
+        realism: the bus (``"as_built"`` or ``"ideal"``).
+        seed: the episode's reset seed (its mass, run and noise).
+        height_scale: the 3D profiles' vertical exaggeration (> 0).
+
+    Returns:
+        ``{"path", "steps", "mass_kg", "length_m", "wk_accel_rms_mps2", "terminated"}``.
+    """
+    import rerun as rr
+    import rerun.blueprint as rrb
+    from scipy.ndimage import uniform_filter1d
+
+    import busuq.envs  # noqa: F401
+    from busuq.controllers import CONTROLLERS, make_controller
+    from busuq.envs.bus_env import BusAirSuspensionEnv
+    from busuq.envs.recording import (
+        RecordEpisodes,
+        close_file_stream,
+        open_file_stream,
+        runs_blueprint,
+        send_series,
+        time_columns,
+    )
+    from busuq.envs.route_map import RouteMap, load_route_map
+    from busuq.envs.routes import RouteRun, load_route
+    from busuq.utils.validation import check_choice
+
+    r = load_route(route)
+    if policy not in CONTROLLERS:
+        raise ValueError(f"policy={policy!r} is not one of the controllers "
+                         f"{sorted(CONTROLLERS)}")
+    check_choice("action_mode", action_mode, ("semi_active", "active"))
+    if preview is not None:
+        check_choice("preview", preview, ("lookahead", "map"))
+    if preview == "map" and route_map is None:
+        raise ValueError("preview='map' needs route_map= (a map file)")
+    check_number("height_scale", height_scale, "", 0.0, 1e4, lo_open=True)
+    check_count("seed", seed, 0, 2**63 - 1)
+    m = None
+    if route_map is not None:
+        m = route_map if isinstance(route_map, RouteMap) else load_route_map(route_map)
+        if abs(m.length_m - r.length_m) > 1e-6:
+            raise ValueError(f"route_map: a map of a {m.length_m:g} m route, not of this "
+                             f"{r.length_m:g} m one")
+    kw: dict[str, Any] = {"road": "route", "route": r, "realism": realism,
+                          "action_mode": action_mode, "episode_duration_s": float(
+                              np.ceil(RouteRun.longest_duration_s(r)) + 1.0)}
+    if getattr(CONTROLLERS[policy], "observes_full_state", False):
+        kw["observe_full_state"] = True
+    options: dict[str, Any] = {}
+    if preview is not None:
+        kw["preview"] = preview
+        options["preview"] = preview
+        if preview == "map":
+            kw.update(route_map=m, **{k: v for k, v in MAP_PREVIEW.items() if k != "preview"})
+        else:
+            kw["preview_points"] = 10
+    env = BusAirSuspensionEnv(**kw)
+    ctl = make_controller(policy, env, **options)
+    rec, pending = open_file_stream(path, recording_name=Path(path).name)
+    ok = False
+    try:
+        wrapped = RecordEpisodes(env, rec, label=policy, blueprint=False)
+        obs, info = wrapped.reset(seed=int(seed))
+        rows: dict[str, list] = {"t": [], "x": [], "v": []}
+        wk2, steps, start, term = 0.0, 0, True, False
+        while True:
+            rows["t"].append(float(env.data.time))
+            rows["x"].append(float(info["position_m"]))
+            rows["v"].append(float(info["speed_mps"]))
+            act, _ = ctl.predict(obs, episode_start=np.array([start]))
+            start = False
+            obs, _, term, trunc, info = wrapped.step(np.asarray(act, np.float32))
+            wk2 += float(info["wk_accel_mps2"]) ** 2
+            steps += 1
+            if term or trunc:
+                break
+        rows["t"].append(float(env.data.time))
+        rows["x"].append(float(info["position_m"]))
+        rows["v"].append(float(info["speed_mps"]))
+        t = np.asarray(rows["t"])
+        x = np.asarray(rows["x"])
+        times = time_columns(t)
+        dx = m.dx_m if m is not None else 0.1
+        detrend_m = m.detrend_m if m is not None else 20.0
+        grid = np.arange(0.0, r.length_m + dx / 2, dx)
+        true = r.profile(grid)[:, :2].T  # (2, cells): front left, front right
+        if detrend_m > 0:
+            true = true - uniform_filter1d(true, int(round(detrend_m / dx)) | 1, axis=1,
+                                           mode="nearest")
+        root = ROUTE_ENTITY
+        rec.log(root, rr.Transform3D(translation=[0.0, -10.0, 0.0]), static=True)
+        ys = (0.87, -0.87)
+
+        def strips(z: NDArray) -> list[NDArray]:
+            out = []
+            for side in (0, 1):
+                ok_ = np.isfinite(z[side])
+                out.append(np.c_[grid[ok_], np.full(ok_.sum(), ys[side]),
+                                 height_scale * z[side][ok_]])
+            return out
+
+        rec.log(f"{root}/profile/true", rr.LineStrips3D(strips(true), colors=[[90, 90, 90]],
+                                                         radii=[0.03]), static=True)
+        series: dict[str, NDArray] = {
+            "true_m": np.stack([np.interp(x, grid, true[s]) for s in (0, 1)], axis=1)}
+        if m is not None:
+            mean = np.stack([m.lookup(grid, s)[0] for s in (0, 1)])
+            rec.log(f"{root}/profile/map", rr.LineStrips3D(
+                strips(mean), colors=[[30, 120, 220]], radii=[0.03]), static=True)
+            x_map = x + m.frame_error_m(x)
+            series["map_m"] = np.stack([m.lookup(x_map, s)[0] for s in (0, 1)], axis=1)
+            series["map_std_m"] = np.stack([m.lookup(x_map, s)[1] for s in (0, 1)], axis=1)
+        rec.send_columns(f"{root}/bus", indexes=times, columns=rr.Points3D.columns(
+            positions=np.c_[x, np.zeros_like(x), np.full_like(x, 0.5)]))
+        rec.log(f"{root}/bus", rr.Points3D.from_fields(radii=[0.6], colors=[[220, 60, 40]]),
+                static=True)
+        for name, v in series.items():
+            send_series(rec, f"{root}/series/{name}", times, v,  # NaN: no map data (a gap)
+                         [[90, 90, 90], [150, 150, 150]] if name == "true_m" else
+                         [[30, 120, 220], [120, 170, 240]], [f"{name} left", f"{name} right"])
+        send_series(rec, f"{root}/series/position_m", times, x, [[220, 60, 40]],
+                     ["position_m"])
+        send_series(rec, f"{root}/series/speed_mps", times, np.asarray(rows["v"]),
+                     [[220, 60, 40]], ["speed_mps"])
+        wrapped.close()  # sends the episode (stream mode: the file stays open)
+        bp = runs_blueprint(wrapped.entities, extra=("obs", "action", "reward/**"),
+                            name="the bus")
+        rec.send_blueprint(rrb.Blueprint(rrb.Tabs(
+            bp.root_container,
+            rrb.Horizontal(
+                rrb.Spatial3DView(name="the route: true road (grey), map (blue), bus (red)",
+                                  origin=f"/{root}", contents=["+ /route/profile/**",
+                                                               "+ /route/bus"]),
+                rrb.Vertical(*(rrb.TimeSeriesView(name=n, origin="/",
+                                                  contents=[f"+ /{root}/series/{n}"])
+                               for n in ("true_m", "map_m", "map_std_m", "speed_mps")
+                               if n in series or n == "speed_mps"))),
+            name="busuq route run"), collapse_panels=False))
+        ok = True
+    finally:
+        close_file_stream(rec, pending, ok=ok)
+    return {"path": str(path), "steps": steps, "mass_kg": float(env.core.mass_kg[0]),
+            "length_m": r.length_m, "wk_accel_rms_mps2": float(np.sqrt(wk2 / steps)),
+            "terminated": bool(term)}

@@ -77,6 +77,8 @@ __all__ = [
     "record_sets",
     "run_entity",
     "runs_blueprint",
+    "send_series",
+    "time_columns",
 ]
 
 #: Application id of every busuq recording (the viewer groups blueprints by it).
@@ -158,7 +160,8 @@ def _ns(t_s: NDArray[np.float64]) -> NDArray[np.timedelta64]:
     return np.round(np.asarray(t_s, float) * 1e9).astype(np.int64).astype("timedelta64[ns]")
 
 
-def _time(t_s: NDArray[np.float64]) -> list[rr.TimeColumn]:
+def time_columns(t_s: NDArray[np.float64]) -> list[rr.TimeColumn]:
+    """The :data:`TIMELINE` index of ``send_columns`` at the times ``t_s`` (s)."""
     return [rr.TimeColumn(TIMELINE, duration=_ns(t_s))]
 
 
@@ -297,8 +300,11 @@ def _spring_ends(geo: _Geometry, heave: NDArray, roll: NDArray, pitch: NDArray,
 def _send_bus_motion(rec: rr.RecordingStream, root: str, geo: _Geometry,
                      times: list[rr.TimeColumn], t_s: NDArray, heave: NDArray, roll: NDArray,
                      pitch: NDArray, wheel_z: NDArray, road: NDArray, speed_mps: float,
-                     motion_scale: float) -> None:
-    """Send the moving 3D bus of one run: ``(T,)`` body coordinates, ``(T, 4)`` wheels/road."""
+                     motion_scale: float, travel_m: NDArray | None = None) -> None:
+    """Send the moving 3D bus of one run: ``(T,)`` body coordinates, ``(T, 4)`` wheels/road.
+
+    The road is laid out by the bus's travel ``travel_m`` ``(T,)`` (m since the start: a
+    route's speed changes), else by ``speed_mps`` times the time."""
     n = t_s.size
     cg, quat, hubs, mounts = _spring_ends(geo, heave, roll, pitch, wheel_z, motion_scale)
     four = np.full(n, 4)
@@ -313,10 +319,11 @@ def _send_bus_motion(rec: rr.RecordingStream, root: str, geo: _Geometry,
     # the road: one static strip per wheel, x = x_i + v t' (what lies ahead arrives later),
     # moved by -v t over time (the bus drives towards +x), so the point under wheel i at
     # time t is its height q_i(t); the rear strip then lies on the front one in space
+    travel = speed_mps * t_s if travel_m is None else np.asarray(travel_m, float)
     shift = np.zeros((n, 3))
-    shift[:, 0] = -speed_mps * t_s
+    shift[:, 0] = -travel
     pts = np.empty((4, n, 3))
-    pts[..., 0] = geo.xs[:, None] + speed_mps * t_s
+    pts[..., 0] = geo.xs[:, None] + travel
     pts[..., 1] = geo.ys[:, None]
     pts[..., 2] = motion_scale * road.T
     rec.log(f"{root}/road", rr.LineStrips3D(_strips_array(pts), colors=[_ROAD_COLOR],
@@ -325,7 +332,7 @@ def _send_bus_motion(rec: rr.RecordingStream, root: str, geo: _Geometry,
                      columns=rr.Transform3D.columns(translation=shift))
 
 
-def _send_series(rec: rr.RecordingStream, path: str, times: list[rr.TimeColumn],
+def send_series(rec: rr.RecordingStream, path: str, times: list[rr.TimeColumn],
                  values: NDArray, colors: Sequence[Any], names: Sequence[str]) -> None:
     """Send ``(T,)`` or ``(T, m)`` values as ``m`` scalar series of one entity."""
     v = np.asarray(values, float)
@@ -343,9 +350,9 @@ def _send_run_series(rec: rr.RecordingStream, root: str, times: list[rr.TimeColu
     for name in SERIES_QUANTITIES:
         v = ch[name]
         if v.ndim == 1:
-            _send_series(rec, f"{root}/series/{name}", times, v, [color], [label])
+            send_series(rec, f"{root}/series/{name}", times, v, [color], [label])
         else:
-            _send_series(rec, f"{root}/series/{name}", times, v, [color] * 4,
+            send_series(rec, f"{root}/series/{name}", times, v, [color] * 4,
                          [f"{label} {c.upper()}" for c in N.CORNERS])
 
 
@@ -419,7 +426,7 @@ def log_runs(rec: rr.RecordingStream, result: Any, *, params: BusParams | None =
     road_desc = result.meta.get("road") if isinstance(result.meta, dict) else None
     v = _road_speed(road_desc, geo.wheelbase_m, speed_mps)
     ch = result.channels
-    times = _time(t)
+    times = time_columns(t)
     rec.log("/", rr.ViewCoordinates.FLU, static=True)  # x forward, y left, z up
     roots = []
     for i, m in enumerate(masses):
@@ -644,7 +651,9 @@ class RecordEpisodes(gym.Wrapper):
     ``episodes/<NNNN>_m<mass>kg`` (the mass is ``info["mass_kg"]`` of ``reset``, else
     ``bus.mass_kg``) with the same 3D layout as :func:`log_runs`, plus ``obs``, ``action``,
     ``reward/total`` and ``reward/<term>`` series. The road is laid out in 3D with
-    ``speed_mps``, else the episode's ``info["speed_mps"]``, else :data:`DEFAULT_SPEED_MPS`.
+    ``speed_mps``, else by the bus's travel where the env reports ``info["position_m"]`` (a
+    route, whose speed changes), else with the episode's ``info["speed_mps"]``, else
+    :data:`DEFAULT_SPEED_MPS`.
     The timeline is ``data.time`` in simulated seconds (one row per env step; not
     decimated). Data is buffered during an episode and sent with ``send_columns`` when the
     episode ends (terminated or truncated), at the next ``reset`` or at :meth:`close`.
@@ -729,7 +738,7 @@ class RecordEpisodes(gym.Wrapper):
         speed = self._speed if self._speed is not None else info.get("speed_mps")
         self._buf = {"mass_kg": mass, "speed_mps": speed, "rows": [self._snapshot()],
                      "obs": [np.asarray(obs, float).ravel()], "action": [], "reward": [],
-                     "terms": []}
+                     "terms": [], "position_m": [info.get("position_m")]}
 
     def reset(self, **kwargs: Any):
         obs, info = self.env.reset(**kwargs)
@@ -746,6 +755,7 @@ class RecordEpisodes(gym.Wrapper):
             b["reward"].append(float(reward))
             b["terms"].append({k[len("reward_"):]: float(v) for k, v in info.items()
                                if k.startswith("reward_")})
+            b["position_m"].append(info.get("position_m"))
             if terminated or truncated:
                 self._flush_episode()
         return obs, reward, terminated, truncated, info
@@ -770,23 +780,27 @@ class RecordEpisodes(gym.Wrapper):
                   "episode_steps": len(b["action"]), "label": self._label}
         _log_bus_static(rec, root, geo, color, label, self._lane * i, values)
         v = _road_speed(None, geo.wheelbase_m, b["speed_mps"])
-        times, times_steps = _time(t), _time(t[1:])
+        pos = b["position_m"]  # on a route: the road laid out by the bus's travel
+        travel = (None if self._speed is not None or any(x is None for x in pos)
+                  else np.asarray(pos, float) - float(pos[0]))
+        times, times_steps = time_columns(t), time_columns(t[1:])
         _send_bus_motion(rec, root, geo, times, t, ch["heave_m"], ch["roll_rad"],
-                         ch["pitch_rad"], ch["wheel_z_m"], ch["road_m"], v, self._scale)
+                         ch["pitch_rad"], ch["wheel_z_m"], ch["road_m"], v, self._scale,
+                         travel)
         _send_run_series(rec, root, times, ch, color, label)
         # observations (at reset and after every step), actions and rewards (after each step)
         obs = np.stack(b["obs"])
-        _send_series(rec, f"{root}/obs", times, obs, [color] * obs.shape[1],
+        send_series(rec, f"{root}/obs", times, obs, [color] * obs.shape[1],
                      [f"{label} obs[{j}]" for j in range(obs.shape[1])])
         act = np.stack(b["action"])
-        _send_series(rec, f"{root}/action", times_steps, act, [color] * act.shape[1],
+        send_series(rec, f"{root}/action", times_steps, act, [color] * act.shape[1],
                      [f"{label} action[{j}]" for j in range(act.shape[1])])
-        _send_series(rec, f"{root}/reward/total", times_steps, np.asarray(b["reward"]),
+        send_series(rec, f"{root}/reward/total", times_steps, np.asarray(b["reward"]),
                      [color], [f"{label} reward"])
         terms = sorted({k for row in b["terms"] for k in row})
         for term in terms:
             vals = np.array([row.get(term, np.nan) for row in b["terms"]])
-            _send_series(rec, f"{root}/reward/{term}", times_steps, vals, [color],
+            send_series(rec, f"{root}/reward/{term}", times_steps, vals, [color],
                          [f"{label} reward_{term}"])
         self.entities.append(root)
         self.episode_count += 1

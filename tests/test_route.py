@@ -240,3 +240,64 @@ def test_map_preview_arguments_are_checked(kw, match, tmp_path):
     with pytest.raises(ValueError, match="a map of a 999 m route"):
         BusAirSuspensionEnv(road="route", route=ROUTE, preview="map",
                             route_map=str(tmp_path / "other.npz"))
+
+
+def _rrd(path):
+    """``{entity: (static chunks' record batches, timed chunks' record batches)}``."""
+    from rerun.chunk import RrdReader
+
+    out: dict = {}
+    for chunk in RrdReader(path).stream().to_chunks():
+        st, tm = out.setdefault(chunk.entity_path, ([], []))
+        (st if chunk.is_static else tm).append(chunk.to_record_batch())
+    return out
+
+
+def test_a_route_run_recording_holds_the_bus_the_true_road_and_the_map(tmp_path, capsys):
+    import pyarrow as pa
+
+    from busuq.envs.recording import TIMELINE
+    from busuq.envs.route_map import RouteMap, RunProfile
+    from busuq.route import ROUTE_ENTITY, record_route_run
+
+    x = np.arange(0.0, ROUTE.length_m, 0.02)  # a map of the true road (one exact run)
+    m = RouteMap(ROUTE.length_m)
+    m.update(RunProfile(x, ROUTE.wheel_heights(x).T, np.full((4, x.size), 2e-4),
+                        ROUTE.wheelbase_m))
+    out = tmp_path / "run.rrd"
+    res = record_route_run(out, ROUTE, policy="clipped_preview_lqr", preview="map",
+                           route_map=m, seed=4)
+    assert res["steps"] > 1000 and not res["terminated"]
+    ents = _rrd(out)
+    assert {f"/{ROUTE_ENTITY}/profile/true", f"/{ROUTE_ENTITY}/profile/map",
+            f"/{ROUTE_ENTITY}/bus"} <= set(ents)
+    assert any(e.startswith("/episodes/0000_m") for e in ents)  # the bus's own subtree
+
+    def series(name):
+        ts, vs = [], []
+        for rb in ents[f"/{ROUTE_ENTITY}/series/{name}"][1]:
+            ts.append(rb.column(TIMELINE).cast(pa.int64()).to_numpy())
+            vs.append(np.array(rb.column("Scalars:scalars").to_pylist(), float))
+        order = np.argsort(np.concatenate(ts))
+        return np.concatenate(vs)[order]
+
+    pos = series("position_m")[:, 0]
+    assert pos[0] == 0.0 and pos[-1] == pytest.approx(ROUTE.length_m, abs=0.05)
+    true, on_map = series("true_m"), series("map_m")
+    inner = (pos > 30.0) & (pos < ROUTE.length_m - 30.0)
+    # the map holds the true road's shape: what it shows under the wheels is the truth's
+    err = on_map[inner] - true[inner]
+    assert np.sqrt(np.nanmean(err**2)) < 0.2 * np.sqrt(np.mean(true[inner] ** 2))
+    assert np.all(series("map_std_m")[inner] < 1e-3)
+    # the episode's 3D road lies along the bus's travel, not at one speed
+    rb = next(r for e, (st, _) in ents.items() if e.endswith("/road") for r in st
+              if "LineStrips3D:strips" in r.schema.names)
+    strips = rb.column("LineStrips3D:strips").to_pylist()[-1]
+    fl = np.array(strips[0], float)
+    np.testing.assert_allclose(fl[:, 0] - fl[0, 0], pos, atol=1e-6)
+    with pytest.raises(ValueError, match="needs route_map"):
+        record_route_run(tmp_path / "x.rrd", ROUTE, preview="map")
+    assert main(["route", "record", "--route", "3", "--length-m", "600", "--out",
+                 str(tmp_path / "cli.rrd"), "--seed", "4", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    assert rep["steps"] > 1000 and (tmp_path / "cli.rrd").is_file()

@@ -6,6 +6,9 @@
 - ``busuq route build --runs DIR --out MAP``: the route map from the runs' logs.
 - ``busuq route update --map MAP --runs DIR``: more runs fused into a map.
 - ``busuq route show --map MAP [--json]``: what a map holds.
+- ``busuq route record --route ROUTE [--map MAP] --out RUN.rrd``: one bus's run recorded to
+  rerun: the bus, the true road and the map along the route
+  (:func:`busuq.route.record_route_run`).
 """
 
 from __future__ import annotations
@@ -50,6 +53,28 @@ def register(sub: argparse._SubParsersAction) -> None:
     sh.add_argument("--map", required=True, help="the map file (.npz)")
     sh.add_argument("--json", action="store_true", help="print one JSON object")
     sh.set_defaults(func=run_show)
+    rc = s.add_parser("record", help="one bus's run on a route to rerun: the bus, the true "
+                                     "road and the map")
+    rc.add_argument("--route", required=True,
+                    help="a route file (busuq.route JSON) or an integer seed")
+    rc.add_argument("--length-m", type=float, default=5_000.0,
+                    help="length of a route generated from a seed, m (default 5,000)")
+    rc.add_argument("--map", default=None, help="the route's map file (.npz), shown beside "
+                                                "the true road and read by --preview map")
+    rc.add_argument("--policy", default="passive",
+                    help="the controller the bus drives with (default passive)")
+    rc.add_argument("--action-mode", default="semi_active", choices=("semi_active", "active"),
+                    help="the bus's actuators (default semi_active)")
+    rc.add_argument("--preview", default=None, choices=("lookahead", "map"),
+                    help="the controller's preview: the as-built camera or the map (default "
+                         "none)")
+    rc.add_argument("--realism", default="as_built", choices=("ideal", "as_built"),
+                    help="the bus's sensors and actuators (default as_built)")
+    rc.add_argument("--seed", type=int, default=0,
+                    help="the run's reset seed: its mass, speeds and noise (default 0)")
+    rc.add_argument("--out", required=True, help="the .rrd file to write")
+    rc.add_argument("--json", action="store_true", help="print one JSON object")
+    rc.set_defaults(func=run_record)
 
 
 def _route_arg(value: str, length_m: float):
@@ -134,4 +159,22 @@ def _report(m, path: Path, as_json: bool) -> int:
                                           strict=True)):
         print(f"  run {i}: position correction {corr:.2f} m RMS, changes at "
               f"{spans if spans else 'none'}")
+    return 0
+
+
+def run_record(args: argparse.Namespace) -> int:
+    from busuq.commands._common import check_new_file
+    from busuq.route import record_route_run
+
+    route = _route_arg(args.route, args.length_m)
+    check_new_file(args.out, "--out")
+    res = record_route_run(args.out, route, policy=args.policy, action_mode=args.action_mode,
+                           preview=args.preview, route_map=args.map, realism=args.realism,
+                           seed=args.seed)
+    if args.json:
+        emit_json(res)
+        return 0
+    print(f"wrote {res['path']}: {res['steps']} steps over {res['length_m']:g} m, "
+          f"{res['mass_kg']:.0f} kg, W_k {res['wk_accel_rms_mps2']:.3f} m/s^2"
+          + (" (terminated early)" if res["terminated"] else ""))
     return 0

@@ -69,6 +69,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from busuq.route import MAP_PREVIEW as _ROUTE_MAP_PREVIEW
 from busuq.utils.atomic import jsonable, write_files, write_json
 from busuq.utils.validation import check_count, check_number
 
@@ -82,10 +83,8 @@ ROUTE_FILES = ("route_study.json", "route_study.md", "learning_curve.png")
 SPEED_BANDS: dict[str, tuple[float, float]] = {"slow": (3.0, 8.0), "fast": (8.0, 20.0)}
 #: The as-built camera of the ``camera`` rows (the profile's window, noise and latency).
 CAMERA: dict[str, Any] = {"preview": "lookahead", "preview_points": 10}
-#: The map preview of the ``map`` rows: 15 m ahead (the camera's far end) every 0.25 m (the
-#: map's 0.1 m cells resolve a 0.3-0.6 m pothole; 10 points over 15 m would not).
-MAP_PREVIEW: dict[str, Any] = {"preview": "map", "preview_distance_m": 15.0,
-                               "preview_points": 60}
+#: The map preview of the ``map`` rows (:data:`busuq.route.MAP_PREVIEW`).
+MAP_PREVIEW: dict[str, Any] = _ROUTE_MAP_PREVIEW
 #: The map states of the learning curve (those up to ``runs``, and ``runs`` itself).
 DEFAULT_CURVE_RUNS = (1, 2, 3, 5, 10, 15, 20)
 #: The stretch scored around each change: from this far before it, m ...
