@@ -32,7 +32,7 @@ from busuq.utils.atomic import write_npz
 from busuq.utils.validation import check_count, check_number
 
 __all__ = ["MAP_PREVIEW", "ROUTE_ENTITY", "RUN_LOG_ARRAYS", "RUN_LOG_FORMAT", "RunLog",
-           "build_map", "example_change", "load_run_log", "record_route_run",
+           "build_map", "example_change", "load_run_log", "map_error", "record_route_run",
            "read_run_logs", "run_profile", "simulate_runs", "stop_indices", "update_map"]
 
 RUN_LOG_FORMAT = {"kind": "busuq.route_run", "version": 1}
@@ -493,3 +493,61 @@ def record_route_run(path: str | Path, route: Any, *, policy: str = "passive",
     return {"path": str(path), "steps": steps, "mass_kg": float(env.core.mass_kg[0]),
             "length_m": r.length_m, "wk_accel_rms_mps2": float(np.sqrt(wk2 / steps)),
             "terminated": bool(term)}
+
+
+def map_error(route: Any, route_map: Any, *, margin_m: float = 10.0,
+              search_m: float = 1.0) -> dict[str, Any]:
+    """How far a map's road is from the true road, where a bus reads it.
+
+    A bus at true position ``x`` reads the map at ``x + frame_error_m(x)`` (the map's own
+    estimate of its frame, :meth:`~busuq.envs.route_map.RouteMap.frame_error_m`, as the
+    env's map preview does, without the localisation error), so map cell ``c`` is compared
+    with the true road at ``c - frame_error_m(c)``, taken to the map's shape
+    (:meth:`~busuq.envs.route_map.RouteMap.shape`). The map's 0.1 m cells resolve
+    wavelengths down to 0.2 m and its shape those below ``detrend_m`` (20 m): at 10-15 m/s
+    0.5-50 Hz (at 3 m/s 0.15-15 Hz), which holds issue 25's 0.5-20 Hz band. Each track is
+    compared along its own line (the rear tracks 0.1075 m inboard). The first and last
+    ``margin_m`` of the route are left out (where a run's shape depends on where its data
+    ends). The map's frame is the runs' GNSS-like fixes averaged (~1.1 m / sqrt(runs) on a
+    1 km route): the one shift of the truth within ``search_m`` (1 cm steps) that fits the
+    front tracks best is that frame's residual error, and the error at it is the map's
+    height error in its own frame (issue 25 states the two apart: the height within 3 mm,
+    the position within 0.3 m).
+
+    Returns:
+        ``{"rms_m": [FL, FR, RL, RR], "front_rms_m", "frame_residual_m",
+        "aligned_front_rms_m", "median_std_m", "coverage"}`` (RMS over the covered cells,
+        where a bus reads the map; the frame's residual, m, and the front tracks' error at
+        it; the median of the std the map states, to set against its error; ``coverage``
+        the fraction of cells some run has passed).
+    """
+    from busuq.envs.route_map import RouteMap, load_route_map
+    from busuq.envs.routes import load_route
+
+    r = load_route(route)
+    m = route_map if isinstance(route_map, RouteMap) else load_route_map(route_map)
+    c = m.x_m
+    x = np.clip(c - m.frame_error_m(c), 0.0, r.length_m)
+    truth = m.shape(np.concatenate([r.profile(x, "front"), r.profile(x, "rear")], axis=1).T)
+    inner = (c >= margin_m) & (c <= m.length_m - margin_m)
+    diff = np.asarray(m.mean_m, float) - truth
+    ok = np.isfinite(diff) & inner[None, :]
+    rms = [float(np.sqrt(np.mean(diff[k, ok[k]] ** 2))) if ok[k].any() else None
+           for k in range(4)]
+    front = ok[:2]
+    std = np.sqrt(np.asarray(m.var_m2, float)[ok])
+    # the frame's own error: the one shift of the truth that fits the front tracks best
+    best = (np.inf, 0.0)
+    for d in np.round(np.arange(-search_m, search_m + 1e-9, 0.01), 2):
+        t = m.shape(r.profile(np.clip(x + d, 0.0, r.length_m), "front").T)
+        e = np.asarray(m.mean_m[:2], float) - t
+        k = np.isfinite(e) & inner[None, :]
+        if k.any() and np.mean(e[k] ** 2) < best[0]:
+            best = (float(np.mean(e[k] ** 2)), float(d))
+    return {"rms_m": rms,
+            "front_rms_m": float(np.sqrt(np.mean(diff[:2][front] ** 2))) if front.any()
+            else None,
+            "frame_residual_m": best[1],
+            "aligned_front_rms_m": float(np.sqrt(best[0])) if np.isfinite(best[0]) else None,
+            "median_std_m": float(np.median(std)) if std.size else None,
+            "coverage": float(np.isfinite(m.mean_m).mean())}

@@ -249,10 +249,11 @@ class RouteMap:
             on = (x >= p[0]) & (x <= p[-1])
             mean[r, on] = np.interp(x[on], p, values[r])
             var[r, on] = np.interp(x[on], p, std[r] ** 2)
-        return self._detrend(mean), var
+        return self.shape(mean), var
 
-    def _detrend(self, z: NDArray) -> NDArray[np.float64]:
-        """Each track minus its moving average over ``detrend_m`` (NaN where no data; 0:
+    def shape(self, z: NDArray) -> NDArray[np.float64]:
+        """The shape the map keeps of tracks ``z (4, cells)`` on its cells: each track
+        minus its moving average over ``detrend_m`` (NaN where no data; ``detrend_m`` 0:
         the heights themselves)."""
         if self.detrend_m == 0.0:
             return np.asarray(z, float).copy()

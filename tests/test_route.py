@@ -301,3 +301,22 @@ def test_a_route_run_recording_holds_the_bus_the_true_road_and_the_map(tmp_path,
                  str(tmp_path / "cli.rrd"), "--seed", "4", "--json"]) == 0
     rep = json.loads(capsys.readouterr().out)
     assert rep["steps"] > 1000 and (tmp_path / "cli.rrd").is_file()
+
+
+def test_map_error_is_zero_for_the_true_road_and_tells_a_frame_shift_apart():
+    from busuq.envs.route_map import RouteMap, RunProfile
+    from busuq.route import map_error
+
+    x = np.arange(0.0, ROUTE.length_m, 0.02)
+    q = ROUTE.wheel_heights(x).T
+    exact = RouteMap(ROUTE.length_m)
+    exact.update(RunProfile(x, q, np.full(q.shape, 2e-4), ROUTE.wheelbase_m))
+    e = map_error(ROUTE, exact)
+    assert e["front_rms_m"] < 2e-5 and max(e["rms_m"]) < 1e-4  # the cells' interpolation
+    assert e["frame_residual_m"] == 0.0 and e["coverage"] > 0.95
+    shifted = RouteMap(ROUTE.length_m)  # the run placed 0.3 m ahead of where it was
+    shifted.update(RunProfile(x + 0.3, q, np.full(q.shape, 2e-4), ROUTE.wheelbase_m))
+    s = map_error(ROUTE, shifted)
+    assert s["frame_residual_m"] == pytest.approx(-0.3, abs=0.011)
+    assert s["aligned_front_rms_m"] < 2e-5 and s["front_rms_m"] > 1e-3  # the shift's error
+    assert s["median_std_m"] == pytest.approx(2e-4, rel=0.01)

@@ -34,6 +34,9 @@ route and measures, run by run, what the map is worth to a bus without a camera:
    fused in turn, and after each (and before the first: the stale map) the evaluation
    buses ride the changed road on the map. The stretch of each change (from 5 m before it
    to 10 m past the rear axle's crossing) is also scored on its own.
+4. **The map against the truth**: after each map state, :func:`busuq.route.map_error` (the
+   map's road where a bus reads it against the true road, RMS, and the std the map states
+   there).
 
 Comfort is the W_k RMS of each run (ISO 2631-1, as the env weights it), over the whole run
 and over the steps in each speed band of :data:`SPEED_BANDS` (``slow`` 3-8 m/s, ``fast``
@@ -419,6 +422,10 @@ def route_study(out_dir: str | Path, *, route: Any = 16, length_m: float = 1000.
     paths = _maps(cache, r, logs, sorted(set(curve) | set(after)))
     maps_same = {k: paths[k] for k in curve}
     maps_changed = {k - runs: paths[k] for k in after}
+    from busuq.route import map_error
+
+    errors = {"same": {str(k): map_error(r, p) for k, p in maps_same.items()},
+              "changed": {str(j): map_error(changed, p) for j, p in maps_changed.items()}}
     roads = {"same": (r, []), **({"changed": (changed, spans)} if change_runs else {})}
     result: dict[str, Any] = {
         "study": "route", "route": r.name or f"route seed {r.seed}", "length_m": r.length_m,
@@ -427,6 +434,7 @@ def route_study(out_dir: str | Path, *, route: Any = 16, length_m: float = 1000.
         "changes": [list(s) for s in spans] if change_runs else [],
         "maps": {"same": {str(k): Path(p).name for k, p in maps_same.items()},
                  "changed": {str(k): Path(p).name for k, p in maps_changed.items()}},
+        "map_error": errors,
     }
     for mode in modes:
         rows_def = ROUTE_MODES[mode]
@@ -569,6 +577,26 @@ def route_markdown(result: dict[str, Any]) -> str:
         "(positive: better), 95 % paired BCa intervals over the evaluation runs. The "
         "preview law is the same on the camera and on the map (busuq.studies.route_study).",
         ""]
+    err = result.get("map_error", {})
+    if err.get("same"):
+        ks = list(err["same"])
+        lines += ["## The map's road against the true road", "",
+                  "Where a bus reads it (the true road at each cell moved by the map's own "
+                  "frame estimate, taken to the map's shape; busuq.route.map_error), RMS "
+                  "over the route, mm:", "",
+                  "| runs fused | " + " | ".join(ks) + " |", "|---|" + "---|" * len(ks),
+                  "| front tracks (the preview's) | " + " | ".join(
+                      f"{1e3 * err['same'][k]['front_rms_m']:.2f}" for k in ks) + " |",
+                  "| the std the map states (median) | " + " | ".join(
+                      f"{1e3 * err['same'][k]['median_std_m']:.2f}" for k in ks) + " |", ""]
+        if err.get("changed"):
+            js = list(err["changed"])
+            lines += ["After the road change (runs on the changed road fused):", "",
+                      "| runs after the change | " + " | ".join(js) + " |",
+                      "|---|" + "---|" * len(js),
+                      "| front tracks | " + " | ".join(
+                          f"{1e3 * err['changed'][j]['front_rms_m']:.2f}" for j in js) + " |",
+                      ""]
     for mode in (m for m in ROUTE_MODES if m in result):
         res = result[mode]
         lines += [f"## {mode}: {res['preview_law']} (no preview: {res['no_preview']}; "

@@ -46,6 +46,11 @@ def test_the_study_writes_its_files_with_the_issues_keys(small_study):
             assert key in band
     assert semi["change"]["runs_after_change"] == [0, 1]
     assert "active" not in res
+    err = res["map_error"]
+    assert list(err["same"]) == ["1", "2"] and list(err["changed"]) == ["0", "1"]
+    for e in (*err["same"].values(), *err["changed"].values()):
+        assert 0.0 < e["aligned_front_rms_m"] <= e["front_rms_m"] + 1e-12
+        assert abs(e["frame_residual_m"]) <= 1.0
     assert "![learning curve](learning_curve.png)" in (out / "route_study.md").read_text()
 
 
