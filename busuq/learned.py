@@ -52,6 +52,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from busuq.controllers.base import SENSOR_ENTRIES, as_batch, episode_starts, sensor_columns
 from busuq.utils.textio import read_json
 from busuq.utils.validation import check_count, check_number
 
@@ -66,9 +67,6 @@ FORMAT = "busuq.learned"
 #: Standardised features are clamped to +-Z_LIMIT (a state far outside the training data
 #: gives a bounded output).
 Z_LIMIT = 8.0
-#: The sensor entries of the observation (the first 20 values).
-SENSOR_ENTRIES = ("corner_accel_mps2", "deflection_m", "deflection_rate_mps",
-                  "wheel_accel_mps2", "corner_velocity_mps")
 #: Observation entries no deployable policy may see: the full state and the road under the
 #: wheels (``observe_full_state``), with the as-built bus's extras (the actuators' state,
 #: the true road ahead). The exact mass (``observe_mass`` with ``mass_noise_std_kg = 0``)
@@ -635,8 +633,7 @@ class LearnedPolicy:
         if bad:  # pragma: no cover - policy_env_kwargs refuses the settings first
             raise ValueError(f"a learned policy may not observe {bad}")
         self.obs_dim = max(s.stop for s in self.layout.values())
-        self._sensors = np.r_[tuple(np.arange(self.layout[k].start, self.layout[k].stop)
-                                    for k in SENSOR_ENTRIES)]
+        self._sensors = sensor_columns(self.layout)
         geo = config.get("geometry", {})
         self.memory: RoadMemory | RoadMap | None = None
         if preview != "none" and self.spec.road_points:
@@ -763,9 +760,9 @@ class LearnedPolicy:
             raise ValueError(f"observation has shape {o.shape}; this policy takes "
                              f"(n, {self.obs_dim}) (entries {list(self.layout)})")
         n = o.shape[0]
-        starts = np.all(o[:, self._sensors] == 0.0, axis=1)
         if episode_start is not None:
-            starts = starts | np.asarray(episode_start, bool).reshape(n)
+            episode_start = np.broadcast_to(np.asarray(episode_start, bool).reshape(-1), (n,))
+        starts = episode_starts(o, self._sensors, episode_start)
         if n != self._n:
             self._resize(n)
             starts[:] = True
@@ -829,13 +826,8 @@ class LearnedPolicy:
         The history is kept inside the policy (``state`` is not used and None is
         returned); call once per env step, with ``episode_start`` where episodes begin.
         """
-        o = np.asarray(observation, np.float32)
-        single = o.ndim == 1
-        if single:
-            o = o[None]
-            if episode_start is not None:
-                episode_start = np.asarray(episode_start, bool).reshape(1)
-        a = self.forward(self.features(o, episode_start))
+        o, starts, single = as_batch(observation, episode_start, np.float32)
+        a = self.forward(self.features(o, starts))
         self.remember_actions(a)
         return (a[0] if single else a), None
 

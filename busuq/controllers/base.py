@@ -1,4 +1,12 @@
-"""The controller interface: :class:`Controller` and :class:`SemiActiveController`.
+"""The policy contract (:class:`Policy`) and the controller interface: :class:`Controller` and
+:class:`SemiActiveController`.
+
+Every policy busuq evaluates, records or benchmarks (the controllers here, the learned
+policies of :mod:`busuq.learned`, a saved SB3 model as :class:`~busuq.controllers.sb3.SB3Policy`)
+meets :class:`Policy`, SB3's ``PolicyPredictor``: ``predict(observation, state=None,
+episode_start=None, deterministic=True) -> (actions, state)``, one observation ``(dim,)`` or
+a batch ``(n, dim)`` read the same way (:func:`as_batch`), a row's episode starting where
+``episode_start`` says so or where its 20 sensors are all exactly 0 (:func:`episode_starts`).
 
 Every controller maps observations of ``BusAirSuspension-v0`` (one ``(dim,)`` or a batch
 ``(n, dim)``, SI units as documented by the env) to normalised actions in [-1, 1] through
@@ -11,13 +19,78 @@ coefficients are clipped to the env's damping range and mapped to actions with
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import Any
+from collections.abc import Mapping
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Controller", "SemiActiveController", "coefficient_action", "env_settings",
-           "realisable_ratio"]
+from busuq.envs.episode_reference import SENSOR_OBSERVATIONS
+
+__all__ = ["SENSOR_ENTRIES", "Controller", "Policy", "SemiActiveController", "as_batch",
+           "coefficient_action", "env_settings", "episode_starts", "realisable_ratio",
+           "sensor_columns"]
+
+#: The sensor entries of every observation (its first 20 values; the env's
+#: :data:`~busuq.envs.episode_reference.SENSOR_OBSERVATIONS`).
+SENSOR_ENTRIES: tuple[str, ...] = tuple(name for name, *_ in SENSOR_OBSERVATIONS)
+
+
+@runtime_checkable
+class Policy(Protocol):
+    """What maps the env's observations to actions: SB3's ``PolicyPredictor``.
+
+    ``predict`` takes one observation ``(dim,)`` or a batch ``(n, dim)`` and returns the
+    normalised actions ``(4,)`` or ``(n, 4)`` (float32, in [-1, 1]) and the recurrent state
+    (None for every busuq policy: a policy with a history keeps it per row inside itself,
+    and resets a row where ``episode_start`` is True or its sensors are all 0). Call it
+    once per env step.
+    """
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[NDArray[np.float32], Any]:
+        ...  # pragma: no cover - a protocol
+
+
+def as_batch(observation: Any, episode_start: Any = None, dtype: Any = np.float64
+             ) -> tuple[NDArray, NDArray[np.bool_] | None, bool]:
+    """One observation or a batch as a batch: ``(obs (n, dim), starts (n,) or None,
+    single)``; ``episode_start`` a scalar or ``(n,)`` (a scalar holds for every row).
+
+    Raises:
+        ValueError: an observation that is not ``(dim,)`` or ``(n, dim)``, or
+            ``episode_start`` of another length than the batch.
+    """
+    o = np.asarray(observation, dtype=dtype)
+    single = o.ndim == 1
+    if single:
+        o = o[None]
+    if o.ndim != 2:
+        raise ValueError(f"observation of shape {np.shape(observation)}: expected (dim,) or "
+                         "(n, dim)")
+    starts = None
+    if episode_start is not None:
+        e = np.asarray(episode_start, bool).reshape(-1)
+        if e.size not in (1, o.shape[0]):
+            raise ValueError(f"episode_start of {e.size} flags for {o.shape[0]} "
+                             "observation(s): give one flag, or one per observation")
+        starts = np.broadcast_to(e, (o.shape[0],))
+    return o, starts, single
+
+
+def sensor_columns(slices: Mapping[str, slice]) -> NDArray[np.int64]:
+    """The columns of :data:`SENSOR_ENTRIES` in an observation layout."""
+    return np.r_[tuple(np.arange(slices[k].start, slices[k].stop) for k in SENSOR_ENTRIES)]
+
+
+def episode_starts(obs: NDArray, sensors: NDArray[np.int64],
+                   episode_start: NDArray[np.bool_] | None) -> NDArray[np.bool_]:
+    """``(n,)`` the rows that start an episode: where ``episode_start`` is True, and where
+    the sensors (columns ``sensors``) are all exactly 0 (the observation of a reset of a bus
+    without sensor noise: the bus at rest in its equilibrium, which no step of a moving bus
+    gives)."""
+    starts = np.all(obs[:, sensors] == 0.0, axis=1)
+    return starts if episode_start is None else starts | episode_start
 
 
 def env_settings(env: Any) -> Any:
@@ -67,13 +140,9 @@ class Controller(ABC):
 
     def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
                 deterministic: bool = True) -> tuple[NDArray[np.float32], None]:
-        """Actions for one observation ``(dim,)`` or a batch ``(n, dim)``; SB3's signature."""
-        o = np.asarray(observation, dtype=np.float64)
-        single = o.ndim == 1
-        o = o[None] if single else o
-        starts = None
-        if episode_start is not None:
-            starts = np.broadcast_to(np.asarray(episode_start, bool).reshape(-1), (o.shape[0],))
+        """Actions for one observation ``(dim,)`` or a batch ``(n, dim)``; SB3's signature
+        (:class:`Policy`)."""
+        o, starts, single = as_batch(observation, episode_start)
         self.begin_step(o, starts)
         a = self.actions(o).astype(np.float32)
         return (a[0] if single else a), None

@@ -44,7 +44,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from busuq.controllers.base import Controller, coefficient_action, realisable_ratio
+from busuq.controllers.base import (
+    Controller,
+    coefficient_action,
+    episode_starts,
+    realisable_ratio,
+    sensor_columns,
+)
 from busuq.controllers.linear import (
     ROAD_LEAK_RAD_PER_S,
     ActuatorTracker,
@@ -201,10 +207,7 @@ class ModelBasedController(Controller):
         self.schedule = MassSchedule(design_mass, s, self.slices, fixed, self._build)
         self.design_mass_kg = fixed if self.schedule.shared else None
         self._rows = -1
-        sensors = [self.slices[k] for k in ("corner_accel_mps2", "deflection_m",
-                                            "deflection_rate_mps", "wheel_accel_mps2",
-                                            "corner_velocity_mps")]
-        self._sensors = np.r_[tuple(np.arange(sl.start, sl.stop) for sl in sensors)]
+        self._sensors = sensor_columns(self.slices)
 
     def _prepare(self, env: Any) -> None:
         """Set-up a subclass needs before its first design (nothing by default)."""
@@ -277,9 +280,7 @@ class ModelBasedController(Controller):
 
     def begin_step(self, obs: NDArray, episode_start: NDArray | None) -> None:
         n = obs.shape[0]
-        starts = np.all(obs[:, self._sensors] == 0.0, axis=1)
-        if episode_start is not None:
-            starts = starts | episode_start
+        starts = episode_starts(obs, self._sensors, episode_start)
         if n != self._rows:
             self._rows = n
             starts = np.ones(n, dtype=bool)
