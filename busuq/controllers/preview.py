@@ -117,6 +117,11 @@ class RoadPreview:
         self.wheelbase_m = float(s.bus_params().wheelbase_m)
         self.n_steps = 0
         self._hist = np.zeros((0, 1, 2))
+        # the travel of every remembered step, in units of the row's first step (1.0 each
+        # at a constant speed), and that unit (NaN: a new episode) and the last speed
+        self._inc = np.ones((0, 1))
+        self._unit = np.zeros(0)
+        self._v_last = np.zeros(0)
         self._apow = np.ones(1)
         if mode == "none":
             return
@@ -150,13 +155,22 @@ class RoadPreview:
                 grown = np.zeros((self._hist.shape[0], h, 2))
                 grown[:, :self._hist.shape[1]] = self._hist
                 self._hist = grown
+                inc = np.ones((self._inc.shape[0], h))
+                inc[:, :self._inc.shape[1]] = self._inc
+                self._inc = inc
 
     def reset_rows(self, rows: NDArray[np.bool_]) -> None:
         """Forget the remembered road of ``rows`` (a new episode: the road before it is 0)."""
         if self._hist.shape[0] != rows.shape[0]:
-            self._hist = np.zeros((rows.shape[0], self._hist.shape[1], 2))
+            n = rows.shape[0]
+            self._hist = np.zeros((n, self._hist.shape[1], 2))
+            self._inc = np.ones((n, self._hist.shape[1]))
+            self._unit = np.full(n, np.nan)
+            self._v_last = np.zeros(n)
         else:
             self._hist[rows] = 0.0
+            self._inc[rows] = 1.0
+            self._unit[rows] = np.nan
 
     def samples(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
         """``(n, N + 1, 4)``: ``r_{k+n}`` per wheel (FL, FR, RL, RR), m.
@@ -179,6 +193,13 @@ class RoadPreview:
                 self.reset_rows(np.ones(n, dtype=bool))
             self._hist[:, 1:] = self._hist[:, :-1].copy()
             self._hist[:, 0] = road[:, :2]
+            # the travel since the last step (the mean of the two speeds), in the row's unit
+            new = np.isnan(self._unit)
+            self._unit[new] = v[new] * dt
+            self._v_last[new] = v[new]
+            self._inc[:, 1:] = self._inc[:, :-1].copy()
+            self._inc[:, 0] = (0.5 * (self._v_last + v) * dt) / self._unit
+            self._v_last = v.copy()
         steps = np.arange(N + 1)
         vdt = v * dt
         left = obs[:, self.slices["preview_left_m"]]
@@ -202,7 +223,8 @@ class RoadPreview:
         if ahead_mode:  # the rear wheels' road the front wheels crossed
             past = (x < 0.0) & (w_i >= 2)
             if past.any():
-                vals[past] = self._history(r_i[past], w_i[past], -x[past] / vdt[r_i[past]])
+                rp = r_i[past]
+                vals[past] = self._history(rp, w_i[past], self._steps_back(rp, -x[past], vdt))
         seq = np.empty((n, N + 1, 4))
         seq[r_i, k_i, w_i] = vals
         seq[:, 0, :] = road
@@ -236,6 +258,21 @@ class RoadPreview:
         lo = values[rows, wheels, i]
         return lo + w * (values[rows, wheels, i + 1] - lo)
 
+    def _steps_back(self, rows: NDArray, d_m: NDArray, vdt: NDArray) -> NDArray:
+        """The (fractional) steps ago the front axle was ``d_m[e]`` behind where row
+        ``rows[e]`` is now: ``d / (v dt)`` where the row has driven at one speed over its
+        history, else by the remembered travel of each step (a bus that brakes or
+        accelerates)."""
+        m = d_m / vdt[rows]
+        steady = np.all(self._inc == 1.0, axis=1)
+        for row in np.unique(rows[~steady[rows]]):
+            on = rows == row
+            travel = np.r_[0.0, np.cumsum(self._inc[row])]  # (H + 1,) units, increasing
+            q = d_m[on] / self._unit[row]
+            j = np.clip(np.searchsorted(travel, q, side="right") - 1, 0, travel.size - 2)
+            m[on] = j + (q - travel[j]) / (travel[j + 1] - travel[j])
+        return m
+
     def _history(self, rows: NDArray, wheels: NDArray, m: NDArray) -> NDArray:
         """The front road of wheel ``wheels[e]``'s track ``m[e]`` steps ago in row
         ``rows[e]`` (fractional)."""
@@ -255,18 +292,21 @@ class CameraRoadPreview(RoadPreview):
     height noise ``noise_std_m``, latency ``latency_s``): the value ``j`` observed at step
     ``k`` is the road at ``x_j - v latency`` ahead of the front axle now
     (``x_j`` = ``env.preview_distances_m``), plus the noise. Each row keeps a map of its
-    two tracks on a grid of one cell per control step along the road (cell ``k`` is under
-    the front axle at step ``k``, the cell ``v dt`` long): every measurement is added to
-    its two neighbouring cells with linear weights, a cell's height is the weighted mean of
-    what it received (each point of the road is seen at many steps while it crosses the
-    window, so the noise averages out), and the cell under the front wheels now is set to
-    ``road_m`` (the privileged road under the wheels, as :class:`RoadPreview`). From the
-    map, ``r_{k+n}``: the front wheels' cell ``k + n``, the rear wheels' ``k + n - L / (v
-    dt)`` (linearly between cells); cells the camera has not seen yet (at the start of an
+    two tracks on a grid of cells along the road, ``c0 = max(v0, MIN_CELL_SPEED_MPS) dt``
+    long (``v0`` the row's speed at its episode's first step: at a constant speed one cell
+    per control step), placed by the row's own travel (``u``, in cells, advanced by
+    ``v dt / c0`` every step, so a bus that brakes or accelerates keeps every measurement
+    where it was taken): every measurement is added to its two neighbouring cells with
+    linear weights, a cell's height is the weighted mean of what it received (each point of
+    the road is seen at many steps while it crosses the window, so the noise averages out),
+    and the cell under the front wheels now is set to ``road_m`` (the privileged road under
+    the wheels, as :class:`RoadPreview`). From the map, ``r_{k+n}``: the front wheels at
+    ``u + n v dt / c0``, the rear wheels ``L / c0`` behind (linearly between cells; the
+    speed now held over the horizon); cells the camera has not seen yet (at the start of an
     episode) linearly between the nearest seen ones; beyond the farthest seen cell, the
-    random-walk prediction (:class:`RoadPreview`). The near limit costs nothing once the bus
-    has driven ``near``: the road between the bumper and the camera's window was measured
-    before.
+    random-walk prediction (:class:`RoadPreview`), ``a^m`` after ``m`` control steps. The
+    near limit costs nothing once the bus has driven ``near``: the road between the bumper
+    and the camera's window was measured before.
 
     Args:
         env: the unwrapped env (``preview="lookahead"``).
@@ -279,6 +319,9 @@ class CameraRoadPreview(RoadPreview):
 
     #: the weight of the road under the wheels (exact) against one camera measurement
     TRUTH_WEIGHT = 1e12
+    #: the slowest speed whose control step is a cell (a bus that starts slower, a route's
+    #: creep through a stop, gets 3 cm cells)
+    MIN_CELL_SPEED_MPS = 3.0
 
     def __init__(self, env: Any, road_leak: float, *, noise_std_m: float, latency_s: float,
                  preview_distance_m: float | None = None,
@@ -288,23 +331,28 @@ class CameraRoadPreview(RoadPreview):
         self.noise_std_m = check_number("noise_std_m", noise_std_m, "m", 0.0, 1.0)
         self.latency_s = check_number("latency_s", latency_s, "s", 0.0, 10.0)
         self.far_m = float(self.x[-1])
-        self._rows_k = np.zeros(0, dtype=np.int64)
+        self._u = np.zeros(0)  # (n,) the front axle's travel, cells (NaN: a new episode)
+        self._c0 = np.zeros(0)  # (n,) the row's cell, m
+        self._front = np.zeros(0, dtype=np.int64)  # (n,) the farthest cell cleared
         self._w = np.zeros((0, 1, 2))
         self._wy = np.zeros((0, 1, 2))
         self._size(float(env.settings.speed_range_mps[0]))
 
-    def _size(self, v_min: float) -> None:
-        """The ring's length for speeds down to ``v_min`` (history ``L`` behind, the longest
-        sequence ahead)."""
+    def _size(self, v_min: float, cell: float | None = None) -> None:
+        """The ring's length for speeds down to ``v_min`` (the longest sequence ahead) and
+        cells down to ``cell`` m (history ``L`` behind; default the cell of ``v_min``)."""
         self._ensure(v_min)
-        cell = v_min * self.dt
+        if cell is None:
+            cell = max(v_min, self.MIN_CELL_SPEED_MPS) * self.dt
         self._back = int(np.ceil(self.wheelbase_m / cell)) + 2
         h = self._back + self.n_steps + int(np.ceil(self.far_m / cell)) + 8
         if self._w.shape[1] < h:
             n = self._w.shape[0]
             self._w = np.zeros((n, h, 2))
             self._wy = np.zeros((n, h, 2))
-            self._rows_k = np.full(n, -1, dtype=np.int64)  # every row starts again
+            self._u = np.full(n, np.nan)  # every row starts again
+            self._c0 = np.ones(n)
+            self._front = np.zeros(n, dtype=np.int64)
 
     def reset_rows(self, rows: NDArray[np.bool_]) -> None:
         n = rows.shape[0]
@@ -312,10 +360,12 @@ class CameraRoadPreview(RoadPreview):
             h = self._w.shape[1]
             self._w = np.zeros((n, h, 2))
             self._wy = np.zeros((n, h, 2))
-            self._rows_k = np.full(n, -1, dtype=np.int64)
+            self._u = np.full(n, np.nan)
+            self._c0 = np.ones(n)
+            self._front = np.zeros(n, dtype=np.int64)
         self._w[rows] = 0.0
         self._wy[rows] = 0.0
-        self._rows_k[rows] = -1
+        self._u[rows] = np.nan
 
     def samples(self, obs: NDArray[np.float64]) -> NDArray[np.float64]:
         road = obs[:, self.slices["road_m"]]
@@ -325,24 +375,36 @@ class CameraRoadPreview(RoadPreview):
             raise ValueError(f"speed_mps={v.min()!r} m/s: the preview needs a positive speed")
         if self._w.shape[0] != n:
             self.reset_rows(np.ones(n, dtype=bool))
-        self._size(float(v.min()))
-        H = self._w.shape[1]
         rows = np.arange(n)
-        self._rows_k += 1
-        k = self._rows_k
-        cell = v * self.dt
-        ahead = np.ceil(self.far_m / cell).astype(np.int64) + 2  # cells the camera reaches
-        # the cell about to enter the window ahead holds an old one: clear it
-        clear = (k + ahead) % H
-        self._w[rows, clear] = 0.0
-        self._wy[rows, clear] = 0.0
+        vdt = v * self.dt
+        for _ in range(2):  # the rows' cells, then the ring for the smallest (which may
+            new = np.isnan(self._u)  # start every row again: their cells then anew)
+            self._c0[new] = np.maximum(v[new], self.MIN_CELL_SPEED_MPS) * self.dt
+            self._size(float(v.min()), float(self._c0.min()))
+        H = self._w.shape[1]
+        new = np.isnan(self._u)
+        c0 = self._c0
+        r = vdt / c0  # cells per step: 1.0 at the episode's first speed (above 3 m/s)
+        self._u = np.where(new, 0.0, self._u + r)
+        u = self._u
+        k = np.floor(u).astype(np.int64)
+        ahead = np.ceil(self.far_m / c0).astype(np.int64) + 2  # cells the camera reaches
+        # the cells about to enter the window ahead hold old ones: clear them
+        front = k + ahead
+        self._front[new] = front[new] - 1
+        for s in range(1, int(np.max(front - self._front, initial=0)) + 1):
+            idx = self._front + s
+            on = idx <= front
+            self._w[rows[on], idx[on] % H] = 0.0
+            self._wy[rows[on], idx[on] % H] = 0.0
+        self._front = np.maximum(self._front, front)
         # the road under the front wheels now: exact
-        now = k % H
+        now = np.floor(u + 0.5).astype(np.int64) % H
         self._w[rows, now] = self.TRUTH_WEIGHT
         self._wy[rows, now] = self.TRUTH_WEIGHT * road[:, :2]
         # the camera's points, where they were measured (latency_s ago)
-        g = k[:, None] + (self.x[None, :] - v[:, None] * self.latency_s) / cell[:, None]
-        g = np.maximum(g, k[:, None].astype(float))  # not behind the wheels
+        g = u[:, None] + (self.x[None, :] - v[:, None] * self.latency_s) / c0[:, None]
+        g = np.maximum(g, u[:, None])  # not behind the wheels
         i0 = np.floor(g).astype(np.int64)
         w1 = g - i0
         meas = np.stack([obs[:, self.slices["preview_left_m"]],
@@ -351,9 +413,10 @@ class CameraRoadPreview(RoadPreview):
         for idx, w in ((i0, 1.0 - w1), (i0 + 1, w1)):
             np.add.at(self._w, (r3, idx % H), np.repeat(w[..., None], 2, axis=-1))
             np.add.at(self._wy, (r3, idx % H), w[..., None] * meas)
-        # the map over [k - back, k + N]; cells past the reach are unknown
+        # the map over [k - back, k + max(N, reach)]; cells past the reach are unknown
         N, B = self.n_steps, self._back
-        off = np.arange(-B, N + 1)
+        off = np.arange(-B, max(N, int(ahead.max())) + 1)
+        C = off.size
         cells = k[:, None] + off[None, :]
         ring = cells % H
         w = self._w[rows[:, None], ring]  # (n, C, 2)
@@ -364,16 +427,35 @@ class CameraRoadPreview(RoadPreview):
         filled = _fill(np.moveaxis(vals, 1, -1), np.moveaxis(known, 1, -1), self.a)
         filled = np.moveaxis(filled, -1, 1)  # (n, C, 2)
         steps = np.arange(N + 1)
+        frac = u - k  # 0 at a constant speed
+        ahead_cells = steps[None, :] * r[:, None]  # (n, N + 1)
         seq = np.empty((n, N + 1, 4))
-        seq[:, :, :2] = filled[:, B:, :]
+        # the front wheels: at u + n r (on a cell at a constant speed)
+        pf = (B + frac)[:, None] + ahead_cells
+        j0 = np.minimum(np.floor(pf).astype(np.int64), C - 1)
+        f = pf - j0
+        lo = filled[rows[:, None], j0]
+        hi = filled[rows[:, None], np.minimum(j0 + 1, C - 1)]
+        seq[:, :, :2] = np.where(f[..., None] == 0.0, lo, lo + f[..., None] * (hi - lo))
         # the rear wheels: L behind the front axle, between cells
-        pos = B + steps[None, :] - self.wheelbase_m / cell[:, None]  # (n, N + 1)
-        pos = np.clip(pos, 0.0, B + N)
-        j0 = np.minimum(np.floor(pos).astype(np.int64), B + N - 1)
+        pos = (B + frac)[:, None] + ahead_cells - self.wheelbase_m / c0[:, None]
+        pos = np.clip(pos, 0.0, C - 1.0)
+        j0 = np.minimum(np.floor(pos).astype(np.int64), C - 2)
         f = (pos - j0)[..., None]
         lo = filled[rows[:, None], j0]
         hi = filled[rows[:, None], j0 + 1]
         seq[:, :, 2:] = lo + f * (hi - lo)
+        moving = r != 1.0
+        if moving.any():  # past the farthest seen cell: a^m after m control steps
+            last = C - 1 - np.argmax(known[:, ::-1, :], axis=1)  # (n, 2)
+            seen = known.any(axis=1)
+            for wheel, track, p in ((0, 0, pf), (1, 1, pf), (2, 0, pos), (3, 1, pos)):
+                lk = last[:, track]
+                beyond = moving[:, None] & seen[:, track, None] & (p > lk[:, None])
+                if beyond.any():
+                    m = (p - lk[:, None]) / r[:, None]
+                    tail = filled[rows, lk, track][:, None] * self.a ** m
+                    seq[:, :, wheel] = np.where(beyond, tail, seq[:, :, wheel])
         seq[:, 0, :] = road
         return seq
 

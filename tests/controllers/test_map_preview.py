@@ -128,3 +128,40 @@ def test_the_sequence_is_capped_by_time_at_the_creep_speed():
         RoadPreview(env, "lookahead", a, preview_horizon_s=0.0)
     with pytest.raises(ValueError, match="map_trust_std_m=-1.0 m"):
         RoadPreview(env, "lookahead", a, map_trust_std_m=-1.0)
+
+
+def test_the_camera_memory_keeps_the_road_where_it_was_seen_on_a_route():
+    """Three buses of one batch brake and accelerate at their own times along a route: a
+    noise-free camera's remembered road ahead of the front wheels and under the rear ones
+    is the true road (its cells placed by each bus's own travel; before, one cell per step
+    at the speed now misplaced it by 1.5-3.3 mm RMS, and a bus slowing below the batch's
+    slowest speed so far wiped every bus's memory)."""
+    from busuq.controllers.preview import CameraRoadPreview
+    from busuq.envs.routes import RouteRun
+    from busuq.envs.vector_env import BusAirSuspensionVectorEnv
+
+    venv = BusAirSuspensionVectorEnv(
+        3, road="route", route=ROUTE, preview="lookahead", preview_range_m=(4.5, 15.0),
+        preview_points=10, observe_full_state=True,
+        episode_duration_s=float(np.ceil(RouteRun.longest_duration_s(ROUTE)) + 1.0))
+    cam = CameraRoadPreview(venv, 0.995, noise_std_m=0.0, latency_s=0.0)
+    obs, info = venv.reset(seed=[1, 2, 3])
+    front, rear, speeds = [], [], []
+    for k in range(3000):
+        cam.reset_rows(np.full(3, k == 0))
+        seq = cam.samples(np.asarray(obs, float))
+        if k > 500:  # the camera has seen the road 10 m ahead
+            for i in range(3):
+                x, v = info["position_m"][i], info["speed_mps"][i]
+                d = np.arange(seq.shape[1]) * v * venv.dt
+                ok = (d > 0.5) & (d < 10.0)
+                front.append(seq[i, ok, 0] - ROUTE.profile(x + d[ok], "front")[:, 0])
+                rear.append(seq[i, ok, 2] - ROUTE.profile(x - ROUTE.wheelbase_m + d[ok],
+                                                          "front")[:, 0])
+                speeds.append(v)
+        obs, _, term, trunc, info = venv.step(np.zeros((3, 4), np.float32))
+        assert not (term | trunc).any()
+    assert np.ptp(speeds) > 5.0  # they did brake and accelerate
+    road = np.std(ROUTE.profile(np.linspace(0.0, ROUTE.length_m, 5000), "front"))
+    for err in (np.concatenate(front), np.concatenate(rear)):
+        assert np.sqrt(np.mean(err**2)) < 3e-4 < 0.05 * road
