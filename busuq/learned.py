@@ -52,11 +52,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from busuq.controllers.base import SENSOR_ENTRIES, as_batch, episode_starts, sensor_columns
+from busuq.controllers.base import as_batch, episode_starts, sensor_columns
 from busuq.utils.textio import read_json
 from busuq.utils.validation import check_count, check_number
 
-__all__ = ["FORMAT", "PRIVILEGED_ENTRIES", "SENSOR_ENTRIES", "Z_LIMIT", "FeatureSpec",
+__all__ = ["FORMAT", "PRIVILEGED_ENTRIES", "Z_LIMIT", "FeatureSpec",
            "HeaveObserver", "LearnedPolicy", "RoadMap", "RoadMemory", "StateObserver",
            "feature_scaling",
            "is_learned_policy", "load_learned_policy", "one_torch_thread", "policy_config",

@@ -18,6 +18,7 @@ coefficients are clipped to the env's damping range and mapped to actions with
 
 from __future__ import annotations
 
+import functools
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from typing import Any, Protocol, runtime_checkable
@@ -25,15 +26,19 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
-from busuq.envs.episode_reference import SENSOR_OBSERVATIONS
+__all__ = ["Controller", "Policy", "SemiActiveController", "as_batch", "coefficient_action",
+           "env_settings", "episode_starts", "realisable_ratio", "sensor_columns",
+           "sensor_entries"]
 
-__all__ = ["SENSOR_ENTRIES", "Controller", "Policy", "SemiActiveController", "as_batch",
-           "coefficient_action", "env_settings", "episode_starts", "realisable_ratio",
-           "sensor_columns"]
 
-#: The sensor entries of every observation (its first 20 values; the env's
-#: :data:`~busuq.envs.episode_reference.SENSOR_OBSERVATIONS`).
-SENSOR_ENTRIES: tuple[str, ...] = tuple(name for name, *_ in SENSOR_OBSERVATIONS)
+@functools.cache
+def sensor_entries() -> tuple[str, ...]:
+    """The sensor entries of every observation (its first 20 values): the env's
+    :data:`~busuq.envs.episode_reference.SENSOR_OBSERVATIONS` (read when first needed: the
+    CLI's parser imports no env module)."""
+    from busuq.envs.episode_reference import SENSOR_OBSERVATIONS
+
+    return tuple(name for name, *_ in SENSOR_OBSERVATIONS)
 
 
 @runtime_checkable
@@ -79,8 +84,8 @@ def as_batch(observation: Any, episode_start: Any = None, dtype: Any = np.float6
 
 
 def sensor_columns(slices: Mapping[str, slice]) -> NDArray[np.int64]:
-    """The columns of :data:`SENSOR_ENTRIES` in an observation layout."""
-    return np.r_[tuple(np.arange(slices[k].start, slices[k].stop) for k in SENSOR_ENTRIES)]
+    """The columns of :func:`sensor_entries` in an observation layout."""
+    return np.r_[tuple(np.arange(slices[k].start, slices[k].stop) for k in sensor_entries())]
 
 
 def episode_starts(obs: NDArray, sensors: NDArray[np.int64],
