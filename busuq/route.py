@@ -214,7 +214,9 @@ def run_profile(log: RunLog, params: Any = None) -> Any:
 
     h, a = log.header, log.arrays
     p = params or BusParams()
-    kw = {k: v for k, v in h["env_kwargs"].items() if k not in ("route", "road", "run")}
+    # the sensors' settings (a route's run may last past the random road's 600 s limit)
+    kw = {k: v for k, v in h["env_kwargs"].items()
+          if k not in ("route", "road", "run", "episode_duration_s")}
     s = EnvSettings.from_kwargs(**kw)
     dt = float(h["dt_s"])
     mass = check_number("mass_estimate_kg", h["mass_estimate_kg"], "kg", 5_000.0, 40_000.0)

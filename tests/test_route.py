@@ -150,6 +150,11 @@ def test_a_runs_own_sensors_give_its_road_within_a_fraction_of_a_millimetre(tmp_
     # the as-built sensors (noise, the lag, leaky velocities) on the nonlinear bus
     assert rms.max() < 5e-4 and rms.max() < 0.25 * np.sqrt((ref**2).mean(axis=1)).min()
     assert np.median(prof.std_m) < 2e-3
+    # a long route's run lasts past the random road's 600 s horizon: its log still reads
+    long = type(again)(header={**again.header, "env_kwargs": {
+        **again.header["env_kwargs"], "episode_duration_s": 1796.0}}, arrays=again.arrays,
+        truth=again.truth)
+    np.testing.assert_array_equal(run_profile(long).road_m, prof.road_m)
 
 
 def test_route_commands_simulate_build_update_show(tmp_path, capsys):
