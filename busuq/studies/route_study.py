@@ -77,7 +77,7 @@ from busuq.utils.atomic import jsonable, write_files, write_json
 from busuq.utils.validation import check_count, check_number
 
 __all__ = ["CAMERA", "DEFAULT_CURVE_RUNS", "MAP_PREVIEW", "ROUTE_FILES", "ROUTE_MODES",
-           "SPEED_BANDS", "RouteRows", "check_arguments", "route_study"]
+           "SPEED_BANDS", "RouteRows", "check_arguments", "route_study", "write_report"]
 
 #: The output files, written together at the end.
 ROUTE_FILES = ("route_study.json", "route_study.md", "learning_curve.png")
@@ -461,7 +461,7 @@ def route_study(out_dir: str | Path, *, route: Any = 16, length_m: float = 1000.
                                     n_resamples, bootstrap_seed)
     result["wall_s"] = time.perf_counter() - t0
     result["command"] = command
-    _write(out, result)
+    write_report(out, result)
     return jsonable(result)
 
 
@@ -508,7 +508,12 @@ def _mode_result(mode: str, rows_def: RouteRows, rolls: dict[str, Any],
     return res
 
 
-def _write(out: Path, result: dict[str, Any]) -> None:
+def write_report(out: str | Path, result: dict[str, Any]) -> list[str]:
+    """Write ``route_study.json``, ``route_study.md`` and ``learning_curve.png`` of a
+    study's result into ``out``, together (the report of a finished study again, from its
+    JSON: ``write_report(out, json.load(open(out / "route_study.json")))``)."""
+    out = Path(out)
+
     def plot(path: Path) -> None:
         import matplotlib
 
@@ -519,7 +524,7 @@ def _write(out: Path, result: dict[str, Any]) -> None:
         fig.savefig(path, dpi=110)
         plt.close(fig)
 
-    write_files(out, {
+    return write_files(out, {
         "route_study.json": lambda p: p.write_text(json.dumps(jsonable(result), indent=2,
                                                               allow_nan=False) + "\n"),
         "route_study.md": lambda p: p.write_text(route_markdown(result)),
@@ -587,6 +592,10 @@ def route_markdown(result: dict[str, Any]) -> str:
                   "| runs fused | " + " | ".join(ks) + " |", "|---|" + "---|" * len(ks),
                   "| front tracks (the preview's) | " + " | ".join(
                       f"{1e3 * err['same'][k]['front_rms_m']:.2f}" for k in ks) + " |",
+                  "| ... in the map's own frame (its residual shift taken out) | " + " | ".join(
+                      f"{1e3 * err['same'][k]['aligned_front_rms_m']:.2f}" for k in ks) + " |",
+                  "| the frame's residual shift (m) | " + " | ".join(
+                      f"{err['same'][k]['frame_residual_m']:+.2f}" for k in ks) + " |",
                   "| the std the map states (median) | " + " | ".join(
                       f"{1e3 * err['same'][k]['median_std_m']:.2f}" for k in ks) + " |", ""]
         if err.get("changed"):
