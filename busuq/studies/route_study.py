@@ -231,9 +231,13 @@ class _Cache:
         if cfg.is_file() and resume:
             old = json.loads(cfg.read_text())
             if old.get("key") != self.key:
+                theirs = old.get("settings", {})
+                differ = sorted(k for k in set(theirs) | set(settings)
+                                if theirs.get(k) != jsonable(settings.get(k)))
                 raise ValueError(f"{str(out)!r} holds a route study with other settings "
-                                 f"({old.get('settings')}); use another folder, or "
-                                 "--no-resume to start this one again")
+                                 f"({', '.join(differ) or 'its key'}; 'code': another "
+                                 "busuq); use another folder, or --no-resume to start this "
+                                 "one again")
         elif not resume:
             for sub in ("rollouts", "runs", "maps"):
                 shutil.rmtree(out / sub, ignore_errors=True)

@@ -108,7 +108,7 @@ def test_the_study_resumes_from_its_rollouts_and_refuses_other_settings(small_st
     again = rs.route_study(out, **SMALL)
     assert {k: v for k, v in again.items() if k != "wall_s"} == \
         {k: v for k, v in res.items() if k != "wall_s"}
-    with pytest.raises(ValueError, match="other settings"):
+    with pytest.raises(ValueError, match="other settings \\(eval_runs;"):
         rs.route_study(out, **{**SMALL, "eval_runs": 3})
 
 
