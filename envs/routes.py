@@ -23,10 +23,9 @@ A :class:`RouteRun` is one traversal of a route (its own seed): the speed profil
 to stop (accelerating at ``accel_mps2`` to the leg's cruise speed, drawn per run from
 ``cruise_speed_range_mps`` (6-15 m/s by default, a city bus), braking at ``brake_mps2``
 into the next stop, to ``bump_speed_mps`` over a speed bump and to ``rough_speed_mps`` on
-a class D or worse segment; the dwell is skipped and
-the bus rolls through a stop at ``creep_speed_mps``), its
-true position ``x(t)``, and the position its own localisation reports, ``x(t) + g(t) +
-o(t)``: a GNSS-like error ``g`` (a first-order Gauss-Markov process, ``gnss_std_m`` about
+a class D or worse segment; the dwell is skipped and the bus rolls through a stop at
+``creep_speed_mps``), its true position ``x(t)``, and the position its own localisation
+reports, ``x(t) + g(t) + o(t)``: a GNSS-like error ``g`` (a first-order Gauss-Markov process, ``gnss_std_m`` about
 1-3 m, correlated over ``gnss_time_constant_s``) plus the odometry's drift ``o`` (a scale
 error ``odometry_scale_std`` times the distance since the last stop, where the bus knows
 where it is).
