@@ -25,10 +25,10 @@ to stop (accelerating at ``accel_mps2`` to the leg's cruise speed, drawn per run
 into the next stop, to ``bump_speed_mps`` over a speed bump and to ``rough_speed_mps`` on
 a class D or worse segment; the dwell is skipped and the bus rolls through a stop at
 ``creep_speed_mps``), its true position ``x(t)``, and the position its own localisation
-reports, ``x(t) + g(t) + o(t)``: a GNSS-like error ``g`` (a first-order Gauss-Markov process, ``gnss_std_m`` about
-1-3 m, correlated over ``gnss_time_constant_s``) plus the odometry's drift ``o`` (a scale
-error ``odometry_scale_std`` times the distance since the last stop, where the bus knows
-where it is).
+reports, ``x(t) + g(t) + o(t)``: a GNSS-like error ``g`` (a first-order Gauss-Markov
+process, ``gnss_std_m`` about 1-3 m, correlated over ``gnss_time_constant_s``) plus the
+odometry's drift ``o`` (a scale error ``odometry_scale_std`` times the distance since the
+last stop, where the bus knows where it is).
 
 Pure numpy; from busuq only the roads, the validators and the text / atomic helpers.
 """
