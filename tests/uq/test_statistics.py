@@ -49,10 +49,15 @@ def test_mvr_mmr_closed_form():
 
 
 def test_kde_pdf_and_pdfs_at():
-    v = RNG.normal(3.0, 2.0, size=4000)
+    # its own generator: the module's shared one gave other draws in another test order
+    # (pytest-xdist), and 0.01 failed for 12 of 20 seeds
+    v = np.random.default_rng(0).normal(3.0, 2.0, size=4000)
     g, p = kde_pdf(v, n_grid=400)
     assert integrate.trapezoid(p, g) == pytest.approx(1.0, abs=1e-3)
-    assert np.max(np.abs(p - stats.norm(3.0, 2.0).pdf(g))) < 0.01
+    # Scott's h = 1.06 sigma n^-1/5 = 0.40: bias at the peak h^2 |f''| / 2 = 0.004, noise
+    # sqrt(f R(K) / (n h)) = 0.006 per point, so ~0.015 at most over the grid (measured
+    # 0.005-0.015 over seeds 0-19); a bandwidth 3x too wide gives 0.04
+    assert np.max(np.abs(p - stats.norm(3.0, 2.0).pdf(g))) < 0.025
     t = np.linspace(0.0, 1.0, 11)
     c = RNG.normal(size=300)
     y = c[:, None] * t[None, :]  # linear in t: interpolation is exact
