@@ -32,8 +32,9 @@ from busuq.utils.atomic import write_npz
 from busuq.utils.validation import check_count, check_number
 
 __all__ = ["MAP_PREVIEW", "ROUTE_ENTITY", "RUN_LOG_ARRAYS", "RUN_LOG_FORMAT", "RunLog",
-           "build_map", "example_change", "load_run_log", "map_error", "record_route_run",
-           "read_run_logs", "run_profile", "simulate_runs", "stop_indices", "update_map"]
+           "build_map", "example_change", "load_run_log", "map_error", "read_run_logs",
+           "record_route_run", "route_duration_s", "run_profile", "simulate_runs",
+           "stop_indices", "update_map"]
 
 RUN_LOG_FORMAT = {"kind": "busuq.route_run", "version": 1}
 #: The arrays of a run log: what the bus records every control step (corners FL, FR, RL, RR)
@@ -115,6 +116,14 @@ def read_run_logs(folder: str | Path) -> list[RunLog]:
     return [load_run_log(f) for f in files]
 
 
+def route_duration_s(route: Any) -> float:
+    """An env episode long enough for the slowest run of ``route`` (whole seconds, one to
+    spare), s."""
+    from busuq.envs.routes import RouteRun, load_route
+
+    return float(np.ceil(RouteRun.longest_duration_s(load_route(route))) + 1.0)
+
+
 def simulate_runs(route: Any, runs: int, *, seed: int = 0, policy: str = "passive",
                   env_kwargs: dict[str, Any] | None = None,
                   route_change: Any = None) -> Iterator[RunLog]:
@@ -143,10 +152,7 @@ def simulate_runs(route: Any, runs: int, *, seed: int = 0, policy: str = "passiv
     r = load_route(route_change if route_change is not None else route)
     kw = {"realism": "as_built", "observe_mass": True,
           "mass_noise_std_kg": ESTIMATED_MASS_NOISE_STD_KG, **(env_kwargs or {})}
-    # long enough for the slowest run of the route
-    from busuq.envs.routes import RouteRun
-
-    kw.setdefault("episode_duration_s", float(np.ceil(RouteRun.longest_duration_s(r)) + 1.0))
+    kw.setdefault("episode_duration_s", route_duration_s(r))
     env = BusAirSuspensionEnv(road="route", route=r, **kw)
     ctl = make_controller(policy, env)
     lay = env.obs_slices
@@ -374,7 +380,7 @@ def record_route_run(path: str | Path, route: Any, *, policy: str = "passive",
         time_columns,
     )
     from busuq.envs.route_map import RouteMap, load_route_map
-    from busuq.envs.routes import RouteRun, load_route
+    from busuq.envs.routes import load_route
     from busuq.utils.validation import check_choice
 
     r = load_route(route)
@@ -395,8 +401,8 @@ def record_route_run(path: str | Path, route: Any, *, policy: str = "passive",
             raise ValueError(f"route_map: a map of a {m.length_m:g} m route, not of this "
                              f"{r.length_m:g} m one")
     kw: dict[str, Any] = {"road": "route", "route": r, "realism": realism,
-                          "action_mode": action_mode, "episode_duration_s": float(
-                              np.ceil(RouteRun.longest_duration_s(r)) + 1.0)}
+                          "action_mode": action_mode,
+                          "episode_duration_s": route_duration_s(r)}
     if getattr(CONTROLLERS[policy], "observes_full_state", False):
         kw["observe_full_state"] = True
     options: dict[str, Any] = {}
@@ -507,14 +513,14 @@ def map_error(route: Any, route_map: Any, *, margin_m: float = 10.0,
     with the true road at ``c - frame_error_m(c)``, taken to the map's shape
     (:meth:`~busuq.envs.route_map.RouteMap.shape`). The map's 0.1 m cells resolve
     wavelengths down to 0.2 m and its shape those below ``detrend_m`` (20 m): at 10-15 m/s
-    0.5-50 Hz (at 3 m/s 0.15-15 Hz), which holds issue 25's 0.5-20 Hz band. Each track is
+    0.5-50 Hz (at 3 m/s 0.15-15 Hz), which holds the comfort band 0.5-20 Hz. Each track is
     compared along its own line (the rear tracks 0.1075 m inboard). The first and last
     ``margin_m`` of the route are left out (where a run's shape depends on where its data
     ends). The map's frame is the runs' GNSS-like fixes averaged (~1.1 m / sqrt(runs) on a
     1 km route): the one shift of the truth within ``search_m`` (1 cm steps) that fits the
     front tracks best is that frame's residual error, and the error at it is the map's
-    height error in its own frame (issue 25 states the two apart: the height within 3 mm,
-    the position within 0.3 m).
+    height error in its own frame (the map's height and its position are two errors, each
+    stated on its own).
 
     Returns:
         ``{"rms_m": [FL, FR, RL, RR], "front_rms_m", "frame_residual_m",

@@ -15,7 +15,7 @@ route and measures, run by run, what the map is worth to a bus without a camera:
    is paired) drive the route as built with, per action mode (:data:`ROUTE_MODES`):
 
    - ``baseline``: the mode's classical law without preview (SH-ADD, semi-active; the LQG
-     designed as built, active), the reference of issue 25's goals;
+     designed as built, active), the reference every gain is stated over;
    - ``no_preview``: the preview law without preview (the clipped LQR / the LQR), which
      isolates what the preview itself is worth;
    - ``camera``: the preview law on the as-built camera (``preview="lookahead"``, 4.5-15 m,
@@ -81,8 +81,8 @@ __all__ = ["CAMERA", "DEFAULT_CURVE_RUNS", "MAP_PREVIEW", "ROUTE_FILES", "ROUTE_
 
 #: The output files, written together at the end.
 ROUTE_FILES = ("route_study.json", "route_study.md", "learning_curve.png")
-#: The speed bands of the comfort figures, m/s (issue 25: the map at 3-8 m/s, where the
-#: learned camera policies of the ideal bus do not run, and at 8-20 m/s).
+#: The speed bands of the comfort figures, m/s (3-8 m/s, where a city bus spends much of
+#: its time and the learned camera policies of the ideal bus do not run, and 8-20 m/s).
 SPEED_BANDS: dict[str, tuple[float, float]] = {"slow": (3.0, 8.0), "fast": (8.0, 20.0)}
 #: The as-built camera of the ``camera`` rows (the profile's window, noise and latency).
 CAMERA: dict[str, Any] = {"preview": "lookahead", "preview_points": 10}
@@ -151,12 +151,10 @@ def check_arguments(*, route: Any = 16, length_m: float = 1000.0, runs: int = 20
 
 def _env_kwargs(route: Any, mode: str, preview: dict[str, Any] | None,
                 full_state: bool) -> dict[str, Any]:
-    from busuq.envs.routes import RouteRun
+    from busuq.route import route_duration_s
 
     kw: dict[str, Any] = {"road": "route", "route": route, "realism": "as_built",
-                          "action_mode": mode,
-                          "episode_duration_s": float(np.ceil(RouteRun.longest_duration_s(
-                              route)) + 1.0)}
+                          "action_mode": mode, "episode_duration_s": route_duration_s(route)}
     if full_state:
         kw["observe_full_state"] = True
     if preview:
